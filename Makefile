@@ -1,0 +1,32 @@
+# Two commands do all set-up on a fresh machine (see README):
+#   make demo   - installs everything, then runs the quick experiment on the simulated cell
+#   make test   - installs everything (plus headless Chromium for the UI tests), then runs the test suite
+SHELL := /bin/bash
+PYTHON ?= python
+UV_VERSION := 0.13.14
+VENV := .venv
+UV := $(PYTHON) -m uv
+
+.PHONY: setup browser demo test test-all lint
+
+setup: $(VENV)/.synced
+
+$(VENV)/.synced: pyproject.toml uv.lock $(wildcard plugins/*/pyproject.toml)
+	@$(UV) --version >/dev/null 2>&1 || $(PYTHON) -m pip install --quiet "uv==$(UV_VERSION)"
+	$(UV) sync --frozen
+	@touch $@
+
+# Debian's Chromium for the browser tests (no browser download from elsewhere is needed).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" != 0 ]; then echo "Chromium is missing: run 'sudo apt-get install chromium' once." >&2; exit 1; fi; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null; }
+
+demo: setup
+	$(VENV)/bin/lerobot-dough experiment --preset=quick
+
+test: setup browser
+	$(VENV)/bin/python -m pytest -n 2 --dist=loadgroup
+
+lint: setup
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

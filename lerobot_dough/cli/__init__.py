@@ -1,0 +1,69 @@
+"""The ``lerobot-dough`` console script.
+
+``lerobot-dough <command> [--key=value ...]``: each command is a draccus-parsed dataclass config, exactly like
+LeRobot's own scripts, and ``lerobot-dough <command> --help`` lists its options. Commands are imported lazily
+so that ``lerobot-dough --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Command:
+    module: str
+    help: str
+
+
+#: command name -> module exposing ``main(argv: list[str] | None = None) -> None``
+COMMANDS: dict[str, Command] = {
+    "collect": Command("lerobot_dough.dataset.collect", "Record scripted demonstrations in the simulated cell."),
+    "augment": Command("lerobot_dough.augment.generate", "Turn a dough dataset into an augmented one (crop/model)."),
+    "train-world-model": Command(
+        "lerobot_dough.augment.train_models", "Train the dynamics U-Net and the re-projection diffusion model."
+    ),
+    "evaluate-model": Command(
+        "lerobot_dough.augment.evaluate_model", "Thesis Table 6.1: IoU of predicted vs. true test trajectories."
+    ),
+    "pretrain": Command("lerobot_dough.policies.iql.pretrain", "Contrastive pre-training of the IQL encoder."),
+    "train": Command("lerobot_dough.policies.iql.fast_train", "Fast IQL training on a small offline dataset."),
+    "evaluate": Command("lerobot_dough.experiment.evaluate", "Run policies on the 8 evaluation tasks (Tables 6.3/6.4)."),
+    "experiment": Command("lerobot_dough.experiment.pipeline", "The thesis's whole protocol as one command."),
+    "play": Command("lerobot_dough.teleoperators.dough_game.play", "Start the gamified web UI and record."),
+    "survey-report": Command("lerobot_dough.teleoperators.dough_game.survey", "SUS / NASA-TLX scores and figures."),
+    "calibrate": Command("lerobot_dough.robots.calibration", "AprilTag camera-to-base calibration."),
+    "sim-info": Command("lerobot_dough.sim.info", "Print the simulated cell's parameters and render a preview."),
+}
+
+
+def _usage() -> str:
+    width = max(len(name) for name in COMMANDS)
+    lines = [
+        "usage: lerobot-dough <command> [--option=value ...]",
+        "",
+        "Learned robotic dough shaping on LeRobot. Commands:",
+    ]
+    lines += [f"  {name:<{width}}  {cmd.help}" for name, cmd in COMMANDS.items()]
+    lines += ["", "Run 'lerobot-dough <command> --help' for the options of one command."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in {"-h", "--help", "help"}:
+        print(_usage())
+        return
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"lerobot-dough: unknown command {name!r}.\n\n{_usage()}", file=sys.stderr)
+        raise SystemExit(2)
+    module = importlib.import_module(COMMANDS[name].module)
+    sys.argv = [f"lerobot-dough {name}", *rest]  # draccus reads the program name from argv[0]
+    module.main(rest)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,60 @@
+"""Shared constants: the one place that defines image sizes, goal width, action ranges and colour thresholds.
+
+Every module (simulator, reward, dataset, policy, augmentation, robots, game) imports from here so that the
+simulated and the real cell, the recorded data and the trained policies always agree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# --- Images -------------------------------------------------------------------------------------------------
+#: Policy / reward image: square, as in the thesis (5.1.1, 5.3).
+POLICY_IMAGE_SIZE: int = 128
+#: Display image for the game UI, (height, width), 4:3 like the thesis's 960x720 crop of the 1280x720 camera.
+DISPLAY_IMAGE_HW: tuple[int, int] = (480, 640)
+#: The real camera's native resolution, (height, width).
+CAMERA_NATIVE_HW: tuple[int, int] = (720, 1280)
+
+# --- Goal -----------------------------------------------------------------------------------------------------
+#: Width of the goal relief vector stored in datasets and fed to policies (one value per policy-image column).
+GOAL_WIDTH: int = POLICY_IMAGE_SIZE
+#: Names of the five goal shapes, in the order a game session plays them (thesis Fig. 4.5).
+GOAL_NAMES: tuple[str, ...] = ("block", "dent", "split", "smooth", "snail")
+#: The task string used in free-practice mode (no goal).
+FREE_MODE_TASK: str = "free"
+
+# --- Actions <x, y, gamma, d> (thesis 4.1.1 and 5.1.3) -------------------------------------------------------
+ACTION_NAMES: tuple[str, ...] = ("x", "y", "gamma", "d")
+ACTION_DIM: int = len(ACTION_NAMES)
+STATE_NAMES: tuple[str, ...] = ACTION_NAMES
+#: Gripper orientation codes gamma and their angle about the tool axis in degrees.
+GAMMA_VALUES: tuple[int, ...] = (-1, 0, 1)
+GAMMA_TO_DEGREES: dict[int, float] = {-1: -90.0, 0: 0.0, 1: 90.0}
+#: Absolute actions: x, y are normalised image coordinates (0 = left / top), d = 0 closed .. 1 open.
+ABS_ACTION_LOW = np.array([0.0, 0.0, -1.0, 0.0], dtype=np.float32)
+ABS_ACTION_HIGH = np.array([1.0, 1.0, 1.0, 1.0], dtype=np.float32)
+#: Relative actions: translation and opening deltas, orientation as a cyclic step in {-1, 0, 1}.
+REL_ACTION_LOW = np.array([-1.0, -1.0, -1.0, -1.0], dtype=np.float32)
+REL_ACTION_HIGH = np.array([1.0, 1.0, 1.0, 1.0], dtype=np.float32)
+#: Index of gamma in an action vector.
+GAMMA_INDEX: int = 2
+
+# --- Dough colour segmentation (thesis 4.2.1), OpenCV HSV: H in [0, 180), S and V in [0, 256) -----------------
+#: Green dough in front of a blue curtain.
+DOUGH_HSV_LOW: tuple[int, int, int] = (35, 60, 40)
+DOUGH_HSV_HIGH: tuple[int, int, int] = (90, 255, 255)
+#: Morphological opening kernel, as a fraction of the image width (3 px at 128 px).
+MORPH_KERNEL_FRACTION: float = 3 / 128
+#: Connected regions smaller than this fraction of the image area are dropped.
+MIN_REGION_AREA_FRACTION: float = 20 / (128 * 128)
+
+# --- Dataset schema keys (LeRobotDataset v3) -------------------------------------------------------------------
+OBS_IMAGE: str = "observation.image"
+OBS_STATE: str = "observation.state"
+OBS_GOAL: str = "observation.goal"
+ACTION: str = "action"
+REWARD: str = "next.reward"
+DONE: str = "next.done"
+#: Default frames per second written into datasets (one transition per "frame").
+DATASET_FPS: int = 5
