@@ -23,6 +23,8 @@ GOAL_WIDTH: int = POLICY_IMAGE_SIZE
 GOAL_NAMES: tuple[str, ...] = ("block", "dent", "split", "smooth", "snail")
 #: The task string used in free-practice mode (no goal).
 FREE_MODE_TASK: str = "free"
+#: Image row of the table surface as a fraction of the image height (goal shapes stand on it; y down).
+TABLE_ROW_FRACTION: float = 0.75
 
 # --- Actions <x, y, gamma, d> (thesis 4.1.1 and 5.1.3) -------------------------------------------------------
 ACTION_NAMES: tuple[str, ...] = ("x", "y", "gamma", "d")
@@ -41,9 +43,9 @@ REL_ACTION_HIGH = np.array([1.0, 1.0, 1.0, 1.0], dtype=np.float32)
 GAMMA_INDEX: int = 2
 
 # --- Dough colour segmentation (thesis 4.2.1), OpenCV HSV: H in [0, 180), S and V in [0, 256) -----------------
-#: Green dough in front of a blue curtain.
-DOUGH_HSV_LOW: tuple[int, int, int] = (35, 60, 40)
-DOUGH_HSV_HIGH: tuple[int, int, int] = (90, 255, 255)
+#: Green dough in front of a blue curtain; tuned on photo-like test scenes (folds, foil glints, shading, JPEG).
+DOUGH_HSV_LOW: tuple[int, int, int] = (35, 60, 30)
+DOUGH_HSV_HIGH: tuple[int, int, int] = (85, 255, 255)
 #: Morphological opening kernel, as a fraction of the image width (3 px at 128 px).
 MORPH_KERNEL_FRACTION: float = 3 / 128
 #: Connected regions smaller than this fraction of the image area are dropped.
@@ -58,3 +60,23 @@ REWARD: str = "next.reward"
 DONE: str = "next.done"
 #: Default frames per second written into datasets (one transition per "frame").
 DATASET_FPS: int = 5
+#: Bookkeeping columns of dough datasets (docs/dataset.md documents each one).
+OBS_IOU: str = "observation.iou"
+TURN: str = "turn"
+SESSION: str = "session"
+PLAYER_ID: str = "player_id"
+SOURCE: str = "source"
+AUGMENT_PARAMS: str = "augment.params"
+KEYFRAME: str = "keyframe"
+CORRECTION: str = "correction"
+#: Length of the ``augment.params`` vector (zeros for non-augmented frames).
+AUGMENT_PARAMS_DIM: int = 8
+#: ``source`` codes: who produced a frame.
+SOURCE_CODES: dict[str, int] = {
+    "human": 0,
+    "scripted": 1,
+    "crop": 2,
+    "model": 3,
+    "policy": 4,
+    "correction": 5,
+}

@@ -20,22 +20,39 @@ class Command:
 
 #: command name -> module exposing ``main(argv: list[str] | None = None) -> None``
 COMMANDS: dict[str, Command] = {
-    "collect": Command("lerobot_dough.dataset.collect", "Record scripted demonstrations in the simulated cell."),
-    "augment": Command("lerobot_dough.augment.generate", "Turn a dough dataset into an augmented one (crop/model)."),
+    "collect": Command(
+        "lerobot_dough.dataset.collect", "Record scripted demonstrations in the simulated cell."
+    ),
+    "augment": Command(
+        "lerobot_dough.augment.generate", "Turn a dough dataset into an augmented one (crop/model)."
+    ),
     "train-world-model": Command(
-        "lerobot_dough.augment.train_models", "Train the dynamics U-Net and the re-projection diffusion model."
+        "lerobot_dough.augment.train_models",
+        "Train the dynamics U-Net and the re-projection diffusion model.",
     ),
     "evaluate-model": Command(
-        "lerobot_dough.augment.evaluate_model", "Thesis Table 6.1: IoU of predicted vs. true test trajectories."
+        "lerobot_dough.augment.evaluate_model",
+        "Thesis Table 6.1: IoU of predicted vs. true test trajectories.",
     ),
-    "pretrain": Command("lerobot_dough.policies.iql.pretrain", "Contrastive pre-training of the IQL encoder."),
-    "train": Command("lerobot_dough.policies.iql.fast_train", "Fast IQL training on a small offline dataset."),
-    "evaluate": Command("lerobot_dough.experiment.evaluate", "Run policies on the 8 evaluation tasks (Tables 6.3/6.4)."),
+    "pretrain": Command(
+        "lerobot_dough.policies.iql.pretrain", "Contrastive pre-training of the IQL encoder."
+    ),
+    "train": Command(
+        "lerobot_dough.policies.iql.fast_train", "Fast IQL training on a small offline dataset."
+    ),
+    "evaluate": Command(
+        "lerobot_dough.experiment.evaluate", "Run policies on the 8 evaluation tasks (Tables 6.3/6.4)."
+    ),
     "experiment": Command("lerobot_dough.experiment.pipeline", "The thesis's whole protocol as one command."),
     "play": Command("lerobot_dough.teleoperators.dough_game.play", "Start the gamified web UI and record."),
-    "survey-report": Command("lerobot_dough.teleoperators.dough_game.survey", "SUS / NASA-TLX scores and figures."),
+    "survey-report": Command(
+        "lerobot_dough.teleoperators.dough_game.survey", "SUS / NASA-TLX scores and figures."
+    ),
+    "record": Command("lerobot_dough.robots.record", "Record dough-schema episodes from a robot."),
     "calibrate": Command("lerobot_dough.robots.calibration", "AprilTag camera-to-base calibration."),
-    "sim-info": Command("lerobot_dough.sim.info", "Print the simulated cell's parameters and render a preview."),
+    "sim-info": Command(
+        "lerobot_dough.sim.info", "Print the simulated cell's parameters and render a preview."
+    ),
 }
 
 

@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import TypeVar
 
 import draccus
-
-T = TypeVar("T")
 
 
 def init_logging(level: int = logging.INFO) -> None:
@@ -16,7 +13,7 @@ def init_logging(level: int = logging.INFO) -> None:
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
-def run_command(config_cls: type[T], main_fn: Callable[[T], object], argv: list[str] | None) -> None:
+def run_command[T](config_cls: type[T], main_fn: Callable[[T], object], argv: list[str] | None) -> None:
     """Parse ``argv`` into ``config_cls`` with draccus (``--key=value``, ``--config_path=x.yaml``) and run."""
     init_logging()
     cfg = draccus.parse(config_class=config_cls, args=argv)

@@ -1,0 +1,130 @@
+"""IQL gradient steps per second: our fast trainer vs lerobot-train (--policy.type=iql) vs d3rlpy's IQL.
+
+Same data (mixed-quality Pendulum-v1, benchmarks/pendulum_data.py), same network sizes ([256, 256] MLPs for
+actor, twin Q and V), batch 64, expectile 0.9, beta 5. Run side by side in one invocation:
+
+    bash benchmarks/setup_d3rlpy.sh            # once: d3rlpy in .venv-bench
+    .venv/bin/python benchmarks/iql.py --steps 2000 [--device cuda] [--threads 1]
+
+Our fast path's rate is measured inside its loop (fast_train's ``steps_per_s``, after a warm-up log window);
+lerobot-train's as (T(2N) - T(N)) / N over two subprocess runs, so start-up cancels out; d3rlpy's around its
+``fit`` after a warm-up. Prints a table with ratios against d3rlpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from pendulum_data import REPO_ID, write_datasets  # noqa: E402
+
+
+def fast_path(ds_root: Path, out: Path, steps: int, device: str, batch: int, compile_: bool) -> float:
+    from lerobot_dough.policies.iql import IQLConfig
+    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+
+    warm = max(steps // 10, 50)
+    windows = -(-steps // warm)  # timed log windows after the warm-up window
+    cfg = FastTrainConfig(
+        dataset=FastDatasetConfig(repo_id=REPO_ID, root=str(ds_root)),
+        policy=IQLConfig(device=device, expectile=0.9, beta=5.0),
+        output_dir=str(out),
+        steps=warm * (windows + 1),
+        batch_size=batch,
+        log_freq=warm,
+        eval_freq=0,
+        test_fraction=0.0,
+        compile=compile_,
+    )
+    train(cfg)
+    with open(out / "train_metrics.csv") as f:
+        rates = [float(r["steps_per_s"]) for r in csv.DictReader(f)][1:]  # the first window includes warm-up
+    return len(rates) * warm / sum(warm / r for r in rates)
+
+
+def lerobot_train(ds_root: Path, out: Path, steps: int, device: str, batch: int, env: dict) -> float:
+    def run(n: int) -> float:
+        args = [
+            str(REPO / ".venv/bin/lerobot-train"),
+            "--policy.type=iql",
+            f"--dataset.repo_id={REPO_ID}",
+            f"--dataset.root={ds_root}",
+            f"--policy.device={device}",
+            "--policy.push_to_hub=false",
+            "--policy.expectile=0.9",
+            "--policy.beta=5.0",
+            f"--batch_size={batch}",
+            f"--steps={n}",
+            f"--save_freq={n}",
+            f"--log_freq={max(n // 4, 1)}",
+            "--num_workers=2",
+            "--wandb.enable=false",
+            f"--output_dir={out / str(n)}",
+        ]
+        t0 = time.perf_counter()
+        subprocess.run(args, check=True, env=env, capture_output=True)
+        return time.perf_counter() - t0
+
+    return steps / (run(2 * steps) - run(steps))
+
+
+def d3rlpy_iql(npz: Path, steps: int, device: str, batch: int, env: dict, eval_episodes: int = 0) -> dict:
+    python = REPO / ".venv-bench/bin/python"
+    if not python.exists():
+        raise SystemExit("d3rlpy venv missing: run `bash benchmarks/setup_d3rlpy.sh` first.")
+    args = [str(python), str(HERE / "d3rlpy_iql_runner.py"), f"--data={npz}", f"--steps={steps}"]
+    args += [f"--batch={batch}", f"--device={device}", f"--eval-episodes={eval_episodes}"]
+    proc = subprocess.run(args, check=True, env=env, capture_output=True, text=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads for every contender")
+    p.add_argument("--compile", action="store_true", help="torch.compile our fast path's loss")
+    p.add_argument("--skip-lerobot-train", action="store_true")
+    p.add_argument("--workdir", type=Path, default=None)
+    a = p.parse_args()
+    import torch
+
+    torch.set_num_threads(a.threads)
+    env = {**os.environ, "OMP_NUM_THREADS": str(a.threads), "HF_HUB_OFFLINE": "1"}
+    work = a.workdir or Path(tempfile.mkdtemp(prefix="iql_bench_"))
+    ds_root, npz = write_datasets(work / "data")
+    results: dict[str, float] = {}
+    results["d3rlpy IQL"] = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)["steps_per_s"]
+    results["ours: fast path (lerobot-dough train)"] = fast_path(
+        ds_root, work / f"fast_{time.time_ns()}", a.steps, a.device, a.batch, a.compile
+    )
+    if not a.skip_lerobot_train:
+        results["ours: lerobot-train --policy.type=iql"] = lerobot_train(
+            ds_root, work / f"lr_{time.time_ns()}", a.steps, a.device, a.batch, env
+        )
+    base = results["d3rlpy IQL"]
+    print(
+        f"\nIQL gradient steps/s, Pendulum-v1 mixed data, batch {a.batch}, [256, 256] MLPs, device {a.device}, "
+        f"{a.threads} thread(s), {a.steps} timed steps"
+    )
+    print(f"{'trainer':<42} {'steps/s':>10} {'vs d3rlpy':>10}")
+    for name, value in results.items():
+        print(f"{name:<42} {value:>10.1f} {value / base:>9.2f}x")
+    fast = results["ours: fast path (lerobot-dough train)"]
+    print(f"\n1M steps at this rate: fast path {1e6 / fast / 60:.1f} min, d3rlpy {1e6 / base / 60:.1f} min")
+
+
+if __name__ == "__main__":
+    main()

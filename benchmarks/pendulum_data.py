@@ -1,0 +1,123 @@
+"""Mixed-quality offline Pendulum-v1 data for the IQL benchmarks, as a LeRobot dataset and a d3rlpy .npz.
+
+Half of the episodes come from a noisy energy-pumping swing-up + PD balance controller, half from uniform
+random torques. Episodes are 200 steps (Pendulum's time limit): truncated, never terminal.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from lerobot.datasets import LeRobotDataset
+from tqdm import tqdm
+
+from lerobot_dough.constants import ACTION, DONE, OBS_STATE, REWARD
+
+REPO_ID = "bench/pendulum_mixed"
+ACTION_LOW, ACTION_HIGH = np.array([-2.0], np.float32), np.array([2.0], np.float32)
+
+
+def heuristic_action(obs: np.ndarray, rng: np.random.Generator, noise: float = 0.5) -> np.ndarray:
+    """Swing up by pumping energy, balance with PD near the top; Gaussian noise on the torque."""
+    cos, sin, dtheta = obs
+    theta = np.arctan2(sin, cos)
+    if cos > 0.85:
+        u = -(10.0 * theta + 2.0 * dtheta)
+    else:
+        energy = 0.5 * dtheta**2 + 15.0 * cos  # theta'' = 15 sin(theta) + 3 u
+        u = 2.0 * np.sign(dtheta * (15.0 - energy) + 1e-6)
+    return np.clip(np.array([u + rng.normal(0, noise)], np.float32), ACTION_LOW, ACTION_HIGH)
+
+
+def collect(episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
+    env = gym.make("Pendulum-v1")
+    rng = np.random.default_rng(seed)
+    out = []
+    for ep in tqdm(range(episodes), desc="pendulum episodes", leave=False):
+        obs, _ = env.reset(seed=seed + ep)
+        rows: dict[str, list] = {"obs": [], "action": [], "reward": []}
+        done = False
+        while not done:
+            if ep % 2 == 0:
+                action = heuristic_action(obs, rng)
+            else:
+                action = rng.uniform(ACTION_LOW, ACTION_HIGH).astype(np.float32)
+            nxt, r, term, trunc, _ = env.step(action)
+            rows["obs"].append(obs.astype(np.float32))
+            rows["action"].append(action)
+            rows["reward"].append(np.float32(r))
+            obs, done = nxt, term or trunc
+        out.append({k: np.asarray(v) for k, v in rows.items()})
+    return out
+
+
+def write_datasets(root: Path, episodes: int = 20, seed: int = 0) -> tuple[Path, Path]:
+    """Write the LeRobot dataset (``root/lerobot``) and the d3rlpy arrays (``root/d3rlpy.npz``)."""
+    eps = collect(episodes, seed)
+    ds_root = root / "lerobot"
+    if not ds_root.exists():
+        features = {
+            OBS_STATE: {"dtype": "float32", "shape": (3,), "names": ["cos", "sin", "dtheta"]},
+            ACTION: {"dtype": "float32", "shape": (1,), "names": ["torque"]},
+            REWARD: {"dtype": "float32", "shape": (1,), "names": None},
+            DONE: {"dtype": "bool", "shape": (1,), "names": None},
+        }
+        ds = LeRobotDataset.create(REPO_ID, fps=20, root=ds_root, features=features, use_videos=False)
+        for ep in eps:
+            n = len(ep["reward"])
+            for t in range(n):
+                ds.add_frame(
+                    {
+                        OBS_STATE: ep["obs"][t],
+                        ACTION: ep["action"][t],
+                        REWARD: np.array([ep["reward"][t]], np.float32),
+                        # Truncated, not terminal: like d3rlpy's timeouts (the fast path never bootstraps past an
+                        # episode's last frame either way).
+                        DONE: np.array([False]),
+                        "task": "pendulum",
+                    }
+                )
+            ds.save_episode()
+        ds.finalize()
+    npz = root / "d3rlpy.npz"
+    timeouts = np.concatenate([np.eye(1, len(e["reward"]), len(e["reward"]) - 1)[0] for e in eps]).astype(
+        bool
+    )
+    np.savez(
+        npz,
+        observations=np.concatenate([e["obs"] for e in eps]),
+        actions=np.concatenate([e["action"] for e in eps]),
+        rewards=np.concatenate([e["reward"] for e in eps]),
+        terminals=np.zeros(len(timeouts), dtype=bool),
+        timeouts=timeouts,
+        action_low=ACTION_LOW,
+        action_high=ACTION_HIGH,
+    )
+    return ds_root, npz
+
+
+def evaluate_checkpoint(pretrained_dir: Path, episodes: int = 5) -> float:
+    """Average Pendulum-v1 return of a saved IQL checkpoint (deterministic actions)."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+
+    policy = IQLPolicy.from_pretrained(pretrained_dir)
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(pretrained_dir))
+    env = gym.make("Pendulum-v1")
+    total = 0.0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=10_000 + ep)
+        done = False
+        while not done:
+            with torch.no_grad():
+                action = post(
+                    policy.select_action(pre({OBS_STATE: torch.as_tensor(obs, dtype=torch.float32)}))
+                )
+            obs, r, term, trunc, _ = env.step(action[0].numpy())
+            total += float(r)
+            done = term or trunc
+    return total / episodes

@@ -1,0 +1,367 @@
+"""``lerobot-dough augment``: a source dough dataset -> a new LeRobot dataset with N augmented copies (Table 5.1).
+
+The output holds the unmodified source episodes followed by ``factor`` augmented copies of every source episode
+per method (``crop``, ``model``, or ``all`` = both: D_all). Each augmented episode records its method in the
+``source`` column, its parameters in ``augment.params`` (layout in docs/augment.md) and in the episode sidecar
+``meta/dough_episodes.jsonl``.
+
+Work is split into *parts* of ``part_size`` episodes; each part is written as its own small LeRobot dataset
+under ``<output_root>.parts/`` and marked done once finalized. A rerun skips finished parts (resumable after a
+crash or kill), and the parts of a run are spread over ranks: launched with ``torchrun`` or ``accelerate
+launch`` (which set ``RANK`` / ``WORLD_SIZE``) every rank takes parts ``rank, rank + W, ...``; rank 0 then waits
+for all parts and merges source + parts with LeRobot's ``aggregate_datasets``.
+
+    lerobot-dough augment --method=crop --factor=3 --source_repo_id=me/dough --source_root=data/dough \\
+        --output_repo_id=me/dough_crop3 --output_root=data/dough_crop3
+    torchrun --standalone --nproc_per_node=8 -m lerobot_dough.augment.generate --method=model --factor=9 ...
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.datasets import LeRobotDataset
+from tqdm import tqdm
+
+from lerobot_dough.augment.crop import random_crop_episode
+from lerobot_dough.augment.diffusion import ReprojectionModel
+from lerobot_dough.augment.episodes import Episode, EpisodeWriter, feature_dict, read_episode
+from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
+from lerobot_dough.augment.world_model import WorldModel
+from lerobot_dough.constants import (
+    AUGMENT_PARAMS,
+    KEYFRAME,
+    PLAYER_ID,
+    SESSION,
+    SOURCE_CODES,
+)
+from lerobot_dough.dataset.aggregate import aggregate_dough_datasets
+from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
+from lerobot_dough.dataset.schema import validate_dough_dataset
+from lerobot_dough.utils.cli import run_command
+
+logger = logging.getLogger(__name__)
+
+METHODS: dict[str, tuple[str, ...]] = {"crop": ("crop",), "model": ("model",), "all": ("crop", "model")}
+WORLD_MODEL_FILE = "world_model.pt"
+DIFFUSION_FILE = "diffusion.pt"
+DONE_FILE = "augment_done.json"
+
+
+@dataclass
+class AugmentConfig:
+    source_repo_id: str = ""
+    output_repo_id: str = ""
+    source_root: str | None = None
+    output_root: str | None = None
+    #: crop | model | all
+    method: str = "crop"
+    #: augmented copies per source episode and method (Table 5.1: 1, 3, 9)
+    factor: int = 1
+    seed: int = 0
+    #: augment only these source episodes (the whole source is still copied into the output)
+    episodes: list[int] | None = None
+    # f_crop
+    crop_scale_min: float = 0.5
+    crop_scale_max: float = 1.0
+    crop_vertical: str = "table"
+    crop_keep_in_view: bool = True
+    # f_model: checkpoints written by `lerobot-dough train-world-model`
+    models_dir: str | None = None
+    sigma_xy: float = 0.02
+    sigma_d: float = 0.05
+    k: int = 20
+    reproject: str = "outside_dough"
+    blend: float = 1.0
+    batch_size: int = 16
+    device: str = "cpu"
+    bf16: bool = False
+    # generation layout
+    part_size: int = 64
+    #: this process's shard; defaults to the launcher's RANK / WORLD_SIZE (0 / 1 without a launcher)
+    shard_index: int | None = None
+    num_shards: int | None = None
+    #: only merge already generated parts (e.g. after shards ran as separate jobs)
+    merge_only: bool = False
+    merge_timeout_s: float = 3600.0
+    push_to_hub: bool = False
+
+    def validate(self) -> None:
+        if not self.source_repo_id or not self.output_repo_id:
+            raise ValueError("--source_repo_id and --output_repo_id are required")
+        if self.method not in METHODS:
+            raise ValueError(f"--method must be one of {sorted(METHODS)}, got {self.method!r}")
+        if self.factor < 1:
+            raise ValueError(f"--factor must be >= 1, got {self.factor}")
+        if self.part_size < 1:
+            raise ValueError(f"--part_size must be >= 1, got {self.part_size}")
+        if self.crop_vertical not in ("table", "random"):
+            raise ValueError(f"--crop_vertical must be 'table' or 'random', got {self.crop_vertical!r}")
+        if "model" in METHODS[self.method] and not self.models_dir:
+            raise ValueError("--method=model/all needs --models_dir with world_model.pt (and diffusion.pt)")
+
+
+@dataclass(frozen=True)
+class Job:
+    method: str
+    copy: int
+    source_episode: int
+
+
+def plan_jobs(n_episodes: int, cfg: AugmentConfig) -> list[Job]:
+    """All augmented episodes in output order: per method, per copy, per source episode."""
+    episodes = list(range(n_episodes)) if cfg.episodes is None else list(cfg.episodes)
+    bad = [e for e in episodes if not 0 <= e < n_episodes]
+    if bad:
+        raise ValueError(f"--episodes {bad} out of range: the source has {n_episodes} episodes")
+    return [Job(m, c, e) for m in METHODS[cfg.method] for c in range(1, cfg.factor + 1) for e in episodes]
+
+
+def shard_of(cfg: AugmentConfig) -> tuple[int, int]:
+    world = cfg.num_shards if cfg.num_shards is not None else int(os.environ.get("WORLD_SIZE", "1"))
+    rank = cfg.shard_index if cfg.shard_index is not None else int(os.environ.get("RANK", "0"))
+    if not (world >= 1 and 0 <= rank < world):
+        raise ValueError(f"invalid shard {rank} of {world}")
+    return rank, world
+
+
+def _roots(cfg: AugmentConfig) -> tuple[Path, Path, Path]:
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    src = Path(cfg.source_root) if cfg.source_root else HF_LEROBOT_HOME / cfg.source_repo_id
+    out = Path(cfg.output_root) if cfg.output_root else HF_LEROBOT_HOME / cfg.output_repo_id
+    return src, out, out.with_name(out.name + ".parts")
+
+
+def _job_rng(cfg: AugmentConfig, job: Job) -> np.random.Generator:
+    # One stream per augmented episode: results do not depend on sharding, part size or resumption.
+    return np.random.default_rng([cfg.seed, SOURCE_CODES[job.method], job.copy, job.source_episode])
+
+
+def _device(cfg: AugmentConfig) -> str:
+    if cfg.device.startswith("cuda") and ":" not in cfg.device and "LOCAL_RANK" in os.environ:
+        return f"cuda:{os.environ['LOCAL_RANK']}"
+    return cfg.device
+
+
+def load_augmenter(cfg: AugmentConfig) -> ModelAugmenter:
+    models = Path(cfg.models_dir or "")
+    wm_path = models / WORLD_MODEL_FILE
+    if not wm_path.is_file():
+        raise FileNotFoundError(
+            f"no {WORLD_MODEL_FILE} in {models}; train one with `lerobot-dough train-world-model`"
+        )
+    world = WorldModel.from_checkpoint(torch.load(wm_path, map_location="cpu", weights_only=False))
+    diffusion = None
+    if cfg.reproject != "none":
+        dm_path = models / DIFFUSION_FILE
+        if not dm_path.is_file():
+            raise FileNotFoundError(f"--reproject={cfg.reproject} needs {DIFFUSION_FILE} in {models}")
+        diffusion = ReprojectionModel.from_checkpoint(
+            torch.load(dm_path, map_location="cpu", weights_only=False)
+        )
+    mcfg = ModelAugConfig(
+        sigma_xy=cfg.sigma_xy,
+        sigma_d=cfg.sigma_d,
+        k=cfg.k,
+        reproject=cfg.reproject,  # type: ignore[arg-type]
+        blend=cfg.blend,
+        batch_size=cfg.batch_size,
+        bf16=cfg.bf16,
+    )
+    return ModelAugmenter(world, diffusion, mcfg, device=_device(cfg))
+
+
+def _sidecar_record(ep: Episode, job: Job, cfg: AugmentConfig) -> dict:
+    frames = ep.frames
+    params = frames[AUGMENT_PARAMS][0].tolist() if AUGMENT_PARAMS in frames else []
+    method_params = (
+        {
+            "x0": params[2],
+            "y0": params[3],
+            "u": params[4],
+            "clamped": params[5],
+            "vertical": cfg.crop_vertical,
+        }
+        if job.method == "crop" and params
+        else {"sigma_xy": cfg.sigma_xy, "sigma_d": cfg.sigma_d, "k": cfg.k, "reproject": cfg.reproject}
+    )
+    return {
+        "task": ep.task,
+        "source": SOURCE_CODES[job.method],
+        "player_id": str(frames[PLAYER_ID][0]) if PLAYER_ID in frames else "",
+        "session": int(frames[SESSION][0, 0]) if SESSION in frames else -1,
+        "length": ep.length,
+        "keyframes": np.flatnonzero(frames[KEYFRAME][:, 0]).tolist() if KEYFRAME in frames else [],
+        "meta": {
+            "method": job.method,
+            "copy": job.copy,
+            "source_episode": job.source_episode,
+            **method_params,
+        },
+    }
+
+
+def generate_part(
+    src: LeRobotDataset,
+    jobs: list[Job],
+    cfg: AugmentConfig,
+    part_root: Path,
+    repo_id: str,
+    augmenter_cache: dict,
+) -> list[dict]:
+    """Write one part dataset for ``jobs``; returns its sidecar records."""
+    writer = EpisodeWriter(
+        repo_id, part_root, feature_dict(src), fps=src.meta.fps, robot_type=src.meta.robot_type
+    )
+    records: list[dict] = []
+    cache: dict[int, Episode] = {}
+
+    def source(e: int) -> Episode:
+        if e not in cache:
+            cache[e] = read_episode(src, e)
+        return cache[e]
+
+    crop_jobs = [j for j in jobs if j.method == "crop"]
+    model_jobs = [j for j in jobs if j.method == "model"]
+    out: dict[Job, Episode] = {}
+    for job in crop_jobs:
+        ep, _ = random_crop_episode(
+            source(job.source_episode),
+            _job_rng(cfg, job),
+            copy_index=job.copy,
+            scale=(cfg.crop_scale_min, cfg.crop_scale_max),
+            vertical=cfg.crop_vertical,  # type: ignore[arg-type]
+            keep_in_view=cfg.crop_keep_in_view,
+        )
+        out[job] = ep
+    if model_jobs:
+        if "model" not in augmenter_cache:
+            augmenter_cache["model"] = load_augmenter(cfg)
+        aug: ModelAugmenter = augmenter_cache["model"]
+        bs = aug.config.batch_size
+        for start in range(0, len(model_jobs), bs):
+            batch = model_jobs[start : start + bs]
+            # action noise from each job's own stream; the diffusion noise from the batch's first job
+            seed = int(_job_rng(cfg, batch[0]).integers(1 << 31))
+            results = aug.augment_batch(
+                [source(j.source_episode) for j in batch],
+                [_job_rng(cfg, j) for j in batch],
+                [j.copy for j in batch],
+                seed,
+            )
+            out.update(dict(zip(batch, results, strict=True)))
+    for job in jobs:
+        ep = out[job]
+        writer.write(ep)
+        records.append(_sidecar_record(ep, job, cfg))
+    writer.finalize()
+    return records
+
+
+def _part_name(i: int) -> str:
+    return f"part-{i:05d}"
+
+
+def merge(cfg: AugmentConfig, n_parts: int) -> Path:
+    """Aggregate source + all parts into the output dataset (and merge the episode sidecars)."""
+    src_root, out_root, parts_root = _roots(cfg)
+    if out_root.exists():
+        shutil.rmtree(out_root)  # an interrupted merge of our own (the finished case returned earlier)
+    repo_ids = [cfg.source_repo_id] + [f"{cfg.output_repo_id}-{_part_name(i)}" for i in range(n_parts)]
+    roots = [src_root] + [parts_root / _part_name(i) for i in range(n_parts)]
+    logger.info("merging the source and %d parts into %s", n_parts, out_root)
+    aggregate_dough_datasets(repo_ids, cfg.output_repo_id, roots=roots, aggr_root=out_root)
+    src_meta = LeRobotDataset(cfg.source_repo_id, root=src_root).meta
+    lines: list[str] = []
+    sidecar = src_root / EPISODES_SIDECAR
+    if sidecar.is_file():
+        lines += [ln for ln in sidecar.read_text().splitlines() if ln.strip()]
+    offset = src_meta.total_episodes
+    for i in range(n_parts):
+        done = json.loads((parts_root / f"{_part_name(i)}.done.json").read_text())
+        for rec in done["records"]:
+            lines.append(json.dumps({"episode_index": offset, **rec}))
+            offset += 1
+    (out_root / EPISODES_SIDECAR).write_text("\n".join(lines) + ("\n" if lines else ""))
+    (out_root / DONE_FILE).write_text(json.dumps({"config": asdict(cfg), "parts": n_parts}, indent=1))
+    return out_root
+
+
+def augment(cfg: AugmentConfig) -> Path:
+    """Generate (this rank's share of) the augmented dataset; the merging rank returns the output root."""
+    cfg.validate()
+    src_root, out_root, parts_root = _roots(cfg)
+    if (out_root / DONE_FILE).is_file():
+        logger.info("%s is already complete; nothing to do", out_root)
+        return out_root
+    if out_root.exists() and not parts_root.exists():
+        raise FileExistsError(
+            f"{out_root} exists and is not an augmentation in progress; choose another output"
+        )
+    src = LeRobotDataset(cfg.source_repo_id, root=src_root)
+    validate_dough_dataset(src)
+    jobs = plan_jobs(src.meta.total_episodes, cfg)
+    parts = [jobs[i : i + cfg.part_size] for i in range(0, len(jobs), cfg.part_size)]
+    rank, world = shard_of(cfg)
+    parts_root.mkdir(parents=True, exist_ok=True)
+    plan = {
+        "config": {
+            k: v for k, v in asdict(cfg).items() if k not in ("shard_index", "num_shards", "merge_only")
+        }
+    }
+    plan_file = parts_root / "plan.json"
+    if rank == 0 and not plan_file.exists():
+        plan_file.write_text(json.dumps(plan, indent=1))
+    elif plan_file.exists() and json.loads(plan_file.read_text()) != plan:
+        raise ValueError(f"{parts_root} was started with other settings ({plan_file}); remove it or use them")
+    if not cfg.merge_only:
+        mine = [i for i in range(len(parts)) if i % world == rank]
+        cache: dict = {}
+        bar = tqdm(mine, desc=f"augment [{rank}/{world}]", unit="part", disable=None)
+        for i in bar:
+            done = parts_root / f"{_part_name(i)}.done.json"
+            if done.is_file():
+                continue  # resumed: finished earlier
+            part_root = parts_root / _part_name(i)
+            if part_root.exists():
+                shutil.rmtree(part_root)  # unfinished part from an interrupted run
+            records = generate_part(
+                src, parts[i], cfg, part_root, f"{cfg.output_repo_id}-{_part_name(i)}", cache
+            )
+            done.write_text(json.dumps({"jobs": [asdict(j) for j in parts[i]], "records": records}))
+            bar.set_postfix(episodes=len(parts[i]))
+    if rank != 0:
+        return parts_root
+    deadline = time.monotonic() + cfg.merge_timeout_s
+    while True:
+        missing = [i for i in range(len(parts)) if not (parts_root / f"{_part_name(i)}.done.json").is_file()]
+        if not missing:
+            break
+        if time.monotonic() > deadline:
+            raise TimeoutError(
+                f"parts {missing[:5]}... not finished after {cfg.merge_timeout_s} s; rerun to resume"
+            )
+        time.sleep(1.0)
+    out = merge(cfg, len(parts))
+    shutil.rmtree(parts_root)
+    if cfg.push_to_hub:
+        LeRobotDataset(cfg.output_repo_id, root=out).push_to_hub()
+    logger.info("wrote %s: %d source + %d augmented episodes", out, src.meta.total_episodes, len(jobs))
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_command(AugmentConfig, augment, argv)
+
+
+if __name__ == "__main__":
+    main()

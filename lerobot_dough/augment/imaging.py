@@ -1,0 +1,58 @@
+"""Conversions between dataset images (uint8 HWC) and model tensors (float CHW in [-1, 1]) and back."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+
+def to_model(
+    images: np.ndarray | torch.Tensor, size: int, device: torch.device | str = "cpu"
+) -> torch.Tensor:
+    """(n, H, W, 3) uint8 -> (n, 3, size, size) float32 in [-1, 1] (antialiased resize when sizes differ)."""
+    arr = torch.as_tensor(np.asarray(images) if not isinstance(images, torch.Tensor) else images)
+    if arr.ndim == 3:
+        arr = arr[None]
+    if arr.ndim != 4 or arr.shape[-1] != 3:
+        raise ValueError(f"expected (n, H, W, 3) images, got shape {tuple(arr.shape)}")
+    x = arr.to(device).permute(0, 3, 1, 2).float() / 127.5 - 1.0
+    if x.shape[-2:] != (size, size):
+        x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+    return x.contiguous()
+
+
+def to_uint8(x: torch.Tensor, size: int | None = None) -> np.ndarray:
+    """(n, 3, h, w) in [-1, 1] -> (n, size, size, 3) uint8 (bilinear upsampling when ``size`` differs)."""
+    x = x.detach().float()
+    if size is not None and x.shape[-2:] != (size, size):
+        x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+    x = ((x.clamp(-1.0, 1.0) + 1.0) * 127.5).round().to(torch.uint8)
+    return x.permute(0, 2, 3, 1).cpu().numpy()
+
+
+def random_resized_crop_batch(
+    images: list[torch.Tensor], scale: tuple[float, float], generator: torch.Generator | None = None
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """The same random square crop (resized back) for each row of every tensor in ``images``.
+
+    Returns the cropped tensors and (B, 3) parameters ``(x0, y0, u)`` in normalised coordinates, so callers map
+    positions with ``x' = (x - x0) / u``. Batched with ``affine_grid``: one crop per sample, no Python loop.
+    """
+    b = images[0].shape[0]
+    device = images[0].device
+    lo, hi = scale
+    u = lo + (hi - lo) * torch.rand(b, generator=generator).to(device)
+    x0 = (1.0 - u) * torch.rand(b, generator=generator).to(device)
+    y0 = (1.0 - u) * torch.rand(b, generator=generator).to(device)
+    theta = torch.zeros(b, 2, 3, device=device)
+    theta[:, 0, 0] = u
+    theta[:, 1, 1] = u
+    # output pixel at normalised [-1, 1] coordinate p samples input at u * p + (2 * x0 + u - 1)
+    theta[:, 0, 2] = 2.0 * x0 + u - 1.0
+    theta[:, 1, 2] = 2.0 * y0 + u - 1.0
+    out = []
+    for img in images:
+        grid = F.affine_grid(theta.to(img.dtype), list(img.shape), align_corners=False)
+        out.append(F.grid_sample(img, grid, mode="bilinear", padding_mode="border", align_corners=False))
+    return out, torch.stack([x0, y0, u], dim=1)

@@ -1,0 +1,262 @@
+"""f_model: Algorithm 1 of the thesis, batched over trajectories.
+
+For each source trajectory: start from its s_0; for every action, perturb translation and opening with Gaussian
+noise (line 3), predict the next image with U_theta (line 4), re-project it with U_psi by forward diffusion to K
+and K reverse steps (lines 5-8), recompute the reward with the package's reward pipeline on the predicted image
+(line 9, at the policy image size) and emit the transition (line 10). All trajectories of a batch advance one
+step together (shorter ones drop out), so each U-Net call sees a whole batch.
+
+Perturbed states: the robot reaches its commanded target, so the state after an action is the source's next
+state shifted by the same action noise (``s_{t+1} + (a_hat_t - a_t)``), clipped to the workspace; gamma is never
+perturbed (it is discrete). The terminal frame holds the last predicted image and a hold action (= its state).
+
+Re-projection modes (``reproject``): ``"none"`` (U_theta alone), ``"all"`` (the thesis: the whole image),
+``"outside_dough"`` (mask-preserving guidance: the dough pixels of U_theta's prediction are kept, see
+diffusion.py). ``blend`` mixes the re-projected image with U_theta's, a second knob against lighting drift.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from lerobot_dough.augment.crop import augment_params_vector
+from lerobot_dough.augment.diffusion import ReprojectionModel
+from lerobot_dough.augment.episodes import Episode, check_episode
+from lerobot_dough.augment.imaging import to_model, to_uint8
+from lerobot_dough.augment.world_model import WorldModel
+from lerobot_dough.constants import (
+    ABS_ACTION_HIGH,
+    ABS_ACTION_LOW,
+    ACTION,
+    AUGMENT_PARAMS,
+    GAMMA_INDEX,
+    OBS_IMAGE,
+    OBS_IOU,
+    OBS_STATE,
+    POLICY_IMAGE_SIZE,
+    REWARD,
+    SOURCE,
+    SOURCE_CODES,
+)
+from lerobot_dough.reward import compute_reward, dough_mask
+
+logger = logging.getLogger(__name__)
+
+Reproject = Literal["none", "all", "outside_dough"]
+REPROJECT_CODES: dict[str, int] = {"none": 0, "all": 1, "outside_dough": 2}
+
+
+@dataclass
+class ModelAugConfig:
+    #: standard deviation of the action noise on x and y (normalised image units) and on the opening d
+    sigma_xy: float = 0.02
+    sigma_d: float = 0.05
+    #: re-projection depth K (forward diffusion to K, K reverse steps)
+    k: int = 20
+    reproject: Reproject = "outside_dough"
+    #: weight of the re-projected image against U_theta's prediction (1 = re-projected only)
+    blend: float = 1.0
+    #: trajectories advanced together
+    batch_size: int = 16
+    #: bf16 autocast for the U-Nets on CUDA
+    bf16: bool = False
+
+    def validate(self) -> None:
+        if self.sigma_xy < 0 or self.sigma_d < 0:
+            raise ValueError(
+                f"action noise must be >= 0, got sigma_xy={self.sigma_xy}, sigma_d={self.sigma_d}"
+            )
+        if self.reproject not in REPROJECT_CODES:
+            raise ValueError(f"reproject must be one of {sorted(REPROJECT_CODES)}, got {self.reproject!r}")
+        if not 0.0 <= self.blend <= 1.0:
+            raise ValueError(f"blend must be in [0, 1], got {self.blend}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+
+
+def perturb_actions(
+    actions: np.ndarray, states: np.ndarray, rng: np.random.Generator, sigma_xy: float, sigma_d: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Line 3 for one trajectory of n frames (n-1 transitions + terminal): returns (actions, states) perturbed."""
+    n = len(actions)
+    noise = np.zeros((n - 1, actions.shape[1]), dtype=np.float64)
+    noise[:, 0:2] = rng.normal(0.0, sigma_xy, size=(n - 1, 2)) if sigma_xy > 0 else 0.0
+    noise[:, 3] = rng.normal(0.0, sigma_d, size=n - 1) if sigma_d > 0 else 0.0
+    lo, hi = ABS_ACTION_LOW.astype(np.float64), ABS_ACTION_HIGH.astype(np.float64)
+    new_actions = actions.astype(np.float64).copy()
+    new_actions[:-1] = np.clip(new_actions[:-1] + noise, lo, hi)
+    applied = new_actions[:-1] - actions[:-1]  # noise actually applied after clipping
+    new_states = states.astype(np.float64).copy()
+    new_states[1:] = np.clip(new_states[1:] + applied, lo, hi)
+    new_states[:, GAMMA_INDEX] = states[:, GAMMA_INDEX]
+    new_actions[:, GAMMA_INDEX] = actions[:, GAMMA_INDEX]
+    new_actions[-1] = new_states[-1]  # terminal hold action
+    return new_actions.astype(np.float32), new_states.astype(np.float32)
+
+
+def dough_keep_mask(images: torch.Tensor, dilate: int = 1) -> torch.Tensor:
+    """(B, 1, h, w) float mask of the dough in model images, slightly dilated to cover its blurred rim."""
+    masks = np.stack([dough_mask(img) for img in to_uint8(images)]).astype(np.float32)
+    m = torch.from_numpy(masks)[:, None].to(images.device)
+    if dilate > 0:
+        m = F.max_pool2d(m, kernel_size=2 * dilate + 1, stride=1, padding=dilate)
+    return m
+
+
+class ModelAugmenter:
+    """Runs Algorithm 1 with a trained U_theta and (optionally) U_psi on a device."""
+
+    def __init__(
+        self,
+        world: WorldModel,
+        diffusion: ReprojectionModel | None,
+        config: ModelAugConfig | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.config = config or ModelAugConfig()
+        self.config.validate()
+        if self.config.reproject != "none" and diffusion is None:
+            raise ValueError(f"reproject={self.config.reproject!r} needs a diffusion model (U_psi)")
+        if diffusion is not None and diffusion.config.image_size != world.config.image_size:
+            raise ValueError(
+                f"U_theta works at {world.config.image_size}px but U_psi at {diffusion.config.image_size}px"
+            )
+        self.device = torch.device(device)
+        self.world = world.to(self.device).eval()
+        self.diffusion = diffusion.to(self.device).eval() if diffusion is not None else None
+        self.size = world.config.image_size
+
+    def _autocast(self):
+        if self.config.bf16 and self.device.type == "cuda":
+            return torch.autocast("cuda", dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    @torch.inference_mode()
+    def step(
+        self, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor, generator
+    ) -> torch.Tensor:
+        """Lines 4-8 for a batch: U_theta prediction, then re-projection per ``config.reproject``."""
+        cfg = self.config
+        with self._autocast():
+            pred = self.world(images, actions, states).float().clamp(-1.0, 1.0)
+        if cfg.reproject == "none" or self.diffusion is None or cfg.k == 0:
+            return pred
+        keep = dough_keep_mask(pred) if cfg.reproject == "outside_dough" else None
+        with self._autocast():
+            rep = self.diffusion.reproject(pred, cfg.k, generator=generator, keep_mask=keep).float()
+        return (cfg.blend * rep + (1.0 - cfg.blend) * pred).clamp(-1.0, 1.0)
+
+    @torch.inference_mode()
+    def rollout(
+        self,
+        s0: np.ndarray,
+        actions: list[np.ndarray],
+        states: list[np.ndarray],
+        generator: torch.Generator | None = None,
+    ) -> list[np.ndarray]:
+        """Predict image sequences for B trajectories: ``s0`` (B, H, W, 3) uint8, per-trajectory (n_b, 4)
+        actions/states of n_b frames (n_b - 1 transitions). Returns per trajectory (n_b, H, W, 3) uint8 images,
+        the first being ``s0`` itself."""
+        out_size = s0.shape[1]
+        lengths = [len(a) - 1 for a in actions]
+        horizon = max(lengths)
+        x = to_model(s0, self.size, self.device)
+        frames: list[list[np.ndarray]] = [[s0[b]] for b in range(len(lengths))]
+        active = np.arange(len(lengths))
+        for t in range(horizon):
+            active = np.array([b for b in range(len(lengths)) if lengths[b] > t])
+            a = torch.as_tensor(np.stack([actions[b][t] for b in active]), device=self.device)
+            s = torch.as_tensor(np.stack([states[b][t] for b in active]), device=self.device)
+            nxt = self.step(x[torch.as_tensor(active, device=self.device)], a, s, generator)
+            x = x.clone()
+            x[torch.as_tensor(active, device=self.device)] = nxt
+            imgs = to_uint8(nxt, out_size)
+            for j, b in enumerate(active):
+                frames[b].append(imgs[j])
+        return [np.stack(f) for f in frames]
+
+    def augment_batch(
+        self, episodes: list[Episode], rngs: list[np.random.Generator], copy_indices: list[int], seed: int
+    ) -> list[Episode]:
+        """Algorithm 1 for one batch; trajectory i draws its action noise from ``rngs[i]``."""
+        cfg = self.config
+        for ep in episodes:
+            check_episode(ep)
+        if len({ep.images.shape[1:] for ep in episodes}) != 1:
+            raise ValueError("all episodes of a batch must share one image size")
+        perturbed = [
+            perturb_actions(ep.actions, ep.states, r, cfg.sigma_xy, cfg.sigma_d)
+            for ep, r in zip(episodes, rngs, strict=True)
+        ]
+        s0 = np.stack([ep.images[0] for ep in episodes])
+        generator = torch.Generator().manual_seed(seed)
+        images = self.rollout(s0, [p[0] for p in perturbed], [p[1] for p in perturbed], generator)
+        return [
+            self._episode(ep, images[i], *perturbed[i], copy_indices[i], seed)
+            for i, ep in enumerate(episodes)
+        ]
+
+    def augment(
+        self,
+        episodes: list[Episode],
+        rng: np.random.Generator,
+        copy_indices: list[int] | None = None,
+        seed: int = 0,
+    ) -> Iterator[Episode]:
+        """Algorithm 1 for every episode, in batches of ``config.batch_size``; yields augmented episodes."""
+        copy_indices = copy_indices or [1] * len(episodes)
+        bs = self.config.batch_size
+        for start in range(0, len(episodes), bs):
+            batch = episodes[start : start + bs]
+            yield from self.augment_batch(
+                batch, [rng] * len(batch), copy_indices[start : start + bs], seed + start
+            )
+
+    def _episode(
+        self,
+        ep: Episode,
+        images: np.ndarray,
+        actions: np.ndarray,
+        states: np.ndarray,
+        copy_index: int,
+        seed: int,
+    ) -> Episode:
+        cfg = self.config
+        n = ep.length
+        # line 9: reward of every predicted state, at the policy image size the reward pipeline expects
+        ious = np.array(
+            [compute_reward(images[i], ep.goals[i], size=POLICY_IMAGE_SIZE).iou for i in range(n)]
+        )
+        ious[0] = float(ep.frames[OBS_IOU][0, 0]) if OBS_IOU in ep.frames else ious[0]
+        rewards = np.empty((n, 1), dtype=np.float32)
+        rewards[:-1, 0] = ious[1:]
+        rewards[-1, 0] = ious[-1]
+        frames = dict(ep.frames)
+        frames.update({OBS_IMAGE: images, ACTION: actions, OBS_STATE: states, REWARD: rewards})
+        if OBS_IOU in frames:
+            frames[OBS_IOU] = ious.astype(np.float32)[:, None]
+        if SOURCE in frames:
+            frames[SOURCE] = np.full((n, 1), SOURCE_CODES["model"], dtype=np.int64)
+        if AUGMENT_PARAMS in frames:
+            vec = augment_params_vector(
+                copy_index,
+                ep.index,
+                [
+                    cfg.sigma_xy,
+                    cfg.sigma_d,
+                    cfg.k,
+                    REPROJECT_CODES[cfg.reproject],
+                    cfg.blend,
+                    seed % (1 << 24),
+                ],
+            )
+            frames[AUGMENT_PARAMS] = np.repeat(vec[None], n, axis=0)
+        return Episode(index=ep.index, task=ep.task, frames=frames)

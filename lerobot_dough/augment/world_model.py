@@ -1,0 +1,117 @@
+"""U_theta: the dynamics model, image s_t + action a_t -> image s_{t+1} (thesis 5.2.2, Eq. 5.2).
+
+A :class:`~lerobot_dough.augment.unet.ConditionalUNet` conditioned on the absolute action and the current state
+(both ``<x, y, gamma, d>``, gamma mapped to [0, 1]); ~4M parameters at the default width. Two choices address the
+failure modes of thesis 5.2.2 / 7.2:
+
+* ``residual=True`` predicts ``s_{t+1} - s_t``: where nothing moves the output is the input, so lighting and
+  untouched dough (e.g. a dent) do not drift or vanish over a predicted trajectory.
+* Random-resize-crop regularisation (``crop_scale``) crops ``s_t`` and ``s_{t+1}`` with the *same* window and maps
+  the action and state positions through it (``x' = (x - x0) / u``). Input and target then share one
+  magnification, so the model never learns "output = magnified input", the cause of the step-wise magnification
+  the thesis observed when crops were drawn independently (and in the diffusion model, see diffusion.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from lerobot_dough.augment.imaging import random_resized_crop_batch
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig
+from lerobot_dough.constants import ACTION_DIM, GAMMA_INDEX
+
+
+@dataclass
+class WorldModelConfig:
+    image_size: int = 128
+    base_channels: int = 36
+    channel_mults: tuple[int, ...] = (1, 2, 4, 4)
+    blocks_per_level: int = 1
+    residual: bool = True
+    condition_on_state: bool = True
+    #: (low, high) scale of the paired random-resize-crop regularisation; None disables it
+    crop_scale: tuple[float, float] | None = None
+    extra: dict = field(default_factory=dict)
+
+    def unet_config(self) -> UNetConfig:
+        cond_dim = ACTION_DIM * (2 if self.condition_on_state else 1)
+        return UNetConfig(
+            cond_dim=cond_dim,
+            base_channels=self.base_channels,
+            channel_mults=tuple(self.channel_mults),
+            blocks_per_level=self.blocks_per_level,
+            cond_scale=1000.0,
+        )
+
+
+def _normalise(vec: torch.Tensor) -> torch.Tensor:
+    """<x, y, gamma, d> with gamma in {-1, 0, 1} -> all four in [0, 1] for the sinusoidal encoding."""
+    out = vec.clone().float()
+    out[:, GAMMA_INDEX] = (out[:, GAMMA_INDEX] + 1.0) / 2.0
+    return out
+
+
+class WorldModel(nn.Module):
+    def __init__(self, config: WorldModelConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or WorldModelConfig()
+        self.unet = ConditionalUNet(self.config.unet_config())
+
+    def condition(self, action: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
+        parts = [_normalise(action)]
+        if self.config.condition_on_state:
+            if state is None:
+                raise ValueError("this world model is conditioned on the state; pass state=")
+            parts.append(_normalise(state))
+        return torch.cat(parts, dim=1)
+
+    def forward(
+        self, image: torch.Tensor, action: torch.Tensor, state: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Predicted next image (B, 3, h, w) in [-1, 1]-ish for ``image`` in [-1, 1]."""
+        out = self.unet(image, self.condition(action, state))
+        return image + out if self.config.residual else out
+
+    @torch.no_grad()
+    def predict(
+        self, image: torch.Tensor, action: torch.Tensor, state: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        return self(image, action, state).clamp(-1.0, 1.0)
+
+    def loss(
+        self,
+        image: torch.Tensor,
+        action: torch.Tensor,
+        state: torch.Tensor,
+        next_image: torch.Tensor,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """MSE between ``s'`` and ``U_theta(s, a)``, with the paired crop when ``crop_scale`` is set."""
+        if self.config.crop_scale is not None:
+            (image, next_image), p = random_resized_crop_batch(
+                [image, next_image], self.config.crop_scale, generator
+            )
+            action, state = action.clone(), state.clone()
+            for vec in (action, state):
+                vec[:, 0] = (vec[:, 0] - p[:, 0]) / p[:, 2]
+                vec[:, 1] = (vec[:, 1] - p[:, 1]) / p[:, 2]
+        return F.mse_loss(self(image, action, state), next_image)
+
+    def checkpoint(self) -> dict:
+        return {"kind": "world_model", "config": asdict(self.config), "state_dict": self.state_dict()}
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: dict) -> WorldModel:
+        if ckpt.get("kind") != "world_model":
+            raise ValueError(f"checkpoint holds a {ckpt.get('kind')!r} model, not a world model")
+        cfg = dict(ckpt["config"])
+        cfg["channel_mults"] = tuple(cfg["channel_mults"])
+        if cfg.get("crop_scale") is not None:
+            cfg["crop_scale"] = tuple(cfg["crop_scale"])
+        model = cls(WorldModelConfig(**cfg))
+        model.load_state_dict(ckpt["state_dict"])
+        return model

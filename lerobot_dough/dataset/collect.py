@@ -1,0 +1,247 @@
+"""``lerobot-dough collect``: scripted demonstrations in the simulated cell, recorded like game sessions.
+
+A session plays the five goals in order on one piece of dough (a fresh block per session); each goal is an
+episode whose goal sits at a random x offset; the player presses "Next goal" when satisfied or at the step limit
+(see :mod:`lerobot_dough.dataset.demonstrator`). Sessions run in parallel worker processes; each worker records
+its own crash-safe shard with :class:`DoughRecorder` (``<root>.shards/worker-k``), so a killed collection resumes
+where it stopped (a half-played session continues with its next goal on a fresh block). The shards are then
+merged into ``root`` with LeRobot's ``aggregate_datasets`` and a goal-stratified split is written.
+
+    lerobot-dough collect --repo_id=user/dough_scripted --preset=thesis --workers=2
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import shutil
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_dough.constants import GOAL_NAMES
+from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
+from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
+from lerobot_dough.utils.cli import run_command
+
+logger = logging.getLogger(__name__)
+
+#: preset -> (sessions, step limit per goal, simulator fidelity)
+PRESETS: dict[str, tuple[int, int, str]] = {
+    "quick": (1, 4, "fast"),
+    "thesis": (24, 100, "fast"),  # 24 x 5 = 120 episodes (thesis: 116), ~60 transitions each
+}
+
+
+@dataclass
+class CollectConfig:
+    repo_id: str = "local/dough_scripted"
+    #: Dataset folder (default: $HF_LEROBOT_HOME/<repo_id>).
+    root: str | None = None
+    preset: str = "quick"
+    #: Override the preset's number of sessions (5 goals each) ...
+    num_sessions: int | None = None
+    #: ... or cap the total number of episodes.
+    num_episodes: int | None = None
+    #: Override the preset's step limit per goal.
+    max_steps: int | None = None
+    #: Goals played per session, in order.
+    goals: tuple[str, ...] = GOAL_NAMES
+    workers: int = 2
+    seed: int = 0
+    use_videos: bool = DEFAULT_USE_VIDEOS
+    #: Simulator fidelity ("fast", "default", "high"); default: the preset's.
+    fidelity: str | None = None
+    push_to_hub: bool = False
+    private: bool = False
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        for name in self.goals:
+            if name not in GOAL_NAMES:
+                raise ValueError(f"unknown goal {name!r}; expected some of {GOAL_NAMES}")
+        for key in ("num_sessions", "num_episodes", "max_steps"):
+            value = getattr(self, key)
+            if value is not None and value < 1:
+                raise ValueError(f"{key} must be >= 1, got {value}")
+
+    @property
+    def sessions(self) -> int:
+        if self.num_sessions is not None:
+            return self.num_sessions
+        if self.num_episodes is not None:
+            return -(-self.num_episodes // len(self.goals))
+        return PRESETS[self.preset][0]
+
+    @property
+    def step_limit(self) -> int:
+        return self.max_steps if self.max_steps is not None else PRESETS[self.preset][1]
+
+    def dataset_root(self) -> Path:
+        if self.root is not None:
+            return Path(self.root)
+        from lerobot.utils.constants import HF_LEROBOT_HOME
+
+        return Path(HF_LEROBOT_HOME) / self.repo_id
+
+
+def _episodes_to_play(cfg: CollectConfig) -> list[tuple[int, int]]:
+    """(session, goal index) pairs in order, capped by ``num_episodes``."""
+    pairs = [(s, g) for s in range(cfg.sessions) for g in range(len(cfg.goals))]
+    return pairs[: cfg.num_episodes] if cfg.num_episodes is not None else pairs
+
+
+def _recorded(shard: Path) -> set[tuple[int, str]]:
+    path = shard / EPISODES_SIDECAR
+    if not path.exists():
+        return set()
+    return {(r["session"], r["task"]) for r in map(json.loads, path.read_text().splitlines())}
+
+
+def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: Path) -> int:
+    """Play ``sessions`` in one process into ``shard``; returns the number of episodes recorded now."""
+    from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
+    from lerobot_dough.reward import compute_reward, random_goal
+    from lerobot_dough.sim import DoughCell
+    from lerobot_dough.sim.config import CellConfig
+
+    fidelity = cfg.fidelity or PRESETS[cfg.preset][2]
+    wanted = set(_episodes_to_play(cfg))
+    done = _recorded(shard)
+    recorded = 0
+    with DoughRecorder.create(f"{cfg.repo_id}_shard{worker}", shard, use_videos=cfg.use_videos) as rec:
+        for session in sessions:
+            rng = np.random.default_rng([cfg.seed, session])
+            profile = PlayerProfile.sample(rng)
+            player = f"scripted-{session:03d}"
+            cell = DoughCell(CellConfig.preset(fidelity).validate(), seed=int(rng.integers(2**31)))
+            cell.reset(seed=int(rng.integers(2**31)))
+            demo = ScriptedDemonstrator(profile, rng)
+            for g, name in enumerate(cfg.goals):
+                goal, offset = random_goal(name, rng)
+                if (session, g) not in wanted or (session, name) in done:
+                    continue
+                demo.reset()
+                image = cell.render()
+                iou = compute_reward(image, goal).iou
+                rec.start_episode(
+                    name,
+                    goal,
+                    "scripted",
+                    player_id=player,
+                    session=session,
+                    initial_iou=iou,
+                    meta={"goal_x_offset": offset, "profile": profile.__dict__, "fidelity": fidelity},
+                )
+                best, since_best = iou, 0
+                for _ in range(cfg.step_limit):
+                    state = cell.gripper_state.astype(np.float32)
+                    planned = demo.next_action(image, goal, state)
+                    cell.step(planned.action)
+                    next_image = cell.render()
+                    next_iou = compute_reward(next_image, goal).iou
+                    rec.add_transition(
+                        image,
+                        state,
+                        planned.action,
+                        reward=next_iou,
+                        iou_before=iou,
+                        keyframe=planned.keyframe,
+                    )
+                    image, iou = next_image, next_iou
+                    best, since_best = (iou, 0) if iou > best + 1e-3 else (best, since_best + 1)
+                    if iou >= profile.satisfied_iou or since_best >= profile.patience:
+                        break  # "Next goal"
+                rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
+                recorded += 1
+    return recorded
+
+
+def _shard_dirs(root: Path, workers: int) -> list[Path]:
+    base = root.parent / f"{root.name}.shards"
+    return [base / f"worker-{k}" for k in range(workers)]
+
+
+def merge_shards(cfg: CollectConfig, shards: list[Path], root: Path) -> None:
+    """Merge the worker shards into ``root`` with LeRobot's aggregate (and the per-episode sidecars)."""
+    from lerobot_dough.dataset.aggregate import aggregate_dough_datasets
+
+    nonempty = [s for s in shards if (s / "meta" / "info.json").exists() and _recorded(s)]
+    if not nonempty:
+        raise RuntimeError("no episodes were recorded")
+    if root.exists():
+        shutil.rmtree(root)  # the shards are the source of truth; the merged folder is rebuilt from them
+    aggregate_dough_datasets(
+        repo_ids=[f"{cfg.repo_id}_shard{s.name.split('-')[-1]}" for s in nonempty],
+        aggr_repo_id=cfg.repo_id,
+        roots=nonempty,
+        aggr_root=root,
+    )
+    lines, offset = [], 0
+    for shard in nonempty:
+        records = [json.loads(line) for line in (shard / EPISODES_SIDECAR).read_text().splitlines()]
+        for r in records:
+            r["episode_index"] += offset
+            lines.append(json.dumps(r))
+        offset += len(records)
+    (root / EPISODES_SIDECAR).write_text("\n".join(lines) + "\n")
+
+
+def collect(cfg: CollectConfig) -> Path:
+    """Run the collection; returns the merged dataset folder."""
+    from lerobot.datasets import LeRobotDataset
+
+    from lerobot_dough.dataset.hub import push_dough_dataset, reward_histogram, reward_statistics
+    from lerobot_dough.dataset.splits import make_splits
+
+    root = cfg.dataset_root()
+    shards = _shard_dirs(root, cfg.workers)
+    sessions = sorted({s for s, _ in _episodes_to_play(cfg)})
+    assignment = [sessions[k :: cfg.workers] for k in range(cfg.workers)]
+    total = 0
+    if cfg.workers == 1:
+        total = play_sessions(cfg, 0, assignment[0], shards[0])
+    else:
+        ctx = mp.get_context("spawn")  # fresh interpreters: no forked simulator / torch state
+        with ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
+            futures = [
+                pool.submit(play_sessions, cfg, k, assignment[k], shards[k])
+                for k in range(cfg.workers)
+                if assignment[k]
+            ]
+            for fut in tqdm(as_completed(futures), total=len(futures), desc="collect workers"):
+                total += fut.result()
+    logger.info("recorded %d new episodes", total)
+    merge_shards(cfg, shards, root)
+    ds = LeRobotDataset(cfg.repo_id, root=root)
+    if ds.num_episodes >= 2:
+        make_splits(ds, seed=cfg.seed)
+    counts, path = reward_histogram(ds)
+    stats = reward_statistics(ds)
+    logger.info(
+        "%d episodes, %d transitions; rewards < 0.05: %.1f %%; final IoU mean %.3f, in [0.6, 0.85]: %.1f %%",
+        stats["episodes"],
+        stats["transitions"],
+        100 * stats["reward_near_zero_share"],
+        stats["final_iou_mean"],
+        100 * stats["final_iou_share_0.6_0.85"],
+    )
+    logger.info("reward histogram (20 bins over [0, 1]): %s -> %s", counts.tolist(), path)
+    if cfg.push_to_hub:
+        push_dough_dataset(ds, cfg.repo_id, private=cfg.private)
+    return root
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_command(CollectConfig, collect, argv)
+
+
+if __name__ == "__main__":
+    main()

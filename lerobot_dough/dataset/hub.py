@@ -1,0 +1,156 @@
+"""Publishing dough datasets: a dataset card (schema, goals, reward, statistics, reward histogram) + LeRobot's push.
+
+The card is LeRobot's own (``create_lerobot_dataset_card``) with our description filled in, so the Hub page keeps
+the LeRobot badge/visualiser link and the ``meta/info.json`` block. The histogram image is written to
+``assets/reward_histogram.png`` inside the dataset folder, which ``push_to_hub`` uploads with the data.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from huggingface_hub import DatasetCard
+from lerobot.datasets import LeRobotDataset
+from lerobot.datasets.utils import create_lerobot_dataset_card
+
+from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD, SOURCE
+from lerobot_dough.dataset.schema import SOURCE_NAMES, dough_features, validate_dough_dataset
+
+logger = logging.getLogger(__name__)
+
+HISTOGRAM_FILE = "assets/reward_histogram.png"
+#: What goes to the Hub: the LeRobot dataset files, the card and its image (never staging or lock files).
+UPLOAD_PATTERNS = ["data/**", "meta/**", "videos/**", "assets/**", "README.md"]
+
+
+def reward_statistics(ds: LeRobotDataset) -> dict[str, Any]:
+    """Transition count, reward summary, near-zero share, final-IoU summary and the source mix."""
+    cols = ds.hf_dataset.select_columns([REWARD, DONE, SOURCE, "episode_index"]).with_format("numpy")[:]
+    reward = np.asarray(cols[REWARD], dtype=np.float64).reshape(-1)
+    done = np.asarray(cols[DONE]).reshape(-1).astype(bool)
+    transitions = reward[~done]  # the terminal frames repeat the last reward: not a transition
+    final = reward[done]
+    sources = np.asarray(cols[SOURCE]).reshape(-1)
+    return {
+        "episodes": int(ds.num_episodes),
+        "frames": len(reward),
+        "transitions": len(transitions),
+        "reward_mean": float(transitions.mean()) if len(transitions) else 0.0,
+        "reward_near_zero_share": float(np.mean(transitions < 0.05)) if len(transitions) else 0.0,
+        "final_iou_mean": float(final.mean()) if len(final) else 0.0,
+        "final_iou_share_0.6_0.85": float(np.mean((final >= 0.6) & (final <= 0.85))) if len(final) else 0.0,
+        "sources": {SOURCE_NAMES.get(int(s), str(s)): int((sources == s).sum()) for s in np.unique(sources)},
+        "_rewards": transitions,
+    }
+
+
+def reward_histogram(
+    ds: LeRobotDataset, path: str | Path | None = None, bins: int = 20
+) -> tuple[np.ndarray, Path]:
+    """Plot the distribution of ``next.reward`` over transitions (thesis Fig. 5.2); returns (counts, path)."""
+    stats = reward_statistics(ds)
+    rewards = stats["_rewards"]
+    counts, edges = np.histogram(rewards, bins=bins, range=(0.0, 1.0))
+    path = Path(path) if path is not None else Path(ds.root) / HISTOGRAM_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.bar(edges[:-1], counts, width=np.diff(edges), align="edge", color="#4a9a5a", edgecolor="black")
+    ax.set_xlabel("reward (IoU after the action)")
+    ax.set_ylabel("transitions")
+    ax.set_title(f"Reward distribution ({stats['transitions']} transitions)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return counts, path
+
+
+def card_description(ds: LeRobotDataset) -> str:
+    """The dough-specific part of the dataset card (Markdown)."""
+    stats = reward_statistics(ds)
+    features = dough_features(
+        ds.meta.features["observation.image"]["shape"][0],
+        ds.meta.features["observation.goal"]["shape"][0],
+        ds.meta.features["observation.image"]["dtype"] == "video",
+    )
+    rows = "\n".join(
+        f"| `{key}` | {ft['dtype']} | {tuple(ft['shape'])} | {', '.join(ft['names']) if ft.get('names') and key != 'observation.image' else ''} |"
+        for key, ft in features.items()
+    )
+    sources = ", ".join(f"{name}: {count}" for name, count in stats["sources"].items())
+    return f"""Learned robotic dough shaping: a side camera watches green dough on a table while a UR5 with a
+Robotiq 3-Finger gripper presses, cuts and squeezes it into a goal shape. Actions are `<x, y, gamma, d>`:
+normalised image coordinates of the end-effector target, orientation in {{-1, 0, 1}} (-90/0/+90 degrees) and
+opening (0 closed, 1 open).
+
+### Goals
+The task string names the goal: {", ".join(f"`{g}`" for g in GOAL_NAMES)} (played in this order in a session;
+each goal is one episode, placed at a random x offset). `observation.goal` is the goal's relief vector: the
+target height above the table line per image column, as a fraction of the image height.
+
+### Reward
+`next.reward` is the IoU between the dough mask of the next image (HSV threshold, morphological opening,
+small components removed) and the rasterised goal; `observation.iou` is the IoU of the current image, so the
+relative reward IoU(s_t+1) - IoU(s_t) is `next.reward - observation.iou`. Every episode ends with a terminal
+frame (final image, hold action, `next.done = true`).
+
+### Schema
+| column | dtype | shape | names |
+|---|---|---|---|
+{rows}
+
+`source` codes: {", ".join(f"{code} = {name}" for code, name in SOURCE_NAMES.items())}.
+
+### Statistics
+- episodes: {stats["episodes"]}, transitions: {stats["transitions"]} (frames incl. terminal: {stats["frames"]})
+- mean reward: {stats["reward_mean"]:.3f}; rewards below 0.05: {100 * stats["reward_near_zero_share"]:.1f} %
+- mean final IoU: {stats["final_iou_mean"]:.3f}; episodes ending with IoU in [0.6, 0.85]: {100 * stats["final_iou_share_0.6_0.85"]:.1f} %
+- frames by source: {sources}
+
+![Reward distribution]({HISTOGRAM_FILE})
+"""
+
+
+def build_card(
+    ds: LeRobotDataset, repo_id: str | None = None, license: str = "apache-2.0", tags: list[str] | None = None
+) -> DatasetCard:
+    """The full card (LeRobot's template + our description); also writes the histogram image into the folder."""
+    validate_dough_dataset(ds)
+    reward_histogram(ds)
+    return create_lerobot_dataset_card(
+        tags=["dough", "deformable-objects", "offline-rl", *(tags or [])],
+        dataset_info=ds.meta.info,
+        license=license,
+        repo_id=repo_id or ds.repo_id,
+        dataset_description=card_description(ds),
+    )
+
+
+def push_dough_dataset(
+    ds: LeRobotDataset,
+    repo_id: str | None = None,
+    private: bool = False,
+    license: str = "apache-2.0",
+    tags: list[str] | None = None,
+    push_videos: bool = True,
+) -> None:
+    """Push a dough dataset with LeRobot's ``push_to_hub`` and our card (written locally to ``README.md`` too)."""
+    if repo_id is not None and repo_id != ds.repo_id:
+        ds = LeRobotDataset(repo_id, root=ds.root)  # push_to_hub uploads to the dataset's own repo id
+    card = build_card(ds, ds.repo_id, license, tags)
+    (Path(ds.root) / "README.md").write_text(str(card))
+    logger.info("pushing %s (%s) to the Hub", ds.root, "private" if private else "public")
+    ds.push_to_hub(
+        tags=["dough", "deformable-objects", "offline-rl", *(tags or [])],
+        license=license,
+        private=private,
+        push_videos=push_videos,
+        allow_patterns=UPLOAD_PATTERNS,
+        dataset_description=card_description(ds),
+    )

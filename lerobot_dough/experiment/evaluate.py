@@ -1,0 +1,143 @@
+"""``lerobot-dough evaluate``: the 8-task policy evaluation of thesis 6.3 on the simulated cell.
+
+Each policy attempts every task N times (default 3). Per attempt the IoU of every state is kept; the report has
+the mean last-state and best-state IoU improvement over s_0 (Tables 6.3 / 6.4), Fig. 6.8 and one GIF per attempt.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_dough.experiment.metrics import AttemptResult
+from lerobot_dough.experiment.policies import PolicySpec, load_policy
+from lerobot_dough.experiment.report import write_report_files
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class EvaluateConfig:
+    #: Policies as NAME=PATH, PATH a LeRobot ``pretrained_model`` folder or ``random`` for pi_random.
+    policies: list[str] = field(default_factory=lambda: ["random=random"])
+    #: Evaluation task ids (default: all 8 of Table 6.2).
+    tasks: list[str] = field(default_factory=list)
+    #: Attempts per task and policy (the thesis used 3).
+    n_attempts: int = 3
+    #: Dataset pi_random samples its actions from.
+    random_repo_id: str | None = None
+    random_root: str | None = None
+    output_dir: Path = Path("outputs/evaluate")
+    #: Save one GIF per attempt (display-size frames, halved).
+    save_gifs: bool = True
+    workers: int = 2
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class _Job:
+    spec: PolicySpec
+    task: str
+    attempt: int
+    seed: int
+    gif_path: str | None
+    random_source: tuple[str, str] | None
+
+
+_POLICY_CACHE: dict[tuple[str, str, int], object] = {}
+
+
+def _run_attempt(job: _Job) -> AttemptResult:
+    """One attempt in a fresh env; policies are cached per worker process."""
+    import torch
+
+    from lerobot_dough.envs.dough_env import DoughEnv
+
+    torch.set_num_threads(1)
+    key = (job.spec.name, job.spec.path, job.seed if job.spec.path == "random" else 0)
+    policy = _POLICY_CACHE.get(key)
+    if policy is None:
+        policy = load_policy(job.spec, job.random_source, seed=job.seed)
+        _POLICY_CACHE[key] = policy
+    env = DoughEnv(task=job.task, action_mode="absolute", render_mode="rgb_array" if job.gif_path else None)
+    try:
+        obs, info = env.reset(seed=job.seed)
+        policy.reset()
+        ious = [float(info["iou"])]
+        frames = [env.render()] if job.gif_path else []
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action = policy.act(obs, job.task)
+            obs, _reward, terminated, truncated, info = env.step(action)
+            ious.append(float(info["iou"]))
+            if job.gif_path:
+                frames.append(env.render())
+    finally:
+        env.close()
+    if job.gif_path:
+        _save_gif(frames, Path(job.gif_path))
+    return AttemptResult(policy=job.spec.name, task=job.task, attempt=job.attempt, ious=tuple(ious))
+
+
+def _save_gif(frames: list[np.ndarray], path: Path) -> None:
+    import cv2
+    import imageio.v3 as iio
+
+    small = [cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2), interpolation=cv2.INTER_AREA) for f in frames]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(path, np.stack(small), duration=300, loop=0)
+
+
+def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
+    """Run every (policy, task, attempt) and write the report files into ``cfg.output_dir``."""
+    from lerobot_dough.envs.tasks import EVAL_TASKS
+
+    if cfg.n_attempts < 1:
+        raise ValueError(f"n_attempts must be >= 1, got {cfg.n_attempts}")
+    specs = [PolicySpec.parse(p) for p in cfg.policies]
+    if len({s.name for s in specs}) != len(specs):
+        raise ValueError(f"policy names must be unique: {[s.name for s in specs]}")
+    tasks = cfg.tasks or list(EVAL_TASKS)
+    unknown = [t for t in tasks if t not in EVAL_TASKS]
+    if unknown:
+        raise ValueError(f"unknown evaluation task(s) {unknown}; known: {sorted(EVAL_TASKS)}")
+    random_source = (cfg.random_repo_id, cfg.random_root) if cfg.random_repo_id and cfg.random_root else None
+    out = Path(cfg.output_dir)
+    jobs = [
+        _Job(
+            spec=s,
+            task=t,
+            attempt=a,
+            seed=cfg.seed + 1000 * a + i,
+            gif_path=str(out / "gifs" / f"{s.name}__{t}__{a}.gif") if cfg.save_gifs else None,
+            random_source=random_source,
+        )
+        for s in specs
+        for i, t in enumerate(tasks)
+        for a in range(cfg.n_attempts)
+    ]
+    results: list[AttemptResult] = []
+    if cfg.workers <= 1:
+        for job in tqdm(jobs, desc="evaluate"):
+            results.append(_run_attempt(job))
+    else:
+        with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
+            for res in tqdm(pool.map(_run_attempt, jobs), total=len(jobs), desc="evaluate"):
+                results.append(res)
+    paths = write_report_files(results, out)
+    (out / "results.json").write_text(json.dumps([asdict(r) for r in results], indent=1))
+    log.info("Wrote %s", ", ".join(str(p) for p in paths.values()))
+    return results
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lerobot_dough.utils.cli import run_command
+
+    run_command(EvaluateConfig, evaluate, argv)

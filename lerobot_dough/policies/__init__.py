@@ -1,0 +1,1 @@
+"""Policies for dough shaping (LeRobot plug-ins)."""

@@ -1,0 +1,249 @@
+"""Configuration of the goal-conditioned IQL policy (``--policy.type=iql``).
+
+Implicit Q-Learning (thesis 2.3, Eqs. 2.7-2.10) with the thesis's defaults (expectile ``tau`` 0.9, AWR inverse
+temperature ``beta`` 5, batch 64) and the stabilisers the thesis's runs lacked (its critics diverged): reward
+scaling, a clipped exponentiated advantage, LayerNorm critics, a slow target network with done masking and
+DrQ-style random shifts.
+
+Target-network convention (one, everywhere): after every optimiser step
+``target <- (1 - target_update_rate) * target + target_update_rate * online``, i.e. the rate weighs the
+*online* network, exactly like the thesis's Eq. 2.9 (``alpha``) and d3rlpy's ``tau``. The thesis's
+``alpha = 0.00005`` is therefore ``target_update_rate=5e-5`` (a target that lags ~20k steps); the default
+0.005 (~200 steps) is the value IQL's authors, CORL and d3rlpy use. (LeRobot's TD-MPC "momentum" is the other
+convention: momentum = 1 - target_update_rate.)
+
+Dough actions ``<x, y, gamma, d>``: when the dataset's action names are the dough cell's (``ACTION_NAMES``),
+``dough_actions`` switches on (auto) and the policy learns *relative* actions (thesis 5.1.3; the post-processor
+hands them on as relative actions by default, matching the dough env's default action mode), with the gripper
+orientation ``gamma`` as a 3-way categorical head (classes -1, 0, +1, trained with the same AWR weights) and a
+Gaussian head for the continuous ``x, y, d``. Any other dataset (e.g. a low-dimensional gymnasium task) gets
+a plain Gaussian actor on min-max-normalised actions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamConfig
+
+from lerobot_dough.constants import (
+    ACTION,
+    ACTION_DIM,
+    ACTION_NAMES,
+    GAMMA_INDEX,
+    OBS_GOAL,
+    OBS_IMAGE,
+    OBS_IOU,
+)
+
+#: Dataset bookkeeping columns that look like observations but are no policy input (envs do not provide them).
+NON_INPUT_KEYS: tuple[str, ...] = (OBS_IOU,)
+
+#: ``output_to`` values of the post-processor.
+OUTPUT_ABSOLUTE = "absolute"
+OUTPUT_RELATIVE = "relative"
+
+
+@PreTrainedConfig.register_subclass("iql")
+@dataclass
+class IQLConfig(PreTrainedConfig):
+    """IQL hyper-parameters, network sizes and the action conventions (see the module docstring).
+
+    Attributes are grouped as: inputs/normalisation, dough action handling, networks, IQL, stabilisers,
+    pre-trained encoder, optimiser.
+    """
+
+    # --- Inputs / normalisation ------------------------------------------------------------------------
+    n_obs_steps: int = 1
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            # Images arrive as float in [0, 1]; the encoder centres them itself.
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            # Gaussian means are tanh-squashed, so actions live in [-1, 1]. Dough actions already do (the
+            # relative ones by construction): `resolve_action_mode` switches ACTION to IDENTITY for them.
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+    #: Filled by LeRobot's `make_policy` from the dataset's action names (used to detect dough actions).
+    action_feature_names: list[str] | None = None
+
+    # --- Dough action handling (None = decide from the action names) -----------------------------------
+    #: Dough <x, y, gamma, d> actions: relative conversion + categorical gamma head. None = auto.
+    dough_actions: bool | None = None
+    #: Learn relative actions (thesis 5.1.3); the pre-processor converts the dataset's absolute ones.
+    relative_actions: bool = True
+    #: What the post-processor hands the env/robot (fixed in the saved post-processor at training time):
+    #: "relative" (default: the dough env's default ``action_mode="relative"``, thesis 5.1.3) or "absolute"
+    #: (relative + observation.state: for ``--env.action_mode=absolute`` and robots taking absolute targets).
+    output_to: str = OUTPUT_RELATIVE
+
+    # --- Networks ---------------------------------------------------------------------------------------
+    #: Output features of the goal-conditioned convolutional encoder (thesis 5.3: 16).
+    encoder_feature_dim: int = 16
+    #: Channels of the four stride-2 conv blocks (128 px -> 8 px).
+    encoder_channels: tuple[int, ...] = (32, 32, 64, 64)
+    #: Hidden width of the goal MLP that produces the FiLM scales/shifts.
+    goal_hidden_dim: int = 128
+    #: Hidden layers of the actor / Q / V heads (on the encoder features + low-dim inputs).
+    hidden_dims: tuple[int, ...] = (256, 256)
+    #: LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away.
+    critic_layer_norm: bool = True
+    #: State-independent log-std bounds of the Gaussian head.
+    log_std_min: float = -5.0
+    log_std_max: float = 2.0
+
+    # --- IQL (thesis 2.3, 5.3) ----------------------------------------------------------------------------
+    discount: float = 0.99
+    #: Expectile of the V regression on the target Q (Eq. 2.7).
+    expectile: float = 0.9
+    #: AWR inverse temperature (Eq. 2.10).
+    beta: float = 5.0
+    #: Rate of the soft target update, weighing the online network (see the module docstring).
+    target_update_rate: float = 0.005
+
+    # --- Stabilisers ---------------------------------------------------------------------------------------
+    #: r' = reward_scale * r + reward_bias before the TD target (Q is then bounded by max|r'| / (1 - discount)).
+    reward_scale: float = 1.0
+    reward_bias: float = 0.0
+    #: Upper clip of exp(beta * advantage) (IQL, CORL and d3rlpy all use 100).
+    max_exp_advantage: float = 100.0
+    #: DrQ random-shift padding in pixels for training images (0 = off); 4 px at 128 px as in DrQ-v2.
+    random_shift_pad: int = 4
+
+    # --- Contrastive pre-trained encoder -------------------------------------------------------------------
+    #: safetensors written by `lerobot-dough pretrain`; every network's image encoder starts from it.
+    pretrained_encoder_path: str | None = None
+    #: Keep the pre-trained image encoders frozen (True) or fine-tune them with IQL (False).
+    freeze_encoder: bool = False
+
+    # --- Optimiser (one Adam over actor, twin Q and V, as LeRobot's training loop expects) ---------------
+    optimizer_lr: float = 3e-4
+    optimizer_grad_clip_norm: float = 10.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 < self.expectile < 1.0:
+            raise ValueError(f"expectile must lie in (0, 1), got {self.expectile}.")
+        if not 0.0 < self.target_update_rate <= 1.0:
+            raise ValueError(f"target_update_rate must lie in (0, 1], got {self.target_update_rate}.")
+        if not 0.0 <= self.discount < 1.0:
+            raise ValueError(f"discount must lie in [0, 1), got {self.discount}.")
+        if self.beta < 0:
+            raise ValueError(f"beta must be >= 0, got {self.beta}.")
+        if self.output_to not in (OUTPUT_ABSOLUTE, OUTPUT_RELATIVE):
+            raise ValueError(
+                f"output_to must be {OUTPUT_ABSOLUTE!r} or {OUTPUT_RELATIVE!r}, got {self.output_to!r}."
+            )
+        if self.encoder_feature_dim < 1 or not self.encoder_channels:
+            raise ValueError("encoder_feature_dim must be >= 1 and encoder_channels non-empty.")
+        if self.random_shift_pad < 0:
+            raise ValueError(f"random_shift_pad must be >= 0, got {self.random_shift_pad}.")
+        if self.n_obs_steps != 1:
+            raise ValueError(f"IQL uses one observation step, got n_obs_steps={self.n_obs_steps}.")
+        if self.dough_actions:
+            self._apply_dough_normalization()
+
+    # --- Dough action mode ---------------------------------------------------------------------------------
+    def set_dataset_feature_metadata(self, features: dict[str, dict]) -> None:
+        """Hook LeRobot's `make_policy` calls with the dataset features: resolves the auto action mode."""
+        names = features.get(ACTION, {}).get("names")
+        if names is not None and self.action_feature_names is None:
+            self.action_feature_names = list(names)
+        self.resolve_action_mode()
+
+    def resolve_action_mode(self) -> None:
+        """Decide `dough_actions` from the action names when left on auto, and set the matching normalisation."""
+        if self.dough_actions is None:
+            self.dough_actions = self.action_feature_names is not None and tuple(
+                self.action_feature_names
+            ) == tuple(ACTION_NAMES)
+        if self.dough_actions:
+            self._apply_dough_normalization()
+
+    def _apply_dough_normalization(self) -> None:
+        # Dough actions (absolute and relative) already lie in [-1, 1] with gamma in {-1, 0, 1}: min-max
+        # statistics of *absolute* actions would be wrong for the relative ones the network sees.
+        self.normalization_mapping = {**self.normalization_mapping, "ACTION": NormalizationMode.IDENTITY}
+
+    @property
+    def uses_relative_actions(self) -> bool:
+        return bool(self.dough_actions) and self.relative_actions
+
+    @property
+    def gamma_index(self) -> int | None:
+        """Index of the discrete orientation in the action vector (None: all actions continuous)."""
+        return GAMMA_INDEX if self.dough_actions else None
+
+    # --- Features --------------------------------------------------------------------------------------------
+    @property
+    def image_key(self) -> str | None:
+        """The one camera the encoder sees (``observation.image`` preferred)."""
+        keys = list(self.image_features)
+        if not keys:
+            return None
+        return OBS_IMAGE if OBS_IMAGE in keys else keys[0]
+
+    @property
+    def goal_key(self) -> str | None:
+        """The goal vector that conditions the image encoder (FiLM); None without an image or goal."""
+        if self.image_key is None or not self.input_features or OBS_GOAL not in self.input_features:
+            return None
+        return OBS_GOAL
+
+    @property
+    def low_dim_keys(self) -> list[str]:
+        """Vector inputs concatenated into the heads' input (state, env state, and the goal when no image)."""
+        if not self.input_features:
+            return []
+        return [
+            key
+            for key, ft in self.input_features.items()
+            if ft.type in (FeatureType.STATE, FeatureType.ENV)
+            and key != self.goal_key
+            and key not in NON_INPUT_KEYS
+        ]
+
+    def validate_features(self) -> None:
+        if not self.input_features:
+            raise ValueError("IQL needs input features (an image and/or state vectors); none were given.")
+        if self.action_feature is None:
+            raise ValueError(f"IQL needs an {ACTION!r} output feature.")
+        if self.image_key is None and not self.low_dim_keys:
+            raise ValueError(f"IQL found no usable inputs in {list(self.input_features)}.")
+        if self.image_key is not None:
+            shape = self.image_features[self.image_key].shape
+            if len(shape) != 3 or shape[1] != shape[2]:
+                raise ValueError(
+                    f"IQL's encoder takes square (C, H, W) images, got {shape} for {self.image_key}."
+                )
+        if self.dough_actions and self.action_feature.shape != (ACTION_DIM,):
+            raise ValueError(
+                f"dough_actions expects {ACTION_DIM}-d actions, got {self.action_feature.shape}."
+            )
+        if self.uses_relative_actions and self.robot_state_feature is None:
+            raise ValueError(
+                "relative dough actions need observation.state to convert to/from absolute actions."
+            )
+
+    # --- LeRobot hooks ---------------------------------------------------------------------------------------
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        # Current and next observation for the TD targets; padding at episode ends is masked by next.done.
+        return [0, 1]
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamConfig:
+        return AdamConfig(lr=self.optimizer_lr, grad_clip_norm=self.optimizer_grad_clip_norm)
+
+    def get_scheduler_preset(self) -> None:
+        return None

@@ -1,0 +1,120 @@
+"""Networks of the IQL policy: the goal-conditioned image encoder (thesis Fig. 5.9), MLPs, random shifts.
+
+The image encoder is four stride-2 conv blocks (128 px -> 8 px), each modulated by FiLM (a per-channel scale
+and shift) computed from the goal relief vector by a small MLP, so that the same image is read differently for
+different goal shapes. A linear layer + LayerNorm + tanh (DrQ-v2's trunk) gives ``feature_dim`` (16) features.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+class GoalConditionedEncoder(nn.Module):
+    """Conv encoder for square images, FiLM-conditioned on an optional goal vector.
+
+    Args:
+        image_shape: (C, H, W) of the input (H == W, a multiple of 2**len(channels)).
+        goal_dim: length of the goal vector, or 0 for an unconditioned encoder.
+        feature_dim: number of output features.
+        channels: output channels of the stride-2 conv blocks.
+        goal_hidden_dim: hidden width of the goal MLP.
+    """
+
+    def __init__(
+        self,
+        image_shape: Sequence[int],
+        goal_dim: int,
+        feature_dim: int = 16,
+        channels: Sequence[int] = (32, 32, 64, 64),
+        goal_hidden_dim: int = 128,
+    ) -> None:
+        super().__init__()
+        c, h, w = image_shape
+        if h != w:
+            raise ValueError(f"GoalConditionedEncoder takes square images, got {tuple(image_shape)}.")
+        self.image_shape = (int(c), int(h), int(w))
+        self.goal_dim = int(goal_dim)
+        self.feature_dim = int(feature_dim)
+        self.convs = nn.ModuleList()
+        in_ch = c
+        for out_ch in channels:
+            self.convs.append(nn.Conv2d(in_ch, out_ch, kernel_size=3, stride=2, padding=1))
+            in_ch = out_ch
+        self.channels = tuple(int(x) for x in channels)
+        if self.goal_dim > 0:
+            # One MLP emits (scale, shift) for every conv block's channels.
+            self.film = nn.Sequential(
+                nn.Linear(self.goal_dim, goal_hidden_dim),
+                nn.ReLU(),
+                nn.Linear(goal_hidden_dim, 2 * sum(self.channels)),
+            )
+            # Start as the identity modulation so an untrained goal MLP does not scramble features.
+            nn.init.zeros_(self.film[-1].weight)
+            nn.init.zeros_(self.film[-1].bias)
+        else:
+            self.film = None
+        side = h
+        for _ in self.channels:
+            side = (side + 1) // 2  # 3x3, stride 2, padding 1
+        flat = self.channels[-1] * side * side
+        self.trunk = nn.Sequential(nn.Linear(flat, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
+
+    def _conv_trunk(self, image: Tensor, goal: Tensor | None) -> Tensor:
+        x = image - 0.5
+        films = None
+        if self.film is not None:
+            if goal is None:
+                raise ValueError("this encoder is goal-conditioned: pass the goal vector.")
+            films = torch.split(self.film(goal), [2 * ch for ch in self.channels], dim=-1)
+        for i, conv in enumerate(self.convs):
+            x = conv(x)
+            if films is not None:
+                scale, shift = films[i].chunk(2, dim=-1)
+                x = x * (1.0 + scale[:, :, None, None]) + shift[:, :, None, None]
+            x = F.relu(x)
+        return x.flatten(1)
+
+    def forward(self, image: Tensor, goal: Tensor | None = None) -> Tensor:
+        """(B, C, H, W) float images in [0, 1] (+ (B, goal_dim) goals) -> (B, feature_dim) features."""
+        if image.shape[1:] != self.image_shape:
+            raise ValueError(f"expected images of shape (B, {self.image_shape}), got {tuple(image.shape)}.")
+        return self.trunk(self._conv_trunk(image, goal))
+
+
+def mlp(in_dim: int, hidden_dims: Sequence[int], out_dim: int, layer_norm: bool = False) -> nn.Sequential:
+    """Linear-(LayerNorm)-ReLU stack ending in a linear layer of ``out_dim``."""
+    layers: list[nn.Module] = []
+    d = in_dim
+    for h in hidden_dims:
+        layers.append(nn.Linear(d, h))
+        if layer_norm:
+            layers.append(nn.LayerNorm(h))
+        layers.append(nn.ReLU())
+        d = h
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+def random_shift(images: Tensor, pad: int) -> Tensor:
+    """DrQ random shift: replicate-pad by ``pad`` px and crop back at a random offset per sample.
+
+    Implemented with one ``grid_sample`` (DrQ-v2) so it runs batched on any device without host syncs.
+    """
+    if pad <= 0:
+        return images
+    n, _, h, w = images.shape
+    if h != w:
+        raise ValueError(f"random_shift takes square images, got {h}x{w}.")
+    padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")
+    eps = 1.0 / (h + 2 * pad)
+    arange = torch.linspace(-1.0 + eps, 1.0 - eps, h + 2 * pad, device=images.device, dtype=images.dtype)[:h]
+    arange = arange.unsqueeze(0).repeat(h, 1).unsqueeze(2)
+    base_grid = torch.cat([arange, arange.transpose(1, 0)], dim=2).unsqueeze(0).repeat(n, 1, 1, 1)
+    shift = torch.randint(0, 2 * pad + 1, size=(n, 1, 1, 2), device=images.device).to(images.dtype)
+    shift *= 2.0 / (h + 2 * pad)
+    return F.grid_sample(padded, base_grid + shift, padding_mode="zeros", align_corners=False)

@@ -1,0 +1,239 @@
+"""``lerobot-dough train``: fast IQL training for small offline datasets.
+
+Same policy, losses and processors as ``lerobot-train --policy.type=iql``, but the whole dataset is decoded
+once into a pre-processed tensor replay buffer on the training device, batches are gathered with device-side
+random indices, and the loop never waits for the device between log intervals (metrics accumulate as
+tensors). ``--compile=true`` wraps the loss in ``torch.compile``; ``--compile_mode=reduce-overhead`` adds CUDA
+graphs on a GPU. Checkpoints use lerobot-train's layout, so
+``lerobot-eval --policy.path=<output_dir>/checkpoints/last/pretrained_model`` loads them:
+
+    <output_dir>/checkpoints/<step>/pretrained_model/   config.json, model.safetensors, processors
+    <output_dir>/checkpoints/<step>/training_state/     optimizer, rng, step (for --resume=true)
+
+Held-out evaluation (thesis Fig. 5.11): every ``eval_freq`` steps the per-dimension mean absolute error of the
+deterministic actions on the test episodes (and on the ``keyframes``) is logged and appended to
+``<output_dir>/eval_mae.csv``; the training metrics go to ``<output_dir>/train_metrics.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+import torch
+from lerobot.common.train_utils import (
+    get_step_checkpoint_dir,
+    load_training_state,
+    save_training_state,
+    update_last_checkpoint,
+)
+from lerobot.datasets import LeRobotDataset
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK, PRETRAINED_MODEL_DIR
+from lerobot.utils.random_utils import set_seed
+from tqdm import tqdm
+
+from lerobot_dough.policies.iql.configuration_iql import IQLConfig
+from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
+from lerobot_dough.utils.cli import run_command
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class FastDatasetConfig:
+    repo_id: str = "local/dough"
+    #: Local dataset folder (LeRobot v3 layout); None = the LeRobot home / Hub cache.
+    root: str | None = None
+
+
+@dataclass
+class FastTrainConfig:
+    dataset: FastDatasetConfig = field(default_factory=FastDatasetConfig)
+    policy: IQLConfig = field(default_factory=IQLConfig)
+    output_dir: str = "outputs/iql"
+    steps: int = 100_000
+    batch_size: int = 64
+    seed: int = 1000
+    log_freq: int = 1000
+    #: Checkpoint every N steps (0 = only at the end).
+    save_freq: int = 0
+    #: Held-out action MAE every N steps (0 = only at the end).
+    eval_freq: int = 5000
+    #: Episodes held out for the action MAE; empty = the last ``test_fraction`` of the episodes.
+    test_episodes: list[int] = field(default_factory=list)
+    test_fraction: float = 0.1
+    #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
+    #: the dataset's ``keyframe`` column, if it has one.
+    keyframes: list[int] = field(default_factory=list)
+    #: torch.compile the IQL loss; compile_mode "reduce-overhead" uses CUDA graphs on a GPU.
+    compile: bool = False
+    compile_mode: str = "default"
+    resume: bool = False
+    num_workers: int = 0
+
+
+def _split_episodes(buffer: ReplayBuffer, cfg: FastTrainConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    episodes = sorted(int(e) for e in torch.unique(buffer.episode_index).tolist())
+    if cfg.test_episodes:
+        unknown = sorted(set(cfg.test_episodes) - set(episodes))
+        if unknown:
+            raise ValueError(
+                f"test_episodes {unknown} are not in the dataset (episodes {episodes[0]}..{episodes[-1]})."
+            )
+        test = sorted(cfg.test_episodes)
+    else:
+        n_test = int(len(episodes) * cfg.test_fraction)
+        test = episodes[len(episodes) - n_test :] if n_test > 0 else []
+    train = [e for e in episodes if e not in set(test)]
+    if not train:
+        raise ValueError("no training episodes left after holding out the test episodes.")
+    return buffer.episode_frames(train), buffer.episode_frames(test)
+
+
+def _save(policy: IQLPolicy, preprocessor, postprocessor, optimizer, cfg: FastTrainConfig, step: int) -> Path:
+    ckpt = get_step_checkpoint_dir(Path(cfg.output_dir), cfg.steps, step)
+    pretrained = ckpt / PRETRAINED_MODEL_DIR
+    policy.save_pretrained(pretrained)
+    preprocessor.save_pretrained(pretrained)
+    postprocessor.save_pretrained(pretrained)
+    with open(pretrained / "fast_train_config.json", "w") as f:
+        json.dump(draccus.encode(cfg), f, indent=2)
+    save_training_state(ckpt, step, optimizer, batch_size=cfg.batch_size)
+    update_last_checkpoint(ckpt)
+    logger.info("Checkpoint at step %d: %s", step, ckpt)
+    return ckpt
+
+
+def _append_csv(path: Path, row: dict[str, float]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def _evaluate(
+    policy: IQLPolicy, buffer: ReplayBuffer, sets: dict[str, torch.Tensor], step: int
+) -> dict[str, float]:
+    policy.eval()
+    row: dict[str, float] = {"step": step}
+    names = policy.config.action_feature_names or [str(i) for i in range(policy.action_dim)]
+    for set_name, idx in sets.items():
+        if idx.numel() == 0:
+            continue
+        maes = []
+        for chunk in torch.split(idx, 1024):
+            obs, action = buffer.frames(chunk)
+            maes.append(policy.action_mae(obs, action) * chunk.numel())
+        mae = (torch.stack(maes).sum(0) / idx.numel()).tolist()
+        for name, value in zip(names, mae, strict=False):
+            row[f"{set_name}_mae_{name}"] = value
+        row[f"{set_name}_mae"] = sum(mae) / len(mae)
+    policy.train()
+    return row
+
+
+def train(cfg: FastTrainConfig) -> Path:
+    """Train IQL on ``cfg.dataset`` and return the last checkpoint folder."""
+    if cfg.batch_size < 1 or cfg.steps < 1:
+        raise ValueError(
+            f"steps and batch_size must be >= 1, got steps={cfg.steps}, batch_size={cfg.batch_size}."
+        )
+    output_dir = Path(cfg.output_dir)
+    last = output_dir / CHECKPOINTS_DIR / LAST_CHECKPOINT_LINK
+    if cfg.resume and not last.exists():
+        raise FileNotFoundError(f"--resume=true but there is no checkpoint at {last}.")
+    if not cfg.resume and last.exists():
+        raise FileExistsError(
+            f"{output_dir} already holds checkpoints: pass --resume=true or a new output_dir."
+        )
+    output_dir.mkdir(parents=True, exist_ok=True)
+    set_seed(cfg.seed)
+    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root)
+    if cfg.resume:
+        policy_cfg = IQLConfig.from_pretrained(last / PRETRAINED_MODEL_DIR)
+        policy_cfg.pretrained_path = last / PRETRAINED_MODEL_DIR
+        policy_cfg.device = cfg.policy.device
+    else:
+        policy_cfg = cfg.policy
+    policy: IQLPolicy = make_policy(policy_cfg, ds_meta=dataset.meta)
+    device = torch.device(policy.config.device)
+    preprocessor, postprocessor = make_pre_post_processors(
+        policy.config,
+        pretrained_path=str(last / PRETRAINED_MODEL_DIR) if cfg.resume else None,
+        dataset_stats=None if cfg.resume else dataset.meta.stats,
+    )
+    buffer = ReplayBuffer.from_dataset(
+        dataset, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
+    )
+    train_idx, test_idx = _split_episodes(buffer, cfg)
+    eval_sets = {"test": test_idx}
+    if cfg.keyframes:
+        if max(cfg.keyframes) >= len(buffer) or min(cfg.keyframes) < 0:
+            raise ValueError(f"keyframes must be frame indices in [0, {len(buffer)}), got {cfg.keyframes}.")
+        eval_sets["keyframes"] = torch.as_tensor(cfg.keyframes, device=device)
+    elif buffer.keyframes is not None and buffer.keyframes.numel() > 0:
+        eval_sets["keyframes"] = buffer.keyframes
+
+    optimizer = policy.config.get_optimizer_preset().build(policy.get_optim_params())
+    params = policy.get_optim_params()
+    clip = policy.config.optimizer_grad_clip_norm
+    step = 0
+    if cfg.resume:
+        step, optimizer, _ = load_training_state(last.resolve(), optimizer, None)
+        logger.info("Resumed from %s at step %d", last.resolve(), step)
+    loss_fn = policy.compute_loss
+    if cfg.compile:
+        loss_fn = torch.compile(policy.compute_loss, mode=cfg.compile_mode)
+
+    policy.train()
+    n_train = train_idx.numel()
+    acc: dict[str, torch.Tensor] = {}
+    acc_steps = 0
+    t0 = time.perf_counter()
+    ckpt = last
+    with tqdm(total=cfg.steps, initial=step, desc="IQL", unit="step") as bar:
+        while step < cfg.steps:
+            idx = train_idx[torch.randint(n_train, (cfg.batch_size,), device=device)]
+            loss, metrics = loss_fn(*buffer.batch(idx))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if clip > 0:
+                metrics["grad_norm"] = torch.nn.utils.clip_grad_norm_(params, clip, foreach=True)
+            optimizer.step()
+            policy.update()
+            step += 1
+            bar.update(1)
+            for k, v in metrics.items():
+                acc[k] = acc[k] + v.detach() if k in acc else v.detach().clone()
+            acc_steps += 1
+            if step % cfg.log_freq == 0 or step == cfg.steps:
+                row = {"step": step, **{k: float(v) / acc_steps for k, v in acc.items()}}
+                row["steps_per_s"] = acc_steps / (time.perf_counter() - t0)
+                logger.info(" ".join(f"{k}:{v:.4g}" for k, v in row.items()))
+                _append_csv(output_dir / "train_metrics.csv", row)
+                acc, acc_steps, t0 = {}, 0, time.perf_counter()
+            if (cfg.eval_freq > 0 and step % cfg.eval_freq == 0) or step == cfg.steps:
+                row = _evaluate(policy, buffer, eval_sets, step)
+                if len(row) > 1:
+                    logger.info("eval " + " ".join(f"{k}:{v:.4g}" for k, v in row.items()))
+                    _append_csv(output_dir / "eval_mae.csv", row)
+            if (cfg.save_freq > 0 and step % cfg.save_freq == 0) or step == cfg.steps:
+                ckpt = _save(policy, preprocessor, postprocessor, optimizer, cfg, step)
+    return ckpt
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_command(FastTrainConfig, train, argv)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,357 @@
+"""Goal-conditioned Implicit Q-Learning as a LeRobot policy (thesis 2.3 and 5.3).
+
+Networks (each with its own encoder, as in d3rlpy, so no gradient crosses between actor and critics):
+actor pi(a|s), twin critics Q1/Q2(s, a) with a slow target copy, and V(s). One loss for LeRobot's single
+optimiser, with the right ``detach``es:
+
+* V (Eq. 2.7): expectile regression of V(s) on min(Q1_target, Q2_target)(s, a).
+* Q (Eq. 2.8): MSE of Q_i(s, a) on r' + discount * (1 - done) * V(s'), with r' = reward_scale * r + reward_bias
+  and ``done`` also set where the next frame is episode-end padding (it must never bootstrap on itself).
+* Actor (Eq. 2.10): advantage-weighted log-likelihood, weights exp(beta * (Q_target - V)) clipped at
+  ``max_exp_advantage``; Gaussian head (tanh mean, state-independent std) for continuous dims and, for dough
+  actions, a 3-way categorical head for the orientation gamma in {-1, 0, 1}.
+
+``update()`` (called by lerobot-train on the unwrapped model after each optimiser step) moves the target
+critics towards the online ones; see ``IQLConfig`` for the one update-rate convention.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from lerobot.policies.pretrained import PreTrainedPolicy
+from safetensors.torch import load_file
+from torch import Tensor, nn
+
+from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, REWARD
+from lerobot_dough.policies.iql.configuration_iql import IQLConfig
+from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, random_shift
+
+logger = logging.getLogger(__name__)
+
+N_GAMMA_CLASSES = len(GAMMA_VALUES)
+
+
+class ObservationEncoder(nn.Module):
+    """Image (goal-conditioned conv encoder) features concatenated with the low-dimensional inputs."""
+
+    def __init__(self, config: IQLConfig) -> None:
+        super().__init__()
+        self.image_key = config.image_key
+        self.goal_key = config.goal_key
+        self.low_dim_keys = config.low_dim_keys
+        out = 0
+        self.image_encoder: GoalConditionedEncoder | None = None
+        if self.image_key is not None:
+            goal_dim = config.input_features[self.goal_key].shape[0] if self.goal_key else 0
+            self.image_encoder = GoalConditionedEncoder(
+                config.input_features[self.image_key].shape,
+                goal_dim=goal_dim,
+                feature_dim=config.encoder_feature_dim,
+                channels=config.encoder_channels,
+                goal_hidden_dim=config.goal_hidden_dim,
+            )
+            out += config.encoder_feature_dim
+        for key in self.low_dim_keys:
+            out += int(torch.Size(config.input_features[key].shape).numel())
+        self.output_dim = out
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        parts = []
+        if self.image_encoder is not None:
+            goal = obs[self.goal_key] if self.goal_key else None
+            parts.append(self.image_encoder(obs[self.image_key], goal))
+        parts += [obs[key].flatten(1) for key in self.low_dim_keys]
+        return torch.cat(parts, dim=-1) if len(parts) > 1 else parts[0]
+
+
+class Critic(nn.Module):
+    """Q(s, a) (``action_dim`` > 0) or V(s) (``action_dim`` == 0) on its own observation encoder."""
+
+    def __init__(self, config: IQLConfig, action_dim: int) -> None:
+        super().__init__()
+        self.encoder = ObservationEncoder(config)
+        self.head = mlp(self.encoder.output_dim + action_dim, config.hidden_dims, 1, config.critic_layer_norm)
+
+    def forward(self, obs: dict[str, Tensor], action: Tensor | None = None) -> Tensor:
+        h = self.encoder(obs)
+        if action is not None:
+            h = torch.cat([h, action], dim=-1)
+        return self.head(h).squeeze(-1)
+
+
+class Actor(nn.Module):
+    """Gaussian head for the continuous action dims (+ categorical head for gamma when it is discrete)."""
+
+    def __init__(self, config: IQLConfig, action_dim: int) -> None:
+        super().__init__()
+        self.encoder = ObservationEncoder(config)
+        self.gamma_index = config.gamma_index
+        self.action_dim = action_dim
+        self.continuous_idx = [i for i in range(action_dim) if i != self.gamma_index]
+        width = config.hidden_dims[-1] if config.hidden_dims else self.encoder.output_dim
+        body = (
+            mlp(self.encoder.output_dim, config.hidden_dims[:-1], width)
+            if config.hidden_dims
+            else nn.Identity()
+        )
+        self.body = nn.Sequential(body, nn.ReLU()) if config.hidden_dims else body
+        self.mean = nn.Linear(width, len(self.continuous_idx))
+        self.log_std = nn.Parameter(torch.zeros(len(self.continuous_idx)))
+        self.logits = nn.Linear(width, N_GAMMA_CLASSES) if self.gamma_index is not None else None
+        self.log_std_min, self.log_std_max = config.log_std_min, config.log_std_max
+
+    def forward(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor | None]:
+        """-> (tanh mean of the continuous dims, their std, gamma logits or None)."""
+        h = self.body(self.encoder(obs))
+        std = self.log_std.clamp(self.log_std_min, self.log_std_max).exp()
+        logits = self.logits(h) if self.logits is not None else None
+        return torch.tanh(self.mean(h)), std, logits
+
+    def log_prob(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor]:
+        """Log-likelihood of dataset actions, and the deterministic action for the same observations."""
+        mean, std, logits = self(obs)
+        cont = action[:, self.continuous_idx]
+        logp = torch.distributions.Normal(mean, std).log_prob(cont).sum(-1)
+        if logits is not None:
+            target = gamma_to_class(action[:, self.gamma_index])
+            logp = logp + torch.gather(F.log_softmax(logits, -1), 1, target[:, None]).squeeze(1)
+        return logp, self._assemble(mean, logits)
+
+    def act(self, obs: dict[str, Tensor]) -> Tensor:
+        """Deterministic action: the Gaussian mean and the most likely orientation class."""
+        mean, _, logits = self(obs)
+        return self._assemble(mean, logits)
+
+    def _assemble(self, mean: Tensor, logits: Tensor | None) -> Tensor:
+        if logits is None:
+            return mean
+        out = mean.new_zeros(mean.shape[0], self.action_dim)
+        out[:, self.continuous_idx] = mean
+        out[:, self.gamma_index] = logits.argmax(-1).to(mean.dtype) - 1.0
+        return out
+
+
+def gamma_to_class(gamma: Tensor) -> Tensor:
+    """Orientation values {-1, 0, 1} (possibly off by float noise) -> class indices {0, 1, 2}."""
+    return (torch.round(gamma).clamp(-1, 1) + 1).long()
+
+
+def expectile_loss(diff: Tensor, expectile: float) -> Tensor:
+    """Eq. 2.4 with u = target - prediction: |tau - 1(u < 0)| * u**2, averaged."""
+    weight = torch.where(diff < 0, 1.0 - expectile, expectile)
+    return (weight * diff.square()).mean()
+
+
+class IQLPolicy(PreTrainedPolicy):
+    """Goal-conditioned IQL (see the module docstring)."""
+
+    config_class = IQLConfig
+    name = "iql"
+
+    def __init__(self, config: IQLConfig, **kwargs: Any) -> None:
+        # LeRobot's make_policy passes dataset_stats / dataset_meta: normalisation lives in the processors.
+        super().__init__(config)
+        config.resolve_action_mode()
+        config.validate_features()
+        self.config = config
+        action_dim = int(config.action_feature.shape[0])
+        self.action_dim = action_dim
+        self.actor = Actor(config, action_dim)
+        self.q1 = Critic(config, action_dim)
+        self.q2 = Critic(config, action_dim)
+        self.value = Critic(config, 0)
+        self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
+        self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
+        # Largest |scaled reward| seen so far: the critics' r/(1-discount) bound is logged against it.
+        self.register_buffer("reward_abs_max", torch.zeros(()))
+        if config.pretrained_encoder_path:
+            self.load_pretrained_encoder(config.pretrained_encoder_path, freeze=config.freeze_encoder)
+
+    # --- Construction helpers ------------------------------------------------------------------------------
+    @classmethod
+    def from_pretrained(
+        cls, pretrained_name_or_path: str | Path, *, config: IQLConfig | None = None, **kwargs
+    ):
+        """Load a checkpoint; the encoder weights are in it, so the pre-training file is not read again."""
+        if config is None:
+            config = IQLConfig.from_pretrained(pretrained_name_or_path, **kwargs)
+        encoder_path, config.pretrained_encoder_path = config.pretrained_encoder_path, None
+        policy = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        policy.config.pretrained_encoder_path = encoder_path
+        if encoder_path and config.freeze_encoder:
+            policy.freeze_image_encoders()
+        return policy
+
+    def _networks(self) -> list[nn.Module]:
+        return [self.actor, self.q1, self.q2, self.value, self.q1_target, self.q2_target]
+
+    def load_pretrained_encoder(self, path: str | Path, freeze: bool = False) -> None:
+        """Initialise every network's image encoder from a `lerobot-dough pretrain` safetensors file."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"pretrained encoder weights not found: {path}")
+        if self.actor.encoder.image_encoder is None:
+            raise ValueError("pretrained_encoder_path is set, but this policy has no image input to encode.")
+        state = load_file(str(path))
+        for net in self._networks():
+            try:
+                net.encoder.image_encoder.load_state_dict(state, strict=True)
+            except RuntimeError as e:
+                raise ValueError(f"{path} does not match this policy's image encoder: {e}") from e
+        if freeze:
+            self.freeze_image_encoders()
+        logger.info("Loaded pre-trained image encoder from %s (frozen=%s)", path, freeze)
+
+    def freeze_image_encoders(self) -> None:
+        for net in self._networks():
+            if net.encoder.image_encoder is not None:
+                net.encoder.image_encoder.requires_grad_(False)
+
+    # --- LeRobot API ---------------------------------------------------------------------------------------
+    def get_optim_params(self) -> list[nn.Parameter]:
+        online = [self.actor, self.q1, self.q2, self.value]
+        return [p for net in online for p in net.parameters() if p.requires_grad]
+
+    def reset(self) -> None:
+        """IQL is reactive (no observation history or action queue): nothing to clear."""
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        return self.select_action(batch).unsqueeze(1)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        """Deterministic action in the policy's (normalised, relative for dough) action space."""
+        obs = {key: batch[key] for key in self._input_keys()}
+        for key, x in obs.items():
+            shape = tuple(self.config.input_features[key].shape)
+            if x.ndim == len(shape):
+                x = x.unsqueeze(0)
+            obs[key] = x.reshape(x.shape[0], *shape) if shape == (1,) else x
+        return self.actor.act(obs)
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict[str, float]]:
+        """LeRobot training batch (observations with a [current, next] time axis) -> loss, logged scalars."""
+        if reduction != "mean":
+            raise ValueError("IQL combines three losses per batch; only reduction='mean' is supported.")
+        obs, next_obs, action, reward, done = self.split_batch(batch)
+        loss, metrics = self.compute_loss(obs, next_obs, action, reward, done)
+        return loss, {key: float(value) for key, value in metrics.items()}
+
+    def update(self) -> None:
+        """Soft target update: target <- (1 - rate) * target + rate * online (acts on the unwrapped model)."""
+        rate = self.config.target_update_rate
+        with torch.no_grad():
+            for online, target in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
+                t_params = list(target.parameters())
+                torch._foreach_lerp_(t_params, [p.detach() for p in online.parameters()], rate)
+
+    # --- IQL -------------------------------------------------------------------------------------------------
+    def _input_keys(self) -> list[str]:
+        enc = self.actor.encoder
+        keys = list(enc.low_dim_keys)
+        if enc.image_key:
+            keys.append(enc.image_key)
+        if enc.goal_key:
+            keys.append(enc.goal_key)
+        return keys
+
+    def split_batch(self, batch: dict[str, Tensor]) -> tuple[dict, dict, Tensor, Tensor, Tensor]:
+        """Split observations into s and s' along the time axis; done also where s' is episode-end padding."""
+        obs, next_obs = {}, {}
+        next_pad = None
+        for key in self._input_keys():
+            if key not in batch:
+                raise KeyError(f"IQL batch is missing {key!r} (have {sorted(batch)}).")
+            x = batch[key]
+            shape = tuple(self.config.input_features[key].shape)
+            if x.ndim == 2 and shape == (1,):
+                x = x.unsqueeze(-1)  # LeRobot collates (1,)-shaped features without their last axis
+            if x.ndim != len(shape) + 2 or x.shape[1] != 2:
+                raise ValueError(
+                    f"{key} has shape {tuple(x.shape)}; IQL needs (B, 2, ...) [current, next] observations "
+                    "(observation_delta_indices=[0, 1])."
+                )
+            obs[key], next_obs[key] = x[:, 0], x[:, 1]
+            pad = batch.get(f"{key}_is_pad")
+            if pad is not None:
+                next_pad = pad[:, 1] if next_pad is None else next_pad | pad[:, 1]
+        if REWARD not in batch:
+            raise KeyError(f"IQL needs rewards: the dataset has no {REWARD!r} column.")
+        action = batch[ACTION]
+        b = next(iter(obs.values())).shape[0]
+        if self.action_dim == 1 and action.numel() == b:
+            # 1-d actions are collated to (B,), and the batch-dim step may have made that (1, B).
+            action = action.reshape(b, 1)
+        if action.shape != (b, self.action_dim):
+            raise ValueError(f"{ACTION} must be (B, {self.action_dim}), got {tuple(action.shape)}.")
+        reward = batch[REWARD].reshape(b).to(action.dtype)
+        done = (
+            batch[DONE].reshape(b).bool()
+            if DONE in batch
+            else torch.zeros(b, dtype=torch.bool, device=action.device)
+        )
+        if next_pad is not None:
+            done = done | next_pad.reshape(b).bool()
+        return obs, next_obs, action, reward, done.to(action.dtype)
+
+    def _augment(self, obs: dict[str, Tensor]) -> dict[str, Tensor]:
+        key = self.actor.encoder.image_key
+        if key is None or not self.training or self.config.random_shift_pad <= 0:
+            return obs
+        return {**obs, key: random_shift(obs[key], self.config.random_shift_pad)}
+
+    def compute_loss(
+        self,
+        obs: dict[str, Tensor],
+        next_obs: dict[str, Tensor],
+        action: Tensor,
+        reward: Tensor,
+        done: Tensor,
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """The summed IQL loss and detached metric tensors (no host sync: the caller decides when to read)."""
+        cfg = self.config
+        obs, next_obs = self._augment(obs), self._augment(next_obs)
+        reward = reward * cfg.reward_scale + cfg.reward_bias
+        with torch.no_grad():
+            target_q = torch.minimum(self.q1_target(obs, action), self.q2_target(obs, action))
+            td_target = reward + cfg.discount * (1.0 - done) * self.value(next_obs)
+            self.reward_abs_max.copy_(torch.maximum(self.reward_abs_max, reward.abs().max()))
+
+        v = self.value(obs)
+        v_loss = expectile_loss(target_q - v, cfg.expectile)
+
+        q1, q2 = self.q1(obs, action), self.q2(obs, action)
+        q_loss = F.mse_loss(q1, td_target) + F.mse_loss(q2, td_target)
+
+        advantage = target_q - v.detach()
+        weight = torch.exp(cfg.beta * advantage).clamp(max=cfg.max_exp_advantage)
+        log_prob, pred_action = self.actor.log_prob(obs, action)
+        actor_loss = -(weight * log_prob).mean()
+
+        loss = v_loss + q_loss + actor_loss
+        q_min = torch.minimum(q1, q2).detach()
+        metrics = {
+            "v_loss": v_loss.detach(),
+            "q_loss": q_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "q_mean": q_min.mean(),
+            "q_max": q_min.max(),
+            "v_mean": v.detach().mean(),
+            "q_bound": self.reward_abs_max / (1.0 - cfg.discount),
+            "adv_mean": advantage.mean(),
+            "weight_mean": weight.mean(),
+            "action_mae": (pred_action.detach() - action).abs().mean(),
+        }
+        return loss, metrics
+
+    @torch.no_grad()
+    def action_mae(self, obs: dict[str, Tensor], action: Tensor) -> Tensor:
+        """Per-dimension mean absolute error of the deterministic actions (thesis Fig. 5.11), policy space."""
+        return (self.actor.act(obs) - action).abs().mean(0)

@@ -1,0 +1,71 @@
+"""Pre/post-processors of the IQL policy: relative dough actions and normalisation.
+
+Pre-processor: rename -> add batch dim -> absolute-to-relative dough actions (caches ``observation.state``)
+-> device -> normalise. Post-processor: unnormalise -> relative-to-absolute -> cpu. The relative-to-absolute
+step is off by default (``output_to="relative"``: the dough env's default action mode takes the relative
+action); with ``output_to="absolute"`` it adds ``observation.state`` back (absolute-mode env, robot).
+
+The conversion steps are the dataset package's (``lerobot_dough.dataset.relative``: ``dx = x - x_state``
+for x, y, d and the cyclic orientation step in Z_3); they subclass LeRobot's Relative/AbsoluteActions steps, so
+LeRobot re-links the pair after loading a checkpoint (``_reconnect_relative_absolute_steps``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline
+from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
+from torch import Tensor
+
+from lerobot_dough.constants import OBS_GOAL
+from lerobot_dough.dataset.relative import AbsoluteActionProcessorStep, RelativeActionProcessorStep
+from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, IQLConfig
+
+#: Smallest standard deviation used for mean/std normalisation. A feature that is constant in a small dataset
+#: (gamma always 0, a goal column that is always empty) would otherwise be divided by LeRobot's eps (1e-8),
+#: and any new value at run time would become ~1e8: the policy would output NaN.
+STD_FLOOR = 1e-2
+
+
+def safe_stats(dataset_stats: dict[str, dict[str, Tensor]] | None) -> dict[str, dict[str, Tensor]] | None:
+    """Dataset statistics with a floor under every std, and the goal left unnormalised.
+
+    The goal relief is already in image units (fraction of the image height, in [0, 1]); per-column statistics
+    of it mostly describe where goals happened to lie in the dataset, not a scale to remove.
+    """
+    if dataset_stats is None:
+        return None
+    out: dict[str, dict[str, Tensor]] = {}
+    for key, stats in dataset_stats.items():
+        stats = dict(stats)
+        if "std" in stats:
+            std = torch.as_tensor(stats["std"], dtype=torch.float32)
+            if key == OBS_GOAL:
+                stats["mean"] = torch.zeros_like(std)
+                std = torch.ones_like(std)
+            stats["std"] = torch.clamp(std, min=STD_FLOOR)
+        out[key] = stats
+    return out
+
+
+def make_iql_pre_post_processors(
+    config: IQLConfig,
+    dataset_stats: dict[str, dict[str, Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """The IQL processor pair (see the module docstring); relative steps are active for dough actions only."""
+    config.resolve_action_mode()
+    s = make_default_policy_processor_steps(config, safe_stats(dataset_stats))
+    relative = config.uses_relative_actions
+    rel_step = RelativeActionProcessorStep(enabled=relative)
+    abs_step = AbsoluteActionProcessorStep(
+        enabled=relative and config.output_to == OUTPUT_ABSOLUTE, relative_step=rel_step
+    )
+    return make_policy_processor_pipelines(
+        input_steps=[s.rename_observations, s.add_batch_dim, rel_step, s.to_device, s.normalize],
+        output_steps=[s.unnormalize, abs_step, s.to_cpu],
+    )

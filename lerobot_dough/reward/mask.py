@@ -1,0 +1,129 @@
+"""Dough segmentation of a camera image (thesis 4.2.1, Fig. 4.6).
+
+HSV colour threshold -> morphological opening (erosion then dilation) -> connected components -> regions below
+an area threshold are dropped. The same code serves the simulator's renderings and real photos of green dough
+in front of the blue curtain; all thresholds live in :mod:`lerobot_dough.constants` so that both agree.
+Kernel size and minimum area are fractions of the image size, so the mask of a resized image matches the
+resized mask.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lerobot_dough.constants import (
+    DOUGH_HSV_HIGH,
+    DOUGH_HSV_LOW,
+    MIN_REGION_AREA_FRACTION,
+    MORPH_KERNEL_FRACTION,
+    POLICY_IMAGE_SIZE,
+)
+
+
+@dataclass(frozen=True)
+class MaskConfig:
+    """Thresholds of the dough mask (OpenCV HSV: H in [0, 180), S and V in [0, 256))."""
+
+    hsv_low: tuple[int, int, int] = DOUGH_HSV_LOW
+    hsv_high: tuple[int, int, int] = DOUGH_HSV_HIGH
+    #: Side of the opening kernel as a fraction of the image side (per axis, rounded to an odd pixel count).
+    morph_kernel_fraction: float = MORPH_KERNEL_FRACTION
+    #: Connected regions with fewer pixels than this fraction of the image area are dropped.
+    min_region_area_fraction: float = MIN_REGION_AREA_FRACTION
+
+    def __post_init__(self) -> None:
+        for name in ("hsv_low", "hsv_high"):
+            value = getattr(self, name)
+            if len(value) != 3:
+                raise ValueError(f"MaskConfig.{name} must have 3 entries (H, S, V), got {value!r}")
+        limits = (179, 255, 255)
+        for i, (lo, hi, top) in enumerate(zip(self.hsv_low, self.hsv_high, limits, strict=True)):
+            if not (0 <= lo <= hi <= top):
+                raise ValueError(
+                    f"MaskConfig HSV channel {'HSV'[i]}: need 0 <= low <= high <= {top}, got low={lo}, high={hi}"
+                )
+        if not (0.0 <= self.morph_kernel_fraction < 1.0):
+            raise ValueError(
+                f"MaskConfig.morph_kernel_fraction must be in [0, 1), got {self.morph_kernel_fraction}"
+            )
+        if not (0.0 <= self.min_region_area_fraction < 1.0):
+            raise ValueError(
+                f"MaskConfig.min_region_area_fraction must be in [0, 1), got {self.min_region_area_fraction}"
+            )
+
+    def kernel_shape(self, height: int, width: int) -> tuple[int, int]:
+        """Opening kernel (rows, columns) for a ``height x width`` image.
+
+        Each side scales with its own image axis, because a 4:3 display image and the square policy image show
+        the same field of view. Sizes are rounded to the nearest odd count: an even kernel has no centre and
+        shifts the mask by a pixel. (1, 1) means no opening.
+        """
+        if self.morph_kernel_fraction == 0.0:
+            return (1, 1)
+        ref = self.morph_kernel_fraction * POLICY_IMAGE_SIZE  # kernel side at the policy resolution
+
+        def odd(n: int) -> int:
+            return 2 * max(0, round((ref * n / POLICY_IMAGE_SIZE - 1) / 2)) + 1
+
+        return (odd(height), odd(width))
+
+    def min_area(self, height: int, width: int) -> int:
+        """Smallest kept region in pixels for an image of ``height x width``."""
+        return round(self.min_region_area_fraction * height * width)
+
+
+@dataclass(frozen=True)
+class MaskStages:
+    """The intermediate images of Fig. 4.6, for figures and debugging."""
+
+    threshold: np.ndarray  #: (b) bool HxW, HSV threshold
+    opened: np.ndarray  #: (c) bool HxW, after erosion + dilation
+    labels: np.ndarray  #: (c) int32 HxW, connected-component labels of ``opened`` (0 = background)
+    mask: np.ndarray  #: (d) bool HxW, regions that pass the area threshold
+
+
+def validate_image(image_rgb: np.ndarray, name: str = "image_rgb") -> np.ndarray:
+    """Check that ``image_rgb`` is an HxWx3 uint8 array and return it C-contiguous."""
+    if not isinstance(image_rgb, np.ndarray):
+        raise ValueError(f"{name} must be a numpy array (HxWx3 uint8), got {type(image_rgb).__name__}")
+    if image_rgb.ndim != 3 or image_rgb.shape[2] != 3:
+        raise ValueError(f"{name} must have shape (H, W, 3), got {image_rgb.shape}")
+    if image_rgb.shape[0] < 1 or image_rgb.shape[1] < 1:
+        raise ValueError(f"{name} must not be empty, got shape {image_rgb.shape}")
+    if image_rgb.dtype != np.uint8:
+        raise ValueError(f"{name} must be uint8 RGB in [0, 255], got dtype {image_rgb.dtype}")
+    return np.ascontiguousarray(image_rgb)
+
+
+def dough_mask_stages(image_rgb: np.ndarray, config: MaskConfig | None = None) -> MaskStages:
+    """Run the masking pipeline and return every stage (see :func:`dough_mask`)."""
+    config = config or MaskConfig()
+    image = validate_image(image_rgb)
+    height, width = image.shape[:2]
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
+    threshold = cv2.inRange(hsv, np.array(config.hsv_low, np.uint8), np.array(config.hsv_high, np.uint8))
+    ky, kx = config.kernel_shape(height, width)
+    if ky > 1 or kx > 1:
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (kx, ky))
+        # BORDER_CONSTANT 0 for erosion would eat dough touching the frame; replicate keeps it.
+        opened = cv2.morphologyEx(threshold, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE)
+    else:
+        opened = threshold
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8, ltype=cv2.CV_32S)
+    min_area = config.min_area(height, width)
+    keep = np.zeros(n, dtype=bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(min_area, 1)
+    mask = keep[labels]
+    return MaskStages(threshold=threshold > 0, opened=opened > 0, labels=labels, mask=mask)
+
+
+def dough_mask(image_rgb: np.ndarray, config: MaskConfig | None = None) -> np.ndarray:
+    """Boolean HxW mask of the dough in an RGB ``uint8`` image of any size.
+
+    Raises:
+        ValueError: if the image is not an HxWx3 ``uint8`` array.
+    """
+    return dough_mask_stages(image_rgb, config).mask

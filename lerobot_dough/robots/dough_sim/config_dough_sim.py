@@ -1,0 +1,28 @@
+"""Configuration of the simulated cell as a LeRobot robot (``--robot.type=dough_sim``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lerobot.robots.config import RobotConfig
+
+from lerobot_dough.robots.features import CAMERA_KEY
+
+
+@RobotConfig.register_subclass("dough_sim")
+@dataclass(kw_only=True)
+class DoughSimConfig(RobotConfig):
+    id: str | None = "default"
+    # Simulator fidelity preset of lerobot_dough.sim.CellConfig: "fast", "default" or "high".
+    fidelity: str = "default"
+    # Warp device of the simulator ("cpu", "cuda", "cuda:0", ...).
+    device: str = "cpu"
+    # Seed of the cell (dough sampling, appearance randomisation); None = random.
+    seed: int | None = 0
+    # Seeded appearance randomisation (lighting, colours) and camera noise (8-bit std), like a real camera.
+    randomize_appearance: bool = False
+    camera_noise_std: float = 0.0
+    # Observation key of the camera image (same as ur5_robotiq's, so features are identical).
+    camera_key: str = CAMERA_KEY
+    # Sleep so that one action takes its simulated motion time (for live teleoperation); off for recording.
+    realtime: bool = False

@@ -1,0 +1,321 @@
+"""``lerobot-dough record``: drive a dough robot (sim or real) and write the dough dataset schema.
+
+LeRobot's stock ``lerobot-record --robot.type=dough_sim`` works too, but its loop stores only observation, action
+and task (no reward, no goal column). This loop stores what offline RL needs, through ``DoughRecorder``: the
+policy-size image, the absolute state, the goal, the absolute action actually sent, ``next.reward`` = IoU of the
+next image with the goal, and a terminal frame per episode. IoU is computed from the camera image with
+``lerobot_dough.reward`` for every robot, so sim and real go through the same code.
+
+Action sources (``--source``): ``random`` (uniform actions), ``scripted`` (a simple goal-directed dent/push
+heuristic on the image-derived dough mask), ``teleop`` (any LeRobot teleoperator, e.g. ``--teleop.type=dough_game``)
+and ``policy`` (a LeRobot checkpoint ``--policy_path=.../pretrained_model`` whose post-processor returns absolute
+actions). Episodes follow the game: the goals of ``--goals`` in order, one episode each, x offset randomised.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from lerobot.robots.config import RobotConfig
+from lerobot.teleoperators.config import TeleoperatorConfig
+from tqdm import tqdm
+
+from lerobot_dough.constants import (
+    DATASET_FPS,
+    GOAL_NAMES,
+    OBS_GOAL,
+    OBS_IMAGE,
+    OBS_STATE,
+    POLICY_IMAGE_SIZE,
+    TABLE_ROW_FRACTION,
+)
+from lerobot_dough.robots.features import (
+    action_to_array,
+    array_to_action,
+    policy_image,
+    state_from_observation,
+)
+
+logger = logging.getLogger(__name__)
+
+SOURCES = ("random", "scripted", "teleop", "policy")
+#: Source codes of the dough schema for each action source.
+SOURCE_OF: dict[str, str] = {
+    "random": "scripted",
+    "scripted": "scripted",
+    "teleop": "human",
+    "policy": "policy",
+}
+
+
+@dataclass
+class RecordConfig:
+    """Record dough-schema episodes from a robot (``--robot.type=dough_sim`` or ``ur5_robotiq``)."""
+
+    robot: RobotConfig
+    # Where to write: the dataset's repo id and folder (default: $HF_LEROBOT_HOME/<repo_id>); resumes if present.
+    repo_id: str = "local/dough_robot"
+    root: Path | None = None
+    # Action source: random | scripted | teleop | policy.
+    source: str = "random"
+    # Teleoperator for --source=teleop (e.g. --teleop.type=dough_game).
+    teleop: TeleoperatorConfig | None = None
+    # Policy checkpoint folder for --source=policy (a LeRobot pretrained_model directory).
+    policy_path: Path | None = None
+    # Episodes to record (goals cycle through `goals`) and transitions per episode at most.
+    num_episodes: int = 5
+    max_steps: int = 20
+    goals: list[str] = field(default_factory=lambda: list(GOAL_NAMES))
+    # End an episode early once the IoU reaches this.
+    iou_target: float = 0.9
+    # Reset the dough before every episode (simulated cell only; a real cell keeps its dough, like the game).
+    reset_each_episode: bool = False
+    seed: int = 0
+    fps: int = DATASET_FPS
+    use_videos: bool = False
+    player_id: str = ""
+    push_to_hub: bool = False
+    private: bool = False
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {self.source!r}")
+        if self.source == "teleop" and self.teleop is None:
+            raise ValueError("--source=teleop needs --teleop.type=... (e.g. dough_game)")
+        if self.source == "policy" and self.policy_path is None:
+            raise ValueError("--source=policy needs --policy_path=<checkpoint>/pretrained_model")
+        unknown = [g for g in self.goals if g not in GOAL_NAMES]
+        if unknown or not self.goals:
+            raise ValueError(f"goals must be a non-empty list of {list(GOAL_NAMES)}, got {self.goals}")
+        if self.num_episodes < 1 or self.max_steps < 1:
+            raise ValueError("num_episodes and max_steps must be >= 1")
+
+
+# --- action sources ---------------------------------------------------------------------------------------------
+class ActionSource(Protocol):
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray: ...
+    def close(self) -> None: ...
+
+
+class RandomSource:
+    """Uniform random absolute actions over the reachable image area (above the table line)."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+        r = self.rng
+        return np.array(
+            [r.uniform(0.1, 0.9), r.uniform(0.25, TABLE_ROW_FRACTION), r.choice([-1, 0, 1]), r.uniform(0, 1)]
+        )
+
+    def close(self) -> None:
+        pass
+
+
+class ScriptedSource:
+    """Dent where the dough stands highest above the goal, with the closed gripper, plus noise.
+
+    Reads only what a player sees: the dough mask of the policy image and the goal relief.
+    """
+
+    def __init__(self, rng: np.random.Generator, noise: float = 0.02) -> None:
+        self.rng, self.noise = rng, noise
+
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+        from lerobot_dough.reward import dough_mask, relief_from_mask, resample_goal
+
+        image = policy_image(_camera_image(observation))
+        relief = relief_from_mask(dough_mask(image))
+        target = resample_goal(np.asarray(goal, dtype=np.float32), relief.shape[0])
+        excess = relief - target
+        col = int(np.argmax(excess))
+        x = (col + 0.5) / relief.shape[0]
+        y = TABLE_ROW_FRACTION - float(max(target[col], 0.0))
+        if excess[col] <= 0.01:  # nothing sticks out: push the lowest-missing column's neighbour sideways
+            x = float(self.rng.uniform(0.2, 0.8))
+            y = TABLE_ROW_FRACTION - 0.05
+        jitter = self.rng.normal(0.0, self.noise, 2)
+        return np.array([x + jitter[0], y + jitter[1], 0.0, 0.0])
+
+    def close(self) -> None:
+        pass
+
+
+class TeleopSource:
+    """A LeRobot teleoperator: shows it the observation (send_feedback), then takes its action."""
+
+    def __init__(self, config: TeleoperatorConfig) -> None:
+        from lerobot.teleoperators.utils import make_teleoperator_from_config
+
+        self.teleop = make_teleoperator_from_config(config)
+        self.teleop.connect()
+
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+        if self.teleop.feedback_features:
+            self.teleop.send_feedback(dict(observation))
+        return action_to_array(self.teleop.get_action())
+
+    def close(self) -> None:
+        if self.teleop.is_connected:
+            self.teleop.disconnect()
+
+
+class PolicySource:
+    """A LeRobot policy checkpoint with its saved pre/post-processors.
+
+    The post-processor's output is used as the absolute action, unless the policy's config says it hands on
+    relative dough actions (``output_to="relative"`` with relative actions, e.g. our IQL's default): then the
+    observed state is added back with ``lerobot_dough.dataset.relative.to_absolute_action``.
+    """
+
+    def __init__(self, path: Path) -> None:
+        from lerobot.configs.policies import PreTrainedConfig
+        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        self.config = PreTrainedConfig.from_pretrained(path)
+        self.config.device = "cpu" if self.config.device is None else self.config.device
+        self.policy = get_policy_class(self.config.type).from_pretrained(path, config=self.config)
+        self.policy.eval()
+        self.pre, self.post = make_pre_post_processors(self.config, pretrained_path=str(path))
+        self.relative_output = bool(getattr(self.config, "uses_relative_actions", False)) and (
+            getattr(self.config, "output_to", "absolute") == "relative"
+        )
+        self.policy.reset()
+
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+        import torch
+
+        image = policy_image(_camera_image(observation))
+        state = state_from_observation(observation)
+        batch = {
+            OBS_IMAGE: torch.from_numpy(image).permute(2, 0, 1).float().div(255.0),
+            OBS_STATE: torch.from_numpy(state),
+            OBS_GOAL: torch.from_numpy(np.asarray(goal, dtype=np.float32)),
+        }
+        with torch.inference_mode():
+            action = self.post(self.policy.select_action(self.pre(batch)))
+        action = np.asarray(action.detach().cpu() if hasattr(action, "detach") else action, dtype=np.float64)
+        action = action.reshape(-1)
+        if self.relative_output:
+            from lerobot_dough.dataset.relative import to_absolute_action
+
+            action = to_absolute_action(action, state.astype(np.float64))
+        return action_to_array(action)
+
+    def close(self) -> None:
+        pass
+
+
+def _camera_image(observation: Mapping[str, Any]) -> np.ndarray:
+    images = [v for v in observation.values() if isinstance(v, np.ndarray) and v.ndim == 3]
+    if len(images) != 1:
+        raise ValueError(f"expected exactly one camera image in the observation, found {len(images)}")
+    return images[0]
+
+
+def make_source(cfg: RecordConfig, rng: np.random.Generator) -> ActionSource:
+    if cfg.source == "random":
+        return RandomSource(rng)
+    if cfg.source == "scripted":
+        return ScriptedSource(rng)
+    if cfg.source == "teleop":
+        assert cfg.teleop is not None
+        return TeleopSource(cfg.teleop)
+    assert cfg.policy_path is not None
+    return PolicySource(cfg.policy_path)
+
+
+# --- the loop ---------------------------------------------------------------------------------------------------
+def record_episodes(robot: Any, source: ActionSource, cfg: RecordConfig, recorder: Any) -> list[int]:
+    """Record ``cfg.num_episodes`` goal episodes with a connected ``robot``; returns the episode indices."""
+    from lerobot_dough.reward import compute_reward, random_goal
+
+    rng = np.random.default_rng(cfg.seed)
+    indices: list[int] = []
+    for e in tqdm(range(cfg.num_episodes), desc="episodes", unit="ep"):
+        name = cfg.goals[e % len(cfg.goals)]
+        goal, x_offset = random_goal(name, rng)
+        if cfg.reset_each_episode and hasattr(robot, "reset"):
+            robot.reset(seed=cfg.seed + e)
+        if hasattr(robot, "set_goal"):
+            robot.set_goal(goal)
+        obs = robot.get_observation()
+        image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
+        iou = float(compute_reward(image, goal).iou)
+        recorder.start_episode(
+            name,
+            goal,
+            source=SOURCE_OF[cfg.source],
+            player_id=cfg.player_id,
+            meta={"robot": robot.name, "source": cfg.source, "goal_x_offset": float(x_offset)},
+            initial_iou=iou,
+        )
+        try:
+            for _ in range(cfg.max_steps):
+                state = state_from_observation(obs)
+                action = source(obs, goal)
+                sent = action_to_array(robot.send_action(array_to_action(action)))
+                obs = robot.get_observation()
+                next_image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
+                next_iou = float(compute_reward(next_image, goal).iou)
+                recorder.add_transition(
+                    image, state, sent.astype(np.float32), reward=next_iou, iou_before=iou
+                )
+                image, iou = next_image, next_iou
+                if iou >= cfg.iou_target:
+                    break
+        except BaseException:
+            recorder.discard_episode()
+            raise
+        indices.append(recorder.end_episode(image, state_from_observation(obs), iou))
+        logger.info("episode %d (%s): final IoU %.3f", indices[-1], name, iou)
+    return indices
+
+
+def record(cfg: RecordConfig) -> Path:
+    """Connect the robot, record, disconnect; returns the dataset folder."""
+    from lerobot.robots.utils import make_robot_from_config
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    from lerobot_dough.dataset.recorder import DoughRecorder
+
+    root = Path(cfg.root) if cfg.root is not None else HF_LEROBOT_HOME / cfg.repo_id
+    robot = make_robot_from_config(cfg.robot)
+    source = make_source(cfg, np.random.default_rng(cfg.seed + 1))
+    try:
+        robot.connect()
+        with DoughRecorder.create(
+            cfg.repo_id, root, fps=cfg.fps, use_videos=cfg.use_videos, robot_type=robot.name
+        ) as recorder:
+            record_episodes(robot, source, cfg, recorder)
+            logger.info("dataset at %s: %d episodes", root, recorder.num_episodes)
+        if cfg.push_to_hub:
+            from lerobot.datasets import LeRobotDataset
+
+            LeRobotDataset(cfg.repo_id, root=root).push_to_hub(private=cfg.private)
+    finally:
+        source.close()
+        if robot.is_connected:
+            robot.disconnect()
+    return root
+
+
+def main(argv: list[str] | None = None) -> None:
+    import lerobot_dough.robots
+    from lerobot_dough.utils.cli import run_command
+
+    try:
+        import lerobot_dough.teleoperators  # noqa: F401  (registers dough_game, when installed)
+    except ImportError:
+        logger.debug("dough teleoperators not importable")
+    run_command(RecordConfig, record, argv)
+
+
+if __name__ == "__main__":
+    main()

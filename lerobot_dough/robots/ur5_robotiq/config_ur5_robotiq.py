@@ -1,0 +1,154 @@
+"""Configuration of the real cell: UR5 (ur-rtde) + Robotiq 3-Finger (Modbus TCP) + side-view camera.
+
+``--robot.type=ur5_robotiq``. Lengths in metres, angles in radians unless the name says ``_deg``; normalised
+image coordinates in [0, 1] (x right, y down) of the 4:3 crop the display/policy images show.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from lerobot.cameras import CameraConfig
+from lerobot.cameras.opencv import OpenCVCameraConfig
+from lerobot.robots.config import RobotConfig
+
+from lerobot_dough.constants import CAMERA_NATIVE_HW
+from lerobot_dough.robots.features import CAMERA_KEY
+from lerobot_dough.robots.ur5_robotiq.fake import TOOL_ACCELERATION_MAX, TOOL_SPEED_MAX
+from lerobot_dough.robots.ur5_robotiq.robotiq_modbus import READ_ADDRESS_LEGACY, WRITE_ADDRESS_LEGACY
+
+#: Tag on the middle fingertip facing the camera, in the TCP frame of the default 'tool down' orientation
+#: (tag x = tool y, tag y = -tool z, tag normal = -tool x). Measure it on your fixture.
+DEFAULT_TAG_ROTVEC: tuple[float, float, float] = (
+    -1.2091995761561456,
+    -1.2091995761561456,
+    1.2091995761561456,
+)
+
+
+def _default_cameras() -> dict[str, CameraConfig]:
+    h, w = CAMERA_NATIVE_HW
+    return {CAMERA_KEY: OpenCVCameraConfig(index_or_path=0, fps=30, width=w, height=h)}
+
+
+@RobotConfig.register_subclass("ur5_robotiq")
+@dataclass(kw_only=True)
+class UR5RobotiqConfig(RobotConfig):
+    # Calibration file name: HF_LEROBOT_CALIBRATION/robots/ur5_robotiq/<id>.json
+    id: str | None = "default"
+
+    # --- arm (ur-rtde) --------------------------------------------------------------------------------------
+    robot_ip: str = "192.168.1.10"
+    # RTDE frequency in Hz; -1 = the controller's default (500 Hz e-series, 125 Hz CB3).
+    rtde_frequency: float = -1.0
+    # Tool speed / acceleration of every moveL, and hard caps they are checked against.
+    speed_m_s: float = 0.10
+    acceleration_m_s2: float = 0.50
+    max_speed_m_s: float = 0.25
+    max_acceleration_m_s2: float = 1.2
+    # Deceleration of stopL (software emergency stop, Ctrl-C, timeouts).
+    stop_deceleration_m_s2: float = 2.0
+
+    # --- gripper (Robotiq 3-Finger, Modbus TCP) -------------------------------------------------------------
+    gripper_host: str = "192.168.1.11"
+    gripper_port: int = 502
+    # Unit id and register bases differ between manual editions: 0x03E8 / 0x07D0 (any unit) or 0 / 0 with unit 9.
+    gripper_unit_id: int = 0
+    gripper_write_address: int = WRITE_ADDRESS_LEGACY
+    gripper_read_address: int = READ_ADDRESS_LEGACY
+    # Status via FC04 "input" registers or FC03 "holding" registers.
+    gripper_status_function: str = "input"
+    gripper_speed: int = 128
+    gripper_force: int = 64
+    # Finger position (0 open .. 255 closed) for d = 1 (open) and d = 0 (closed: the fingertips just meet).
+    gripper_open_position: int = 0
+    gripper_closed_position: int = 230
+
+    # --- camera -------------------------------------------------------------------------------------------
+    cameras: dict[str, CameraConfig] = field(default_factory=_default_cameras)
+    # The camera whose image is the observation and whose intrinsics/calibration map clicks to poses.
+    camera_key: str = CAMERA_KEY
+    # Region of the native image shown as the 4:3 display image: [x0, y0, width, height] in pixels; empty =
+    # the largest centred 4:3 crop (960x720 of 1280x720, as in the thesis).
+    crop: list[int] = field(default_factory=list)
+    # Pinhole intrinsics of the native image (from the camera's factory data or a chessboard calibration).
+    camera_fx: float = 910.0
+    camera_fy: float = 910.0
+    camera_cx: float = 639.5
+    camera_cy: float = 359.5
+    camera_dist: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, 0.0])
+
+    # --- working plane and tool orientation -------------------------------------------------------------------
+    # The end-effector moves on the base's y/z plane at this base x (the working depth).
+    plane_x_m: float = 0.45
+    # TCP orientation (UR rotation vector) for gamma = 0, tool pointing down; gamma turns about the tool's z.
+    tool_down_rotvec: list[float] = field(default_factory=lambda: [math.pi, 0.0, 0.0])
+
+    # --- workspace limits (commands outside are clamped, reported, never sent unclamped) -----------------------
+    workspace_x: list[float] = field(default_factory=lambda: [0.02, 0.98])  # normalised image x
+    workspace_y: list[float] = field(default_factory=lambda: [0.02, 0.98])  # normalised image y
+    workspace_y_m: list[float] = field(default_factory=lambda: [-0.20, 0.20])  # base y
+    workspace_z_m: list[float] = field(default_factory=lambda: [0.05, 0.45])  # base z (above the table)
+
+    # --- timeouts -----------------------------------------------------------------------------------------
+    connect_timeout_s: float = 10.0
+    call_timeout_s: float = 2.0
+    # Extra time allowed on top of distance / speed before a move counts as hung.
+    motion_timeout_margin_s: float = 5.0
+    gripper_timeout_s: float = 1.0
+    gripper_motion_timeout_s: float = 5.0
+    gripper_activation_timeout_s: float = 15.0
+    camera_timeout_ms: float = 1000.0
+
+    # --- AprilTag calibration -----------------------------------------------------------------------------
+    tag_id: int = 0
+    # Edge length of the tag's black square.
+    tag_size_m: float = 0.04
+    # Tag centre and orientation (rotation vector) in the TCP frame (T_ee_tag), known from the fixture.
+    tag_offset_m: list[float] = field(default_factory=lambda: [-0.03, 0.0, -0.05])
+    tag_rotvec: list[float] = field(default_factory=lambda: list(DEFAULT_TAG_ROTVEC))
+    # Calibration views: a grid over the metric workspace (columns x rows), each with these turns about the
+    # tool axis (small, so the tag stays visible).
+    calibration_grid: list[int] = field(default_factory=lambda: [3, 2])
+    calibration_turns_deg: list[float] = field(default_factory=lambda: [-15.0, 15.0])
+    calibration_margin: float = 0.2  # fraction of the workspace kept free at each border
+    min_calibration_views: int = 4
+    # Refine the averaged pose with one joint PnP over all tag corners of all views (see calibration.py).
+    calibration_refine: bool = True
+    # Refuse a calibration whose per-view camera positions scatter more than this (RMS, mm).
+    max_calibration_residual_mm: float = 15.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.camera_key not in self.cameras:
+            raise ValueError(
+                f"camera_key {self.camera_key!r} is not among the cameras {sorted(self.cameras)}"
+            )
+        if not 0 < self.speed_m_s <= min(self.max_speed_m_s, TOOL_SPEED_MAX):
+            raise ValueError(f"speed_m_s={self.speed_m_s} must be in (0, max_speed_m_s={self.max_speed_m_s}]")
+        if not 0 < self.acceleration_m_s2 <= min(self.max_acceleration_m_s2, TOOL_ACCELERATION_MAX):
+            raise ValueError(
+                f"acceleration_m_s2={self.acceleration_m_s2} must be in (0, max_acceleration_m_s2="
+                f"{self.max_acceleration_m_s2}]"
+            )
+        if not 0 < self.stop_deceleration_m_s2 <= TOOL_ACCELERATION_MAX:
+            raise ValueError(f"stop_deceleration_m_s2={self.stop_deceleration_m_s2} must be in (0, 150]")
+        for name in ("workspace_x", "workspace_y", "workspace_y_m", "workspace_z_m"):
+            lo_hi = getattr(self, name)
+            if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
+                raise ValueError(f"{name} must be [low, high] with low < high, got {lo_hi}")
+        for name in ("workspace_x", "workspace_y"):
+            lo, hi = getattr(self, name)
+            if not (lo >= 0.0 and hi <= 1.0):
+                raise ValueError(f"{name} must lie within [0, 1], got {getattr(self, name)}")
+        if not 0 <= self.gripper_open_position < self.gripper_closed_position <= 255:
+            raise ValueError("need 0 <= gripper_open_position < gripper_closed_position <= 255")
+        for name in ("tool_down_rotvec", "tag_offset_m", "tag_rotvec"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"{name} must have 3 values, got {getattr(self, name)}")
+        if self.crop and len(self.crop) != 4:
+            raise ValueError(f"crop must be [x0, y0, width, height] or empty, got {self.crop}")
+        for name in ("connect_timeout_s", "call_timeout_s", "gripper_timeout_s", "gripper_motion_timeout_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")

@@ -1,0 +1,109 @@
+"""LeRobot's own console scripts work on dough datasets and keep the goal and reward columns intact."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets import LeRobotDataset
+
+from lerobot_dough.constants import OBS_GOAL, OBS_IOU, REWARD
+from lerobot_dough.dataset.schema import load_dough_dataset
+
+BIN = Path(sys.executable).parent
+
+
+def _run(*args: str) -> None:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run([str(a) for a in args], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def _columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:
+    cols = ds.hf_dataset.select_columns([OBS_GOAL, REWARD, OBS_IOU, "episode_index"]).with_format("numpy")[:]
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def test_edit_dataset_split_merge_delete(small_dataset: tuple[Path, list[dict]], tmp_path: Path) -> None:
+    root, _ = small_dataset
+    src = _columns(LeRobotDataset("local/dough_test", root=root))
+    edit = BIN / "lerobot-edit-dataset"
+    _run(
+        edit,
+        "--repo_id",
+        "local/dough_test",
+        "--root",
+        root,
+        "--new_root",
+        tmp_path / "split",
+        "--operation.type",
+        "split",
+        "--operation.splits",
+        '{"train": [0, 1, 2, 3, 4, 5, 6], "test": [7, 8, 9]}',
+    )
+    train = load_dough_dataset("local/dough_test_train", root=tmp_path / "split" / "train")
+    test = load_dough_dataset("local/dough_test_test", root=tmp_path / "split" / "test")
+    assert (train.num_episodes, test.num_episodes) == (7, 3)
+    np.testing.assert_array_equal(_columns(test)[OBS_GOAL], src[OBS_GOAL][src["episode_index"] >= 7])
+    np.testing.assert_array_equal(_columns(test)[REWARD], src[REWARD][src["episode_index"] >= 7])
+
+    _run(
+        edit,
+        "--new_repo_id",
+        "local/merged",
+        "--new_root",
+        tmp_path / "merged",
+        "--operation.type",
+        "merge",
+        "--operation.repo_ids",
+        "['local/dough_test_train', 'local/dough_test_test']",
+        "--operation.roots",
+        f"['{tmp_path / 'split' / 'train'}', '{tmp_path / 'split' / 'test'}']",
+    )
+    merged = _columns(load_dough_dataset("local/merged", root=tmp_path / "merged"))
+    for key in (OBS_GOAL, REWARD, OBS_IOU):
+        np.testing.assert_array_equal(merged[key], src[key])
+
+    _run(
+        edit,
+        "--repo_id",
+        "local/merged",
+        "--root",
+        tmp_path / "merged",
+        "--new_repo_id",
+        "local/del",
+        "--new_root",
+        tmp_path / "del",
+        "--operation.type",
+        "delete_episodes",
+        "--operation.episode_indices",
+        "[0, 2]",
+    )
+    kept = _columns(load_dough_dataset("local/del", root=tmp_path / "del"))
+    keep = ~np.isin(src["episode_index"], [0, 2])
+    np.testing.assert_array_equal(kept[OBS_GOAL], src[OBS_GOAL][keep])
+    np.testing.assert_array_equal(kept[REWARD], src[REWARD][keep])
+
+
+def test_dataset_viz_saves_a_recording(small_dataset: tuple[Path, list[dict]], tmp_path: Path) -> None:
+    root, _ = small_dataset
+    _run(
+        BIN / "lerobot-dataset-viz",
+        "--repo-id",
+        "local/dough_test",
+        "--root",
+        root,
+        "--episode-index",
+        "1",
+        "--save",
+        "1",
+        "--output-dir",
+        tmp_path,
+        "--num-workers",
+        "0",
+    )
+    rrd = tmp_path / "local_dough_test_episode_1.rrd"
+    assert rrd.exists() and rrd.stat().st_size > 10_000

@@ -1,0 +1,141 @@
+"""Tiny LeRobot datasets for the IQL tests, written with LeRobot's real dataset API.
+
+* `point_mass_dataset`: a low-dimensional 2-D reaching task (state only) with mixed-quality behaviour data.
+* `dough_like_dataset`: frames with the dough schema keys (image, state, goal, absolute <x, y, gamma, d>
+  actions, IoU-like reward, terminal frame with done) -- the shape of the real dough datasets.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets import LeRobotDataset
+
+from lerobot_dough.constants import (
+    ACTION,
+    ACTION_NAMES,
+    DONE,
+    GOAL_WIDTH,
+    OBS_GOAL,
+    OBS_IMAGE,
+    OBS_STATE,
+    POLICY_IMAGE_SIZE,
+    REWARD,
+    STATE_NAMES,
+)
+
+POINT_MASS_STEP = 0.2
+POINT_MASS_HORIZON = 20
+
+
+def point_mass_step(pos: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, float]:
+    """Move by POINT_MASS_STEP * action (clipped to [-1, 1]); reward = 1 - distance to the origin."""
+    new = np.clip(pos + POINT_MASS_STEP * np.clip(action, -1, 1), -1.0, 1.0)
+    return new, float(1.0 - np.linalg.norm(new))
+
+
+def point_mass_return(policy_fn, episodes: int = 8, seed: int = 0) -> float:
+    """Average undiscounted return of ``policy_fn(pos) -> action`` over fixed start states."""
+    rng = np.random.default_rng(seed)
+    total = 0.0
+    for _ in range(episodes):
+        pos = rng.uniform(-1, 1, size=2).astype(np.float32)
+        for _ in range(POINT_MASS_HORIZON):
+            pos, r = point_mass_step(pos, policy_fn(pos))
+            total += r
+    return total / episodes
+
+
+def point_mass_dataset(
+    root: Path, episodes: int = 30, seed: int = 0, repo_id: str = "test/point_mass"
+) -> LeRobotDataset:
+    """Half random, half noisy-expert episodes of the point-mass task (a mixed-quality offline dataset)."""
+    rng = np.random.default_rng(seed)
+    features = {
+        OBS_STATE: {"dtype": "float32", "shape": (2,), "names": ["px", "py"]},
+        ACTION: {"dtype": "float32", "shape": (2,), "names": ["vx", "vy"]},
+        REWARD: {"dtype": "float32", "shape": (1,), "names": None},
+        DONE: {"dtype": "bool", "shape": (1,), "names": None},
+    }
+    ds = LeRobotDataset.create(repo_id, fps=10, root=root, features=features, use_videos=False)
+    for ep in range(episodes):
+        pos = rng.uniform(-1, 1, size=2).astype(np.float32)
+        for t in range(POINT_MASS_HORIZON):
+            if ep % 2 == 0:
+                action = rng.uniform(-1, 1, size=2)
+            else:
+                action = np.clip(-pos / POINT_MASS_STEP, -1, 1) + rng.normal(0, 0.3, size=2)
+            action = np.clip(action, -1, 1).astype(np.float32)
+            new, r = point_mass_step(pos, action)
+            ds.add_frame(
+                {
+                    OBS_STATE: pos.astype(np.float32),
+                    ACTION: action,
+                    REWARD: np.array([r], dtype=np.float32),
+                    DONE: np.array([t == POINT_MASS_HORIZON - 1]),
+                    "task": "reach",
+                }
+            )
+            pos = new
+        ds.save_episode()
+    ds.finalize()
+    return ds
+
+
+def dough_like_dataset(
+    root: Path, episodes: int = 3, steps: int = 6, seed: int = 0, repo_id: str = "test/dough_like"
+) -> LeRobotDataset:
+    """Episodes in the dough schema: the image shows a blob at the state's (x, y); the goal is a fixed relief."""
+    rng = np.random.default_rng(seed)
+    size = POLICY_IMAGE_SIZE
+    features = {
+        OBS_IMAGE: {"dtype": "image", "shape": (size, size, 3), "names": ["height", "width", "channels"]},
+        OBS_STATE: {"dtype": "float32", "shape": (4,), "names": list(STATE_NAMES)},
+        OBS_GOAL: {"dtype": "float32", "shape": (GOAL_WIDTH,), "names": None},
+        ACTION: {"dtype": "float32", "shape": (4,), "names": list(ACTION_NAMES)},
+        REWARD: {"dtype": "float32", "shape": (1,), "names": None},
+        DONE: {"dtype": "bool", "shape": (1,), "names": None},
+    }
+    ds = LeRobotDataset.create(repo_id, fps=5, root=root, features=features, use_videos=False)
+    yy, xx = np.mgrid[0:size, 0:size] / size
+    goal = np.zeros(GOAL_WIDTH, dtype=np.float32)
+    goal[40:90] = 0.3
+    for _ in range(episodes):
+        state = np.array(
+            [rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8), rng.integers(-1, 2), rng.uniform()], np.float32
+        )
+        for t in range(steps + 1):
+            terminal = t == steps
+            image = np.zeros((size, size, 3), dtype=np.uint8)
+            blob = (xx - state[0]) ** 2 + (yy - state[1]) ** 2 < 0.01
+            image[blob] = (40, 200, 60)
+            image[..., 2] += 120  # blue curtain
+            if terminal:
+                action = state.copy()  # hold action
+            else:
+                action = np.array(
+                    [
+                        np.clip(state[0] + rng.normal(0, 0.1), 0, 1),
+                        np.clip(state[1] + rng.normal(0, 0.1), 0, 1),
+                        rng.integers(-1, 2),
+                        rng.uniform(),
+                    ],
+                    dtype=np.float32,
+                )
+            reward = float(np.clip(1.0 - abs(action[0] - 0.5) - abs(action[1] - 0.5), 0, 1))
+            ds.add_frame(
+                {
+                    OBS_IMAGE: image,
+                    OBS_STATE: state.copy(),
+                    OBS_GOAL: goal,
+                    ACTION: action,
+                    REWARD: np.array([reward], dtype=np.float32),
+                    DONE: np.array([terminal]),
+                    "task": "block",
+                }
+            )
+            state = action.copy()
+        ds.save_episode()
+    ds.finalize()
+    return ds

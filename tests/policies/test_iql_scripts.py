@@ -1,0 +1,69 @@
+"""LeRobot's own scripts with --policy.type=iql, in subprocesses (plug-in discovery, checkpoints, resume, eval)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+
+
+def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def test_lerobot_train_help_lists_iql(tmp_path: Path):
+    proc = _run([str(BIN / "lerobot-train"), "--help"], tmp_path)
+    assert "iql" in proc.stdout
+
+
+@pytest.mark.slow
+def test_lerobot_train_resume_then_lerobot_eval_on_dough(dough_like_root: Path, tmp_path: Path):
+    out = tmp_path / "run"
+    common = [
+        "--dataset.repo_id=test/dough_like",
+        f"--dataset.root={dough_like_root}",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.encoder_channels=[8,8,8,8]",
+        "--policy.hidden_dims=[32,32]",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--log_freq=1",
+        "--save_freq=2",
+        "--wandb.enable=false",
+        f"--output_dir={out}",
+    ]
+    _run([str(BIN / "lerobot-train"), "--policy.type=iql", "--steps=2", *common], tmp_path)
+    ckpt = out / "checkpoints" / "000002"
+    assert (ckpt / "pretrained_model" / "model.safetensors").is_file()
+    config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    proc = _run(
+        [str(BIN / "lerobot-train"), f"--config_path={config_path}", "--resume=true", "--steps=3"], tmp_path
+    )
+    assert (out / "checkpoints" / "000003" / "pretrained_model" / "config.json").is_file()
+    assert "q_loss" in proc.stdout + proc.stderr
+
+    eval_out = tmp_path / "eval"
+    _run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={out / 'checkpoints' / '000003' / 'pretrained_model'}",
+            "--env.type=dough",
+            "--env.fidelity=fast",
+            "--env.episode_length=2",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--policy.device=cpu",
+            f"--output_dir={eval_out}",
+        ],
+        tmp_path,
+    )
+    assert list(eval_out.rglob("eval_info.json"))

@@ -1,0 +1,269 @@
+"""UR5Robotiq end to end with the fake controller, a real Modbus TCP gripper server and a rendered tag camera."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lerobot.robots.utils import make_robot_from_config
+from lerobot.utils.errors import DeviceNotConnectedError
+from robot_cell import INTRINSICS, T_BASE_CAM_TRUE
+
+from lerobot_dough.constants import DISPLAY_IMAGE_HW
+from lerobot_dough.robots import DoughSim, DoughSimConfig, UR5Robotiq, UR5RobotiqConfig
+from lerobot_dough.robots.calibration import CameraCalibration, solve_base_camera
+from lerobot_dough.robots.errors import EmergencyStopActiveError, NotCalibratedError, ProtectiveStopError
+from lerobot_dough.robots.geometry import (
+    ImageCrop,
+    PlaneMapper,
+    pose_to_transform,
+    rotation_angle_deg,
+    tool_rotation,
+)
+
+HERE = Path(__file__).parent
+
+
+def _true_calibration(robot: UR5Robotiq) -> None:
+    """Store the ground-truth calibration (skips the tag procedure in tests that are about motion)."""
+    from dataclasses import asdict
+
+    intr = asdict(INTRINSICS)
+    intr["dist"] = list(INTRINSICS.dist)
+    CameraCalibration(
+        T_base_cam=T_BASE_CAM_TRUE.tolist(),
+        intrinsics=intr,
+        num_views=0,
+        residual_position_mm=0.0,
+        residual_rotation_deg=0.0,
+        reprojection_rms_px=0.0,
+        tag_id=5,
+        tag_size_m=0.06,
+        T_ee_tag=robot.T_ee_tag.tolist(),
+    ).save(robot.calibration_fpath)
+    robot._load_calibration()
+
+
+def _true_image_xy(pose: list[float]) -> np.ndarray:
+    mapper = PlaneMapper(T_BASE_CAM_TRUE, INTRINSICS, ImageCrop.centered(1280, 720), 0.45)
+    return mapper.base_to_image(np.asarray(pose[:3]))
+
+
+def test_features_match_the_simulated_cell_and_factory_builds_both(tmp_path: Path) -> None:
+    real = make_robot_from_config(UR5RobotiqConfig(calibration_dir=tmp_path))
+    sim = make_robot_from_config(DoughSimConfig(calibration_dir=tmp_path))
+    assert isinstance(real, UR5Robotiq) and isinstance(sim, DoughSim)
+    assert real.observation_features == sim.observation_features
+    assert real.action_features == sim.action_features == {"x": float, "y": float, "gamma": float, "d": float}
+    assert real.observation_features["front"] == (*DISPLAY_IMAGE_HW, 3)
+
+
+def test_config_rejects_unsafe_values() -> None:
+    with pytest.raises(ValueError, match="speed_m_s"):
+        UR5RobotiqConfig(speed_m_s=1.0)
+    with pytest.raises(ValueError, match="acceleration"):
+        UR5RobotiqConfig(acceleration_m_s2=5.0)
+    with pytest.raises(ValueError, match="workspace_z_m"):
+        UR5RobotiqConfig(workspace_z_m=[0.4, 0.1])
+
+
+def test_nothing_moves_before_connect_and_calibration(ur5_parts) -> None:
+    robot, arm = ur5_parts["robot"], ur5_parts["arm"]
+    action = {"x": 0.5, "y": 0.5, "gamma": 0, "d": 1.0}
+    with pytest.raises(DeviceNotConnectedError):
+        robot.send_action(action)
+    robot.connect(calibrate=False)
+    try:
+        assert not robot.is_calibrated
+        with pytest.raises(NotCalibratedError, match="lerobot-dough calibrate"):
+            robot.send_action(action)
+        assert not any(c[0] == "moveL" for c in arm.calls)
+    finally:
+        robot.disconnect()
+
+
+def test_connect_runs_tag_calibration_then_clicks_land_on_the_pixel(ur5_parts) -> None:
+    robot, arm, cfg = ur5_parts["robot"], ur5_parts["arm"], ur5_parts["config"]
+    robot.connect()  # no calibration file: runs the AprilTag procedure (8 views)
+    try:
+        calib = robot.camera_calibration
+        assert calib is not None and calib.num_views == 8
+        T = calib.T_base_cam_array
+        assert np.linalg.norm(T[:3, 3] - T_BASE_CAM_TRUE[:3, 3]) * 1000 < 2.0
+        assert rotation_angle_deg(T[:3, :3], T_BASE_CAM_TRUE[:3, :3]) < 0.5
+        assert robot.calibration_fpath.is_file()
+        assert robot.calibration_fpath == cfg.calibration_dir / "default.json"
+        assert CameraCalibration.load(robot.calibration_fpath).num_views == 8
+
+        sent = robot.send_action({"x": 0.4, "y": 0.55, "gamma": 1, "d": 0.25})
+        assert sent == pytest.approx({"x": 0.4, "y": 0.55, "gamma": 1.0, "d": 0.25})
+        pose = arm.getActualTCPPose()
+        assert pose[0] == pytest.approx(cfg.plane_x_m, abs=1e-3)
+        err_px = np.abs((_true_image_xy(pose) - [0.4, 0.55]) * [960, 720])
+        assert err_px.max() < 3.0  # true camera sees the TCP where the user clicked
+        R_expected = tool_rotation(robot.tool_down, 1)
+        assert rotation_angle_deg(pose_to_transform(pose)[:3, :3], R_expected) < 1.0
+        status = robot.gripper.read_status()
+        assert status.position == round(0.75 * cfg.gripper_closed_position)
+
+        obs = robot.get_observation()
+        assert set(obs) == set(robot.observation_features)
+        assert obs["front"].shape == (*DISPLAY_IMAGE_HW, 3) and obs["front"].dtype == np.uint8
+        assert [obs["x"], obs["y"], obs["gamma"], obs["d"]] == pytest.approx([0.4, 0.55, 1.0, 0.25], abs=5e-3)
+    finally:
+        robot.disconnect()
+    # A new instance loads the stored calibration and is calibrated without moving.
+    again = UR5Robotiq(cfg, arm_backend=arm, gripper=robot.gripper, cameras=robot.cameras)
+    assert again.is_calibrated
+
+
+def test_clamping_is_reported_and_never_sent_unclamped(ur5_parts) -> None:
+    robot, arm, cfg = ur5_parts["robot"], ur5_parts["arm"], ur5_parts["config"]
+    _true_calibration(robot)
+    robot.connect()
+    try:
+        sent = robot.send_action({"x": 1.7, "y": 0.5, "gamma": 0, "d": 1.4})
+        report = robot.last_command
+        assert (
+            report.clamped
+            and any("x=1.7" in r for r in report.reasons)
+            and any("d=1.4" in r for r in report.reasons)
+        )
+        assert sent["x"] <= cfg.workspace_x[1] + 1e-9 and sent["d"] == 1.0
+        # The top of the image maps above z_max: clamped in metres, the returned action re-projected.
+        sent = robot.send_action({"x": 0.5, "y": 0.0, "gamma": 0, "d": 1.0})
+        report = robot.last_command
+        assert any("base z" in r for r in report.reasons)
+        pose = arm.getActualTCPPose()
+        assert pose[2] <= cfg.workspace_z_m[1] + 1e-3
+        assert sent["y"] > cfg.workspace_y[0]  # the image point actually reached, below the clicked one
+        np.testing.assert_allclose(_true_image_xy(pose), [sent["x"], sent["y"]], atol=2e-3)
+        moves = [c for c in arm.calls if c[0] == "moveL"]
+        for c in moves:
+            assert cfg.workspace_y_m[0] - 1e-9 <= c[1][0][1] <= cfg.workspace_y_m[1] + 1e-9
+            assert cfg.workspace_z_m[0] - 1e-9 <= c[1][0][2] <= cfg.workspace_z_m[1] + 1e-9
+    finally:
+        robot.disconnect()
+
+
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [
+        ({"x": float("nan"), "y": 0.5, "gamma": 0, "d": 1}, "NaN"),
+        ({"x": 0.5, "y": 0.5, "gamma": 2, "d": 1}, "gamma"),
+        ({"x": 0.5, "y": 0.5, "d": 1}, "missing"),
+        ({"x": 0.5, "y": 0.5, "gamma": 0, "d": 1, "z": 3}, "unknown"),
+    ],
+)
+def test_invalid_actions_are_rejected_before_anything_moves(ur5_parts, action, match) -> None:
+    robot, arm = ur5_parts["robot"], ur5_parts["arm"]
+    _true_calibration(robot)
+    robot.connect()
+    try:
+        with pytest.raises(ValueError, match=match):
+            robot.send_action(action)
+        assert not any(c[0] == "moveL" for c in arm.calls)
+    finally:
+        robot.disconnect()
+
+
+def test_protective_stop_and_software_emergency_stop(ur5_parts) -> None:
+    robot, arm, server = ur5_parts["robot"], ur5_parts["arm"], ur5_parts["server"]
+    _true_calibration(robot)
+    robot.connect()
+    try:
+        arm.protective_stop_during_next_move(0.5)
+        with pytest.raises(ProtectiveStopError):
+            robot.send_action({"x": 0.2, "y": 0.6, "gamma": 0, "d": 1.0})
+        arm.clear_protective_stop()
+        robot.send_action({"x": 0.5, "y": 0.5, "gamma": 0, "d": 1.0})
+        assert robot.emergency_stop() == []
+        assert arm.calls[-1][0] == "stopL"
+        assert not (server.model.request[0] >> 3) & 1  # rGTO cleared: fingers stopped
+        with pytest.raises(EmergencyStopActiveError):
+            robot.send_action({"x": 0.5, "y": 0.5, "gamma": 0, "d": 1.0})
+        robot.reset_emergency_stop()
+        robot.send_action({"x": 0.5, "y": 0.5, "gamma": 0, "d": 0.5})
+    finally:
+        robot.disconnect()
+
+
+def test_context_manager_stops_and_disconnects_on_ctrl_c(ur5_parts) -> None:
+    robot, arm = ur5_parts["robot"], ur5_parts["arm"]
+    _true_calibration(robot)
+    with pytest.raises(KeyboardInterrupt), robot:
+        robot.send_action({"x": 0.5, "y": 0.5, "gamma": 0, "d": 1.0})
+        raise KeyboardInterrupt
+    assert not robot.is_connected and not arm.isConnected()
+    assert [c[0] for c in arm.calls][-2:] == ["stopL", "disconnect"]
+    assert not robot.gripper.is_connected
+
+
+def test_real_sigint_during_motion_stops_and_disconnects(tmp_path) -> None:
+    """A real SIGINT to a process moving the robot: the arm is stopped and every link is closed."""
+    script = tmp_path / "run_robot.py"
+    script.write_text(
+        textwrap.dedent(
+            f"""
+            import sys
+            sys.path.insert(0, {str(HERE)!r})
+            from pathlib import Path
+            import numpy as np
+            from robot_cell import make_ur5_config, TagCamera, T_BASE_CAM_TRUE
+            from robotiq_device import RobotiqServer
+            from lerobot_dough.robots.ur5_robotiq import FakeURController, Robotiq3FGripper, UR5Robotiq
+            from test_ur5_robotiq import _true_calibration
+            server = RobotiqServer().start()
+            cfg = make_ur5_config(server.port, Path({str(tmp_path)!r}), speed_m_s=0.05, acceleration_m_s2=0.5)
+            arm = FakeURController(time_scale=1.0)
+            robot = UR5Robotiq(cfg, arm_backend=arm, gripper=Robotiq3FGripper("127.0.0.1", server.port),
+                               cameras={{"front": TagCamera(cfg.cameras["front"], arm, np.eye(4), 0.06, 5)}})
+            _true_calibration(robot)
+            try:
+                with robot:
+                    i = 0
+                    while True:
+                        print("moving", flush=True)
+                        robot.send_action({{"x": 0.3 + 0.4 * (i % 2), "y": 0.5, "gamma": 0, "d": 1.0}})
+                        i += 1
+            except KeyboardInterrupt:
+                names = [c[0] for c in arm.calls]
+                print("STOPPED", names[-2:], robot.is_connected, robot.gripper.is_connected, flush=True)
+            """
+        )
+    )
+    env = {**os.environ, "PYTHONPATH": str(HERE)}
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        assert proc.stdout.readline().strip() == "moving"
+        import signal
+        import time
+
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert "STOPPED ['stopL', 'disconnect'] False False" in out, err[-2000:]
+
+
+def test_calibration_from_views_matches_robot_procedure_inputs(ur5_parts) -> None:
+    robot = ur5_parts["robot"]
+    poses = robot.calibration_poses()
+    assert len(poses) == 8
+    cfg = ur5_parts["config"]
+    for p in poses:
+        assert p[0] == pytest.approx(cfg.plane_x_m)
+        assert (
+            cfg.workspace_y_m[0] < p[1] < cfg.workspace_y_m[1]
+            and cfg.workspace_z_m[0] < p[2] < cfg.workspace_z_m[1]
+        )
+    with pytest.raises(Exception, match="at least"):
+        solve_base_camera([], robot.T_ee_tag, robot.intrinsics, 0.06, 5)

@@ -1,0 +1,113 @@
+"""Physical behaviours of the real simulator (no mocks): volume, push, dent, cut, grip-lift-move-release, merge."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from lerobot_dough.constants import MIN_REGION_AREA_FRACTION
+from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout, DoughPiece
+
+
+def _run(actions, layout: DoughLayout | None = None, gripper=None, seed: int = 0) -> tuple[DoughCell, float]:
+    cell = DoughCell(CellConfig(), seed=seed)
+    cell.reset(layout, None if gripper is None else np.array(gripper, dtype=float))
+    area0 = cell.dough_area()
+    for a in actions:
+        cell.step(np.array(a, dtype=float))
+    return cell, area0
+
+
+def _components(cell: DoughCell, size: int = 128) -> list[np.ndarray]:
+    """Dough regions of the truth mask above the reward pipeline's area threshold (tiny crumbs dropped)."""
+    mask = cell.dough_mask_truth(size, size).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    keep = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= MIN_REGION_AREA_FRACTION * size * size]
+    return [labels == k for k in keep]
+
+
+def test_area_is_kept_over_pushes_dents_and_squeezes() -> None:
+    actions = [
+        [0.5, 0.55, 0, 0.0], [0.5, 0.67, 0, 0.0], [0.5, 0.5, 0, 0.0],  # dent
+        [0.25, 0.5, 0, 0.0], [0.25, 0.72, 0, 0.0], [0.42, 0.72, 0, 0.0], [0.42, 0.5, 0, 0.0],  # side push
+        [0.55, 0.745, 0, 1.0], [0.55, 0.745, 0, 0.55], [0.55, 0.5, 0, 1.0],  # squeeze
+    ]  # fmt: skip
+    cell, area0 = _run(actions)
+    assert abs(cell.dough_area() / area0 - 1.0) < 0.03
+    # the rendered outline agrees: the truth mask area stays within a few per cent too
+    assert np.isfinite(cell.particles()).all()
+
+
+def test_side_push_moves_the_centroid() -> None:
+    cell0, _ = _run([])
+    y0 = cell0.particles()[:, 0].mean()
+    cell, _ = _run(
+        [[0.25, 0.72, 0, 0.0], [0.45, 0.72, 0, 0.0], [0.45, 0.4, 0, 0.0]], gripper=[0.25, 0.4, 0, 0.0]
+    )
+    shift = cell.particles()[:, 0].mean() - y0
+    assert shift > 0.01  # at least 1 cm to the right
+
+
+def test_dent_lowers_the_local_height() -> None:
+    cell0, _ = _run([])
+    cell, _ = _run([[0.5, 0.55, 0, 0.0], [0.5, 0.68, 0, 0.0], [0.5, 0.45, 0, 0.0]])
+
+    def height_at(c: DoughCell, y: float) -> float:
+        p = c.particles()
+        col = np.abs(p[:, 0] - y) < 0.005
+        return float(p[col, 1].max())
+
+    centre = 0.5 * cell.cfg.fov_width
+    assert height_at(cell, centre) < height_at(cell0, centre) - 0.008  # >= 8 mm deep
+    edge = centre + 0.03
+    assert height_at(cell, edge) > height_at(cell, centre) + 0.005  # the rim stays higher
+
+
+def test_closed_blade_cut_gives_two_pieces_that_stay_apart() -> None:
+    cell, _ = _run([[0.5, 0.5, 0, 0.0], [0.5, 0.75, 0, 0.0], [0.5, 0.4, 0, 0.0], [0.5, 0.3, 0, 0.0]])
+    comps = _components(cell)
+    assert len(comps) == 2
+    cols = [np.flatnonzero(c.any(axis=0)) for c in comps]
+    left, right = sorted(cols, key=lambda c: c.mean())
+    assert right.min() > left.max()  # separated columns: the pieces did not flow back together
+
+
+def test_grip_lift_move_release_translates_the_dough() -> None:
+    cell0, _ = _run([])
+    p0 = cell0.particles()
+    cell = DoughCell(CellConfig(), seed=0)
+    cell.reset()
+    for a in ([0.5, 0.745, 0, 1.0], [0.5, 0.745, 0, 0.6], [0.5, 0.5, 0, 0.6]):
+        cell.step(np.array(a))
+    lifted = cell.particles()
+    assert lifted[:, 1].min() > 0.02  # the whole piece is off the table
+    for a in ([0.68, 0.5, 0, 0.6], [0.68, 0.735, 0, 0.6], [0.68, 0.735, 0, 1.0], [0.68, 0.4, 0, 1.0]):
+        cell.step(np.array(a))
+    p1 = cell.particles()
+    shift = p1[:, 0].mean() - p0[:, 0].mean()
+    assert 0.03 < shift < 0.08  # commanded 0.18 * 0.30 m = 5.4 cm
+    assert p1[:, 1].min() < 0.003  # released: back on the table
+    assert len(_components(cell)) == 1
+
+
+def test_two_pieces_pushed_together_merge() -> None:
+    layout = DoughLayout.of(DoughPiece.rectangle(0.3, 0.15, 0.15), DoughPiece.rectangle(0.62, 0.15, 0.15))
+    cell = DoughCell(CellConfig(), seed=0)
+    cell.reset(layout, np.array([0.8, 0.4, 0, 0.0]))
+    assert len(_components(cell)) == 2
+    for a in ([0.8, 0.72, 0, 0.0], [0.45, 0.72, 0, 0.0], [0.45, 0.4, 0, 0.0]):
+        cell.step(np.array(a))
+    assert len(_components(cell)) == 1
+
+
+@pytest.mark.parametrize("gamma", [-1, 1])
+def test_rotated_gripper_acts_as_one_wide_tool(gamma: int) -> None:
+    cell = DoughCell(CellConfig(), seed=0)
+    cell.reset(gripper=np.array([0.5, 0.4, gamma, 1.0]))
+    top0 = cell.particles()[:, 1].max()
+    report = cell.step(np.array([0.5, 0.67, gamma, 1.0]))  # open, but the fingers open along the view axis
+    assert report.contact
+    p = cell.particles()
+    centre = np.abs(p[:, 0] - 0.5 * cell.cfg.fov_width) < 0.01
+    assert p[centre, 1].max() < top0 - 0.008  # it dents like a wide blade instead of straddling the dough

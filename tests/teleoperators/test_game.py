@@ -1,0 +1,144 @@
+"""The game's rules on the real simulated cell: recording into the dough schema, free and correction modes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lerobot_dough.constants import (
+    ACTION,
+    CORRECTION,
+    DONE,
+    FREE_MODE_TASK,
+    GOAL_WIDTH,
+    OBS_GOAL,
+    OBS_IMAGE,
+    OBS_STATE,
+    POLICY_IMAGE_SIZE,
+    REWARD,
+    SOURCE,
+    SOURCE_CODES,
+)
+from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend, to_display
+from lerobot_dough.teleoperators.dough_game.game import GameError, check_action
+from lerobot_dough.teleoperators.dough_game.play import build_game
+
+
+def _game(play_config, proposer=None, backend=None):
+    game, recorder = build_game(play_config, backend=backend or SimCellBackend(seed=3), proposer=proposer)
+    game.connect()
+    return game, recorder
+
+
+def test_each_click_is_a_transition_and_next_commits_the_episode(play_config) -> None:
+    game, recorder = _game(play_config)
+    with pytest.raises(GameError, match="no game in progress"):
+        game.click([0.5, 0.5, 0, 0.5])
+    game.start("Ann", "game")
+    state0 = game.obs.state.copy()
+    game.click([0.45, 0.6, 0, 0.0])
+    game.click([0.55, 0.6, 1, 0.4])
+    assert game.session.turn == 2
+    score = game.session.running_score
+    game.next_goal()
+    assert game.session.goal_index == 1 and game.session.turn == 0
+    assert game.session.total_score == pytest.approx(score)
+    recorder.close()
+    from lerobot.datasets import LeRobotDataset
+
+    ds = LeRobotDataset(play_config.repo_id, root=play_config.root)
+    assert ds.num_episodes == 1 and ds.num_frames == 3
+    frames = [ds[i] for i in range(3)]
+    assert frames[0]["task"] == "block"
+    assert tuple(frames[0][OBS_IMAGE].shape) == (3, POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)
+    assert frames[0][OBS_STATE].numpy() == pytest.approx(state0, abs=1e-5)
+    assert frames[0][ACTION].numpy() == pytest.approx([0.45, 0.6, 0, 0.0])
+    assert frames[1][ACTION].numpy() == pytest.approx([0.55, 0.6, 1, 0.4])
+    # s_{t+1} of the first transition is the state of the second frame.
+    assert frames[1][OBS_STATE].numpy()[:2] == pytest.approx([0.45, 0.6], abs=0.02)
+    assert frames[2][DONE].item() and not frames[0][DONE].item()
+    assert frames[2][REWARD].item() == pytest.approx(score, abs=1e-4)
+    assert tuple(frames[0][OBS_GOAL].shape) == (GOAL_WIDTH,)
+    assert frames[0][OBS_GOAL].max() > 0  # the block goal, not the empty free-mode goal
+    assert all(int(f[SOURCE].item()) == SOURCE_CODES["human"] for f in frames)
+
+
+def test_free_practice_records_without_score(play_config) -> None:
+    play_config.root = play_config.root.parent / "free"
+    game, recorder = _game(play_config)
+    game.start("Ann", "free")
+    assert game.snapshot()["session"]["goal_line"] is None
+    game.click([0.5, 0.6, -1, 1.0])
+    game.next_goal()  # a new free episode, no leaderboard entry
+    assert game.session.goal_name == FREE_MODE_TASK and game.session.total_score == 0
+    game.stop()
+    assert recorder.num_episodes == 1
+    assert game.store.leaderboard() == []
+
+
+def test_correction_mode_records_accepted_and_corrected_actions(play_config) -> None:
+    seen: list[dict] = []
+
+    def expert(inputs: dict) -> np.ndarray:
+        seen.append(inputs)
+        return np.array([0.4, 0.62, 0.2, 0.3])  # gamma 0.2 rounds to 0
+
+    game, recorder = _game(play_config, proposer=expert)
+    game.start("Ann", "correction")
+    assert game.proposal == pytest.approx([0.4, 0.62, 0, 0.3])
+    assert seen[0][OBS_IMAGE].shape == (POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)
+    assert seen[0][OBS_GOAL].shape == (GOAL_WIDTH,)
+    game.accept()  # the policy's action, unchanged
+    game.click([0.6, 0.6, 1, 0.9])  # the player's correction
+    assert game.snapshot()["proposal"] == pytest.approx([0.4, 0.62, 0, 0.3])
+    game.next_goal()
+    recorder.close()
+    from lerobot.datasets import LeRobotDataset
+
+    ds = LeRobotDataset(play_config.repo_id, root=play_config.root)
+    assert [bool(ds[i][CORRECTION].item()) for i in range(2)] == [False, True]
+    assert ds[0][ACTION].numpy() == pytest.approx([0.4, 0.62, 0, 0.3])
+    assert int(ds[0][SOURCE].item()) == SOURCE_CODES["correction"]
+
+
+def test_correction_mode_needs_a_policy(play_config) -> None:
+    game, _ = _game(play_config)
+    with pytest.raises(GameError, match="policy"):
+        game.start("Ann", "correction")
+    game.start("Ann", "game")
+    with pytest.raises(GameError, match="no policy proposal"):
+        game.accept()
+
+
+@pytest.mark.parametrize(
+    "action", [[0.5, 0.5, 0.5, 0.5], [1.2, 0.5, 0, 0.5], [0.5, 0.5, 0, float("nan")], [0.5, 0.5, 0]]
+)
+def test_out_of_range_actions_are_refused(action) -> None:
+    with pytest.raises(GameError):
+        check_action(action)
+
+
+def test_to_display_crops_wide_camera_images_to_4_3() -> None:
+    wide = np.zeros((720, 1280, 3), np.uint8)
+    wide[:, :160] = 255  # outside the centred 960x720 crop
+    out = to_display(wide)
+    assert out.shape == (480, 640, 3) and out.max() == 0
+    square = np.full((128, 128, 3), 7, np.uint8)
+    assert to_display(square).shape == (480, 640, 3)
+    with pytest.raises(ValueError, match="RGB"):
+        to_display(np.zeros((10, 10), np.uint8))
+
+
+@pytest.mark.parametrize(
+    ("relative", "state", "expected"),
+    [
+        ([0.1, -0.2, 0, 0.3], [0.5, 0.5, 0, 0.5], [0.6, 0.3, 0, 0.8]),
+        ([0.0, 0.0, 1, 0.0], [0.5, 0.5, 1, 0.5], [0.5, 0.5, -1, 0.5]),  # +90 -> (cyclic step) -> -90
+        ([0.0, 0.0, -1, 0.0], [0.5, 0.5, -1, 0.5], [0.5, 0.5, 1, 0.5]),
+        ([0.9, 0.9, 0, 0.9], [0.5, 0.5, 0, 0.5], [1.0, 1.0, 0, 1.0]),  # clipped to the workspace
+    ],
+)
+def test_relative_policy_outputs_become_absolute_actions(relative, state, expected) -> None:
+    from lerobot_dough.teleoperators.dough_game.correction import relative_to_absolute
+
+    assert relative_to_absolute(np.array(relative), np.array(state)) == pytest.approx(expected)
