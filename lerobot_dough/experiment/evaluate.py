@@ -39,6 +39,8 @@ class EvaluateConfig:
     save_gifs: bool = True
     workers: int = 2
     seed: int = 0
+    #: Simulator fidelity preset ("fast", "default", "high"; see docs/simulator.md).
+    fidelity: str = "default"
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,7 @@ class _Job:
     seed: int
     gif_path: str | None
     random_source: tuple[str, str] | None
+    fidelity: str = "default"
 
 
 _POLICY_CACHE: dict[tuple[str, str, int], object] = {}
@@ -66,7 +69,12 @@ def _run_attempt(job: _Job) -> AttemptResult:
     if policy is None:
         policy = load_policy(job.spec, job.random_source, seed=job.seed)
         _POLICY_CACHE[key] = policy
-    env = DoughEnv(task=job.task, action_mode="absolute", render_mode="rgb_array" if job.gif_path else None)
+    env = DoughEnv(
+        task=job.task,
+        action_mode="absolute",
+        render_mode="rgb_array" if job.gif_path else None,
+        fidelity=job.fidelity,
+    )
     try:
         obs, info = env.reset(seed=job.seed)
         policy.reset()
@@ -118,6 +126,7 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
             seed=cfg.seed + 1000 * a + i,
             gif_path=str(out / "gifs" / f"{s.name}__{t}__{a}.gif") if cfg.save_gifs else None,
             random_source=random_source,
+            fidelity=cfg.fidelity,
         )
         for s in specs
         for i, t in enumerate(tasks)

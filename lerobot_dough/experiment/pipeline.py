@@ -56,6 +56,12 @@ class Preset:
     n_attempts: int
     device: str
     expected_time: str
+    #: IQL batch size (the thesis: 64) and the simulator fidelity used for the evaluation.
+    iql_batch: int = 64
+    eval_fidelity: str = "default"
+    #: Image size and batch of the world-model / diffusion training (the thesis: 128 px, 32 / 64).
+    world_model_image_size: int = 128
+    world_model_batch: int = 32
     #: Override the collect preset's size (used by small test runs).
     collect_episodes: int | None = None
     collect_max_steps: int | None = None
@@ -69,17 +75,23 @@ PRESETS: dict[str, Preset] = {
         collect_preset="quick",
         variants=("src", "crop1", "model1", "all"),
         all_factor=1,
-        world_model_steps=300,
-        diffusion_steps=300,
-        world_model_channels=12,
-        diffusion_channels=10,
-        pretrain_epochs=2,
-        iql_steps=1500,
-        iql_eval_freq=500,
-        bc_steps=100,
+        world_model_steps=40,
+        diffusion_steps=40,
+        world_model_image_size=64,
+        world_model_batch=8,
+        world_model_channels=8,
+        diffusion_channels=8,
+        pretrain_epochs=1,
+        iql_steps=60,
+        iql_batch=16,
+        iql_eval_freq=0,
+        bc_steps=30,
         n_attempts=1,
         device="cpu",
-        expected_time="about 15 min on 2 CPU cores",
+        eval_fidelity="fast",
+        expected_time="about 15-25 min on 2 CPU cores",
+        collect_episodes=20,
+        collect_max_steps=8,
     ),
     # The thesis's sizes: 7250 source transitions, factors 1/3/9, 1M IQL steps. Meant for a GPU machine.
     "thesis": Preset(
@@ -96,7 +108,7 @@ PRESETS: dict[str, Preset] = {
         bc_steps=100_000,
         n_attempts=3,
         device="cuda",
-        expected_time="roughly a day on one H100 (8 IQL policies of 1M steps dominate); weeks on a CPU",
+        expected_time="unmeasured; for a GPU machine (eight 1M-step IQL runs dominate)",
     ),
 }
 
@@ -179,6 +191,9 @@ def _stage_world_models(cfg: ExperimentConfig, preset: Preset, src: dict, out: P
             repo_id=src["repo_id"],
             root=src["root"],
             output_dir=str(out / "models"),
+            image_size=preset.world_model_image_size,
+            batch_size=preset.world_model_batch,
+            diffusion_batch_size=preset.world_model_batch,
             dynamics_channels=preset.world_model_channels,
             diffusion_channels=preset.diffusion_channels,
             steps_dynamics=preset.world_model_steps,
@@ -255,6 +270,7 @@ def _stage_iql(
             policy=policy_cfg,
             output_dir=str(out / "train" / f"iql_{variant}"),
             steps=preset.iql_steps,
+            batch_size=preset.iql_batch,
             eval_freq=preset.iql_eval_freq,
             log_freq=max(1, preset.iql_steps // 10),
             seed=seed,
@@ -322,16 +338,20 @@ def _write_report(
         "",
         "Per-attempt numbers: `evaluate/attempts.csv`; one GIF per attempt in `evaluate/gifs/`.",
         "",
-        "## World model (Table 6.1 inputs)",
-        "",
-        f"Checkpoints and loss curves in `{Path(records['world_models']['models_dir']).relative_to(out)}`.",
-        "",
         "## Stage timings",
         "",
         "| stage | seconds |",
         "|---|---|",
     ]
     lines += [f"| {name} | {sec:.0f} |" for name, sec in stages.timings.items()]
+    if "world_models" in records:
+        models = Path(records["world_models"]["models_dir"])
+        lines += [
+            "",
+            "## World models",
+            "",
+            f"Checkpoints, loss curves and a predicted trajectory: `{models}`.",
+        ]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -391,6 +411,7 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
                 policies=policies,
                 tasks=list(preset.tasks),
                 n_attempts=preset.n_attempts,
+                fidelity=preset.eval_fidelity,
                 random_repo_id=src["repo_id"],
                 random_root=src["root"],
                 output_dir=out / "evaluate",

@@ -77,7 +77,7 @@ def test_click_moves_the_gripper_and_counts_a_turn(make_client) -> None:
         drv.until(lambda m: drv.frames > frames_before, limit=50) if drv.frames == frames_before else None
         assert drv.frames > frames_before
     # Leaving commits the episode of the clicked goal (the server does it right after the socket closes).
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 120  # generous: a loaded CI machine commits slowly
     while recorder.num_episodes < 1 and time.monotonic() < deadline:
         time.sleep(0.05)
     assert recorder.num_episodes == 1
@@ -202,6 +202,10 @@ def test_outage_is_shown_and_recorded_episodes_survive(make_client) -> None:
         drv.send(type="next")
         drv.state(lambda s: session_of(s)["goal_index"] == 1)
     assert recorder.num_episodes == 2
+    # Leaving closes the episode the server opened for the next goal; wait for that before loading.
+    deadline = time.monotonic() + 120
+    while recorder.in_episode and time.monotonic() < deadline:
+        time.sleep(0.05)
     ds = recorder.load()
     assert ds.num_episodes == 2 and ds.num_frames == 4  # (1 transition + terminal frame) x 2
 

@@ -16,7 +16,6 @@ from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
     ABS_ACTION_LOW,
     ACTION_DIM,
-    GAMMA_INDEX,
     OBS_IMAGE,
     OBS_STATE,
 )
@@ -68,10 +67,9 @@ class PolicyProposer:
 
 
 def relative_to_absolute(relative: np.ndarray, state: np.ndarray) -> np.ndarray:
-    """Invert the relative action of docs/design.md: translations and opening add, gamma steps cyclically."""
+    """The relative action of docs/design.md made absolute (the dataset package's one mapping), kept in range."""
+    from lerobot_dough.dataset.relative import to_absolute_action
+
     rel = np.asarray(relative, dtype=np.float32).reshape(ACTION_DIM)
     st = np.asarray(state, dtype=np.float32).reshape(ACTION_DIM)
-    out = np.clip(st + rel, ABS_ACTION_LOW, ABS_ACTION_HIGH)
-    step = int(np.clip(np.round(rel[GAMMA_INDEX]), -1, 1))
-    out[GAMMA_INDEX] = float(((round(float(st[GAMMA_INDEX])) + step + 1) % 3) - 1)
-    return out.astype(np.float32)
+    return np.clip(to_absolute_action(rel, st), ABS_ACTION_LOW, ABS_ACTION_HIGH).astype(np.float32)
