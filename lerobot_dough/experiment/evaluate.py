@@ -14,6 +14,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from lerobot.robots.config import RobotConfig
 from tqdm import tqdm
 
 from lerobot_dough.experiment.metrics import AttemptResult
@@ -41,6 +42,11 @@ class EvaluateConfig:
     seed: int = 0
     #: Simulator fidelity preset ("fast", "default", "high"; see docs/simulator.md).
     fidelity: str = "default"
+    #: Evaluate on a LeRobot robot instead (``--robot.type=ur5_robotiq`` or ``dough_sim``): attempts run one
+    #: after another, with the start-state reference overlay and the Fig. 6.7 pixel-difference report.
+    robot: RobotConfig | None = None
+    #: On a robot: wait for the operator (Enter) after writing each attempt's overlay.
+    confirm_start: bool = True
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,34 @@ def _save_gif(frames: list[np.ndarray], path: Path) -> None:
     iio.imwrite(path, np.stack(small), duration=300, loop=0)
 
 
+def _evaluate_on_robot(cfg: EvaluateConfig, jobs: list[_Job]) -> list[AttemptResult]:
+    from lerobot.robots.utils import make_robot_from_config
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    from lerobot_dough.experiment.robot_eval import RobotEvaluation
+
+    register_third_party_plugins()
+    robot = make_robot_from_config(cfg.robot)
+    robot.connect()
+    try:
+        runner = RobotEvaluation(
+            robot,
+            Path(cfg.output_dir),
+            confirm=(lambda msg: input(msg + " [Enter]")) if cfg.confirm_start else None,
+        )
+        policies: dict[str, object] = {}
+        results = []
+        for job in tqdm(jobs, desc="evaluate (robot)"):
+            policy = policies.get(job.spec.name)
+            if policy is None:
+                policy = policies[job.spec.name] = load_policy(job.spec, job.random_source, seed=job.seed)
+            results.append(runner.run(policy, job.task, job.attempt, job.seed))
+        runner.write_start_state_report()
+        return results
+    finally:
+        robot.disconnect()
+
+
 def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
     """Run every (policy, task, attempt) and write the report files into ``cfg.output_dir``."""
     from lerobot_dough.envs.tasks import EVAL_TASKS
@@ -133,7 +167,9 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
         for a in range(cfg.n_attempts)
     ]
     results: list[AttemptResult] = []
-    if cfg.workers <= 1:
+    if cfg.robot is not None:
+        results = _evaluate_on_robot(cfg, jobs)
+    elif cfg.workers <= 1:
         for job in tqdm(jobs, desc="evaluate"):
             results.append(_run_attempt(job))
     else:
