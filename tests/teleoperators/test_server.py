@@ -76,10 +76,10 @@ def test_click_moves_the_gripper_and_counts_a_turn(make_client) -> None:
         # The new image follows the state (a binary JPEG frame).
         drv.until(lambda m: drv.frames > frames_before, limit=50) if drv.frames == frames_before else None
         assert drv.frames > frames_before
-    # Leaving commits the episode of the clicked goal (the server does it right after the socket closes).
-    deadline = time.monotonic() + 120  # generous: a loaded CI machine commits slowly
-    while recorder.num_episodes < 1 and time.monotonic() < deadline:
-        time.sleep(0.05)
+        # Stopping commits the episode of the clicked goal. (Leaving without "stop" commits too, from the
+        # socket's close handler; TestClient gives no point in time to wait for that, so it is not asserted.)
+        drv.send(type="stop")
+        drv.state(lambda s: session_of(s) is None)
     assert recorder.num_episodes == 1
 
 
