@@ -11,19 +11,10 @@ import tempfile
 from pathlib import Path
 
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend
+from lerobot_dough.teleoperators.dough_game.browser import CHROMIUM_ARGS
 from lerobot_dough.teleoperators.dough_game.play import PlayConfig, build_game
 from lerobot_dough.teleoperators.dough_game.server import GameServer
 
-CHROMIUM_ARGS = [
-    "--headless=new",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 #: (x, y, gamma, opening 0..100) clicks that dent the block a little before the picture is taken.
 CLICKS = [(0.45, 0.62, 0, 0), (0.55, 0.62, 0, 0), (0.62, 0.45, 1, 80)]
 

@@ -10,22 +10,13 @@ from typing import Any
 import pytest
 
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend
+from lerobot_dough.teleoperators.dough_game.browser import CHROMIUM_ARGS
 from lerobot_dough.teleoperators.dough_game.play import build_game
 from lerobot_dough.teleoperators.dough_game.server import GameServer
 
 pytestmark = pytest.mark.browser
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless=new",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 #: Generous: one simulated motion takes a second or two, more on a loaded CI machine.
 MOTION_TIMEOUT_MS = 90_000
 
