@@ -67,7 +67,10 @@ def bench_model(episodes: list[Episode], args: argparse.Namespace, reproject: st
     diffusion = ReprojectionModel(DiffusionConfig(image_size=args.image_size))
     cfg = ModelAugConfig(k=args.k, reproject=reproject, batch_size=args.batch_size, bf16=args.bf16)  # type: ignore[arg-type]
     aug = ModelAugmenter(world, diffusion, cfg, device=args.device)
-    list(aug.augment(episodes[: min(2, len(episodes))], np.random.default_rng(0)))  # warm-up
+    # warm-up (allocator, oneDNN / cuDNN kernel choice) on a two-transition piece of one episode
+    first = episodes[0]
+    warm = Episode(index=first.index, task=first.task, frames={k: v[:3] for k, v in first.frames.items()})
+    list(aug.augment([warm] * min(args.batch_size, len(episodes)), np.random.default_rng(0)))
     if args.device.startswith("cuda"):
         torch.cuda.synchronize()
     t = time.perf_counter()

@@ -1,11 +1,29 @@
 """``lerobot-dough evaluate-model``: thesis Table 6.1 on held-out test trajectories.
 
-Every test trajectory is predicted from its s_0 and its *unperturbed* actions; the IoU between the dough masks
-(the reward pipeline's ``dough_mask`` at the policy image size) of each predicted state and the true state is
-collected for t = 1..T (s_0 is not predicted, so it is left out, as in the thesis). Reported: min / mean /
-median / max over all predicted states and over the last state of each trajectory, for U_theta alone and with
-re-projection (the whole image, and with the dough kept), plus the dough-area ratio predicted / true of the last
-states as a magnification / shrinkage indicator. Output: ``table_6_1.md`` and ``table_6_1.csv``.
+Every test trajectory is predicted from its s_0 and its *unperturbed* actions, autoregressively (each prediction
+is the next input); the IoU between the dough masks (the reward pipeline's ``dough_mask`` at the policy image
+size) of each predicted state and the true state is collected for t = 1..T (s_0 is not predicted, so it is left
+out, as in the thesis). Reported: min / mean / median / max over all predicted states and over the last state of
+each trajectory, for U_theta alone and with re-projection (the whole image, and with the dough kept).
+
+Reference rows put the numbers in context:
+
+* ``copy`` - the no-change baseline ``s_hat_t = s_0``: what a model that never moves the dough scores;
+* ``previous`` - the one-step no-change baseline ``s_hat_t = s_{t-1}`` (true), the reference for ``one_step``;
+* ``resize`` - the true states sent through the model resolution and back: the ceiling of a perfect model that
+  works below the policy image size;
+* ``one_step`` - U_theta from the *true* s_t (teacher forcing): its one-step accuracy without compounding errors.
+
+Failure-mode indicators (thesis 5.2.2 / 7.2), per row: ``area_ratio`` - dough area predicted / true of the last
+states (> 1: magnification, < 1: shrinkage); ``light_drift`` - mean grey level predicted minus true outside the
+dough masks, last states (lighting drift); ``static_change`` - on steps where the true dough does not change
+(mask IoU of s_t and s_{t+1} >= 0.95), the mean 1 - IoU between consecutive *predicted* masks (the dough
+changing without cause, e.g. a dent vanishing). Output: ``table_6_1.md`` and ``table_6_1.csv``.
+
+``--static_repeats=N`` adds a probe of U_psi alone: every test s_0 is re-projected N times in a row (no action,
+no U_theta), so the truth is the unchanged s_0 and any change - magnification (thesis 7.2: U_psi trained on
+random-resize-crops), lighting drift, the dough reshaping - comes from the re-projection itself
+(``static_reprojection.md``, the same columns).
 """
 
 from __future__ import annotations
@@ -13,6 +31,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +41,7 @@ import torch
 from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, read_episode
 from lerobot_dough.augment.generate import DIFFUSION_FILE, WORLD_MODEL_FILE
+from lerobot_dough.augment.imaging import dough_masks, to_model, to_uint8
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.train_models import SPLIT_FILE
 from lerobot_dough.augment.world_model import WorldModel
@@ -32,7 +52,19 @@ from lerobot_dough.reward.iou import resize_for_reward
 from lerobot_dough.utils.cli import run_command
 
 logger = logging.getLogger(__name__)
-MODE_LABELS = {"none": "U_theta", "all": "U_theta + U_psi", "outside_dough": "U_theta + U_psi (dough kept)"}
+MODEL_MODES = ("none", "one_step", "all", "outside_dough")
+REFERENCE_MODES = ("copy", "previous", "resize")
+MODE_LABELS = {
+    "copy": "no change (s_0 copied)",
+    "previous": "no change, one step (true s_t-1)",
+    "resize": "true states at model resolution",
+    "none": "U_theta",
+    "one_step": "U_theta one step from true s_t",
+    "all": "U_theta + U_psi",
+    "outside_dough": "U_theta + U_psi (dough kept)",
+}
+#: true steps whose dough mask IoU is at least this count as "nothing happened to the dough"
+STATIC_IOU = 0.95
 
 
 @dataclass
@@ -44,25 +76,49 @@ class EvaluateModelConfig:
     output_dir: str | None = None
     #: test episodes; default: the test split saved by train-world-model
     episodes: list[int] | None = None
+    #: rows of the table; default: copy, previous, resize, none, one_step and (with U_psi) all, outside_dough
     modes: list[str] | None = None
     k: int = 20
     batch_size: int = 16
     device: str = "cpu"
     seed: int = 0
+    #: re-project each test s_0 this many times in a row without U_theta (0 = skip this U_psi probe)
+    static_repeats: int = 0
 
 
 def _mask(image: np.ndarray) -> np.ndarray:
     return dough_mask(resize_for_reward(image, POLICY_IMAGE_SIZE))
 
 
-def trajectory_ious(true: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, float]:
-    """IoU of dough masks for t = 1..T and the last state's area ratio predicted / true."""
-    masks_t = [_mask(im) for im in true[1:]]
-    masks_p = [_mask(im) for im in pred[1:]]
-    ious = np.array([iou(a, b) for a, b in zip(masks_t, masks_p, strict=True)])
+def _grey(image: np.ndarray) -> np.ndarray:
+    return resize_for_reward(image, POLICY_IMAGE_SIZE).astype(np.float64).mean(axis=-1)
+
+
+def trajectory_metrics(true: np.ndarray, pred: np.ndarray) -> dict[str, object]:
+    """Per-trajectory metrics of a predicted image sequence ``pred`` against ``true`` (both (n, H, W, 3), the
+    first image being s_0): IoUs for t = 1..T, last-state area ratio and light drift, and the dough changes
+    between consecutive predictions on the steps where the true dough stays put."""
+    if len(true) != len(pred) or len(true) < 2:
+        raise ValueError(f"need two aligned sequences of >= 2 images, got {len(true)} and {len(pred)}")
+    masks_t = [_mask(im) for im in true]
+    masks_p = [_mask(im) for im in pred]
+    ious = np.array([iou(a, b) for a, b in zip(masks_t[1:], masks_p[1:], strict=True)])
     area_t = masks_t[-1].sum()
     ratio = float(masks_p[-1].sum() / area_t) if area_t else float("nan")
-    return ious, ratio
+    outside = ~(masks_t[-1] | masks_p[-1])
+    drift = float((_grey(pred[-1]) - _grey(true[-1]))[outside].mean()) if outside.any() else float("nan")
+    static = [
+        1.0 - iou(masks_p[t], masks_p[t + 1])
+        for t in range(1, len(true) - 1)  # t = 0 is s_0 itself, identical in every row
+        if iou(masks_t[t], masks_t[t + 1]) >= STATIC_IOU
+    ]
+    return {"ious": ious, "area_ratio": ratio, "light_drift": drift, "static_change": static}
+
+
+def trajectory_ious(true: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, float]:
+    """IoU of dough masks for t = 1..T and the last state's area ratio predicted / true."""
+    m = trajectory_metrics(true, pred)
+    return m["ious"], m["area_ratio"]  # type: ignore[return-value]
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
@@ -76,9 +132,48 @@ def _stats(values: np.ndarray) -> dict[str, float]:
     }
 
 
+def summarise(metrics: list[dict[str, object]]) -> dict[str, object]:
+    """Table 6.1 statistics over the trajectories' metrics."""
+    ious = [m["ious"] for m in metrics]
+    static = [v for m in metrics for v in m["static_change"]]  # type: ignore[attr-defined]
+    return {
+        "all": _stats(np.concatenate(ious)),
+        "last": _stats(np.asarray([v[-1] for v in ious])),
+        "area_ratio_last": float(np.nanmean([m["area_ratio"] for m in metrics])),
+        "light_drift_last": float(np.nanmean([m["light_drift"] for m in metrics])),
+        "static_change": float(np.mean(static)) if static else float("nan"),
+        "static_steps": len(static),
+        "states": int(sum(len(v) for v in ious)),
+        "trajectories": len(metrics),
+    }
+
+
+def reference_predictions(mode: str, episode: Episode, size: int) -> np.ndarray:
+    """The image sequence of a reference row: ``copy`` (s_0 repeated), ``previous`` (the true images shifted by
+    one step) or ``resize`` (the truth via ``size`` px)."""
+    if mode == "copy":
+        return np.repeat(episode.images[:1], episode.length, axis=0)
+    if mode == "previous":
+        return np.concatenate([episode.images[:1], episode.images[:-1]])
+    if mode == "resize":
+        return to_uint8(to_model(episode.images, size), episode.images.shape[1])
+    raise ValueError(f"not a reference mode: {mode!r}")
+
+
+@torch.inference_mode()
+def one_step_predictions(augmenter: ModelAugmenter, episode: Episode) -> np.ndarray:
+    """U_theta applied to every *true* s_t of the episode (teacher forcing); the first image is s_0."""
+    x = to_model(episode.images[:-1], augmenter.size, augmenter.device)
+    a = torch.as_tensor(episode.actions[:-1], device=augmenter.device)
+    st = torch.as_tensor(episode.states[:-1], device=augmenter.device)
+    pred = augmenter.world.predict(x, a, st)
+    return np.concatenate([episode.images[:1], to_uint8(pred, episode.images.shape[1])])
+
+
 def evaluate_rollouts(augmenter: ModelAugmenter, episodes: list[Episode], seed: int = 0) -> dict[str, object]:
+    """Autoregressive rollouts of ``episodes`` (batched) scored against the truth."""
     gen = torch.Generator().manual_seed(seed)
-    all_ious, last_ious, ratios = [], [], []
+    metrics = []
     bs = augmenter.config.batch_size
     for start in range(0, len(episodes), bs):
         batch = episodes[start : start + bs]
@@ -88,18 +183,37 @@ def evaluate_rollouts(augmenter: ModelAugmenter, episodes: list[Episode], seed: 
             [ep.states for ep in batch],
             gen,
         )
-        for ep, pred in zip(batch, preds, strict=True):
-            ious, ratio = trajectory_ious(ep.images, pred)
-            all_ious.append(ious)
-            last_ious.append(ious[-1])
-            ratios.append(ratio)
-    return {
-        "all": _stats(np.concatenate(all_ious)),
-        "last": _stats(np.asarray(last_ious)),
-        "area_ratio_last": float(np.nanmean(ratios)),
-        "states": int(sum(len(a) for a in all_ious)),
-        "trajectories": len(episodes),
-    }
+        metrics += [trajectory_metrics(ep.images, pred) for ep, pred in zip(batch, preds, strict=True)]
+    return summarise(metrics)
+
+
+@torch.inference_mode()
+def static_reprojection(
+    diffusion: ReprojectionModel,
+    images: np.ndarray,
+    repeats: int,
+    k: int,
+    reproject: str,
+    seed: int = 0,
+) -> dict[str, object]:
+    """Re-project ``images`` (B, H, W, 3) ``repeats`` times in a row with U_psi alone and score the sequences
+    against the unchanged images (see the module docstring)."""
+    if repeats < 1:
+        raise ValueError(f"static_repeats must be >= 1, got {repeats}")
+    if reproject not in ("all", "outside_dough"):
+        raise ValueError(f"reproject must be 'all' or 'outside_dough', got {reproject!r}")
+    device = next(diffusion.parameters()).device
+    gen = torch.Generator().manual_seed(seed)
+    size = diffusion.config.image_size
+    x = to_model(images, size, device)
+    seqs = [[im] for im in images]
+    for _ in range(repeats):
+        keep = dough_masks(x, 1) if reproject == "outside_dough" else None
+        x = diffusion.reproject(x, k, generator=gen, keep_mask=keep)
+        for seq, im in zip(seqs, to_uint8(x, images.shape[1]), strict=True):
+            seq.append(im)
+    true = [np.repeat(im[None], repeats + 1, axis=0) for im in images]
+    return summarise([trajectory_metrics(t, np.stack(p)) for t, p in zip(true, seqs, strict=True)])
 
 
 def evaluate_model(cfg: EvaluateModelConfig) -> dict[str, dict]:
@@ -118,6 +232,9 @@ def evaluate_model(cfg: EvaluateModelConfig) -> dict[str, dict]:
     if not episodes:
         raise ValueError("no test episodes to evaluate")
     test = [read_episode(ds, e) for e in episodes]
+    short = [ep.index for ep in test if ep.length < 2]
+    if short:
+        raise ValueError(f"episodes {short} have no transition to predict")
     world = WorldModel.from_checkpoint(
         torch.load(models / WORLD_MODEL_FILE, map_location="cpu", weights_only=False)
     )
@@ -127,45 +244,93 @@ def evaluate_model(cfg: EvaluateModelConfig) -> dict[str, dict]:
         if dm_path.is_file()
         else None
     )
-    modes = cfg.modes or (["none", "all", "outside_dough"] if diffusion is not None else ["none"])
+    default = [*REFERENCE_MODES, "none", "one_step"] + (["all", "outside_dough"] if diffusion else [])
+    modes = cfg.modes or default
+    unknown = [m for m in modes if m not in MODE_LABELS]
+    if unknown:
+        raise ValueError(f"unknown mode(s) {unknown}; expected some of {list(MODE_LABELS)}")
     results: dict[str, dict] = {}
     for mode in modes:
-        if mode not in MODE_LABELS:
-            raise ValueError(f"unknown mode {mode!r}; expected one of {sorted(MODE_LABELS)}")
-        aug = ModelAugmenter(
-            world,
-            diffusion,
-            ModelAugConfig(k=cfg.k, reproject=mode, batch_size=cfg.batch_size),
-            device=cfg.device,
-        )
-        results[mode] = evaluate_rollouts(aug, test, cfg.seed)
+        t0 = time.monotonic()
+        if mode in REFERENCE_MODES:
+            size = world.config.image_size
+            results[mode] = summarise(
+                [trajectory_metrics(ep.images, reference_predictions(mode, ep, size)) for ep in test]
+            )
+        else:
+            aug = ModelAugmenter(
+                world,
+                diffusion,
+                ModelAugConfig(
+                    k=cfg.k,
+                    reproject="none" if mode == "one_step" else mode,  # type: ignore[arg-type]
+                    batch_size=cfg.batch_size,
+                ),
+                device=cfg.device,
+            )
+            if mode == "one_step":
+                results[mode] = summarise(
+                    [trajectory_metrics(ep.images, one_step_predictions(aug, ep)) for ep in test]
+                )
+            else:
+                results[mode] = evaluate_rollouts(aug, test, cfg.seed)
+        results[mode]["seconds"] = round(time.monotonic() - t0, 1)
         logger.info(
-            "%s: mean IoU all %.4f, last %.4f",
+            "%s: mean IoU all %.4f, last %.4f (%.0f s)",
             mode,
             results[mode]["all"]["mean"],
             results[mode]["last"]["mean"],
+            results[mode]["seconds"],
         )
     write_table(results, out)
+    if cfg.static_repeats > 0:
+        if diffusion is None:
+            raise FileNotFoundError(f"--static_repeats needs {DIFFUSION_FILE} in {models}")
+        diffusion = diffusion.to(cfg.device).eval()
+        s0 = np.stack([ep.images[0] for ep in test])
+        static = {
+            mode: static_reprojection(diffusion, s0, cfg.static_repeats, cfg.k, mode, cfg.seed)
+            for mode in ("all", "outside_dough")
+        }
+        write_table(static, out, name="static_reprojection", labels=STATIC_LABELS)
     return results
 
 
-def write_table(results: dict[str, dict], out: Path) -> None:
+STATIC_LABELS = {"all": "U_psi, whole image", "outside_dough": "U_psi, dough kept"}
+
+
+def write_table(
+    results: dict[str, dict], out: Path, name: str = "table_6_1", labels: dict[str, str] = MODE_LABELS
+) -> None:
     lines = [
-        "| model | states | IoU | min | mean | median | max | area ratio (last) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| model | IoU over | n | min | mean | median | max | area ratio (last) | light drift (last) "
+        "| static change |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     rows = []
     for mode, res in results.items():
         for which, label in (("all", "all states"), ("last", "last state")):
             s = res[which]
+            n = res["states"] if which == "all" else res["trajectories"]
             lines.append(
-                f"| {MODE_LABELS[mode]} | {res['states'] if which == 'all' else res['trajectories']} | {label} | "
+                f"| {labels[mode]} | {label} | {n} | "
                 f"{s['min']:.4f} | {s['mean']:.4f} | {s['median']:.4f} | {s['max']:.4f} | "
-                f"{res['area_ratio_last']:.3f} |"
+                f"{res['area_ratio_last']:.3f} | {res['light_drift_last']:+.1f} | {res['static_change']:.3f} |"
             )
-            rows.append({"model": mode, "iou": which, **s, "area_ratio_last": res["area_ratio_last"]})
-    (out / "table_6_1.md").write_text("\n".join(lines) + "\n")
-    with open(out / "table_6_1.csv", "w", newline="") as fh:
+            rows.append(
+                {
+                    "model": mode,
+                    "iou": which,
+                    "n": n,
+                    **s,
+                    "area_ratio_last": res["area_ratio_last"],
+                    "light_drift_last": res["light_drift_last"],
+                    "static_change": res["static_change"],
+                    "static_steps": res["static_steps"],
+                }
+            )
+    (out / f"{name}.md").write_text("\n".join(lines) + "\n")
+    with open(out / f"{name}.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)

@@ -6,6 +6,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from lerobot_dough.reward import dough_mask
+
 
 def to_model(
     images: np.ndarray | torch.Tensor, size: int, device: torch.device | str = "cpu"
@@ -56,3 +58,16 @@ def random_resized_crop_batch(
         grid = F.affine_grid(theta.to(img.dtype), list(img.shape), align_corners=False)
         out.append(F.grid_sample(img, grid, mode="bilinear", padding_mode="border", align_corners=False))
     return out, torch.stack([x0, y0, u], dim=1)
+
+
+def dough_masks(images: torch.Tensor, dilate: int = 0) -> torch.Tensor:
+    """(B, 1, h, w) float {0, 1} dough masks of model images (the reward pipeline's ``dough_mask``).
+
+    ``dilate`` > 0 grows each mask by that many pixels (max-pooling), e.g. to cover the blurred rim of a
+    predicted dough or the pixels a moving dough leaves.
+    """
+    masks = np.stack([dough_mask(img) for img in to_uint8(images)]).astype(np.float32)
+    m = torch.from_numpy(masks)[:, None].to(images.device)
+    if dilate > 0:
+        m = F.max_pool2d(m, kernel_size=2 * dilate + 1, stride=1, padding=dilate)
+    return m

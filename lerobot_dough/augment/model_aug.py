@@ -25,12 +25,11 @@ from typing import Literal
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from lerobot_dough.augment.crop import augment_params_vector
 from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, check_episode
-from lerobot_dough.augment.imaging import to_model, to_uint8
+from lerobot_dough.augment.imaging import dough_masks, to_model, to_uint8
 from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
@@ -46,7 +45,7 @@ from lerobot_dough.constants import (
     SOURCE,
     SOURCE_CODES,
 )
-from lerobot_dough.reward import compute_reward, dough_mask
+from lerobot_dough.reward import compute_reward
 
 logger = logging.getLogger(__name__)
 
@@ -104,11 +103,7 @@ def perturb_actions(
 
 def dough_keep_mask(images: torch.Tensor, dilate: int = 1) -> torch.Tensor:
     """(B, 1, h, w) float mask of the dough in model images, slightly dilated to cover its blurred rim."""
-    masks = np.stack([dough_mask(img) for img in to_uint8(images)]).astype(np.float32)
-    m = torch.from_numpy(masks)[:, None].to(images.device)
-    if dilate > 0:
-        m = F.max_pool2d(m, kernel_size=2 * dilate + 1, stride=1, padding=dilate)
-    return m
+    return dough_masks(images, dilate)
 
 
 class ModelAugmenter:

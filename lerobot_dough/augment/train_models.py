@@ -4,8 +4,9 @@ Writes to ``--output_dir``: ``world_model.pt`` / ``diffusion.pt`` checkpoints (r
 ``losses_dynamics.csv|png`` and ``losses_diffusion.csv|png`` (train and test loss: thesis Figs. 5.5, 5.8),
 ``split.json`` (the train/test episodes, reused by ``evaluate-model``) and ``prediction.png``: a test trajectory
 predicted from s_0 and its actions by U_theta alone and with re-projection, under the ground truth (Figs. 5.6,
-5.7). The test split comes from the dataset's split file when the dataset package provides one, else the last
-``test_fraction`` of a seeded permutation of the episodes.
+5.7). The test split is, in this order: ``--test_episodes``; the dataset's goal-stratified split file
+(``meta/dough_splits.json``, written by ``lerobot-dough collect``), so that the world models and the policies hold
+out the same episodes; else the last ``test_fraction`` of a seeded permutation of the episodes.
 
 On a GPU, thesis-scale training (``--steps_dynamics=193000 --steps_diffusion=50000 --device=cuda``) reaches the
 reported converged losses; on a CPU, ``--image_size=64 --time_budget_s=...`` gives a small model in minutes.
@@ -31,6 +32,7 @@ from lerobot_dough.augment.imaging import to_model
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits
 from lerobot_dough.utils.cli import run_command
 
 logger = logging.getLogger(__name__)
@@ -50,6 +52,8 @@ class TrainWorldModelConfig:
     diffusion_channels: int = 26
     channel_mults: tuple[int, ...] = (1, 2, 4, 4)
     residual: bool = True
+    #: extra loss weight on U_theta's dough pixels (0 = plain MSE as in the thesis; see world_model.py)
+    dough_weight: float = 0.0
     #: paired random-resize-crop regularisation of U_theta (lower scale bound; 1 disables)
     dynamics_crop_min: float = 1.0
     #: random-resize-crop of U_psi's training images (the thesis's setting; causes magnification, 1 disables)
@@ -69,21 +73,26 @@ class TrainWorldModelConfig:
     seed: int = 0
 
 
-def split_episodes(n: int, cfg: TrainWorldModelConfig) -> tuple[list[int], list[int]]:
-    """(train, test) episode indices: explicit ``test_episodes``, else a seeded hold-out fraction."""
+def split_episodes(
+    n: int, cfg: TrainWorldModelConfig, root: str | Path | None = None
+) -> tuple[list[int], list[int], str]:
+    """(train, test, where the split came from): ``--test_episodes``, else the dataset's split file under
+    ``root``, else a seeded hold-out fraction."""
     if cfg.test_episodes is not None:
-        test = sorted(set(cfg.test_episodes))
-        bad = [e for e in test if not 0 <= e < n]
-        if bad:
-            raise ValueError(f"test episodes {bad} out of range: the dataset has {n} episodes")
+        test, source = sorted(set(cfg.test_episodes)), "--test_episodes"
+    elif root is not None and (Path(root) / SPLITS_FILE).is_file():
+        test, source = sorted(int(e) for e in load_splits(root)["test"]), SPLITS_FILE
     else:
         perm = np.random.default_rng(cfg.seed).permutation(n)
         n_test = min(n - 1, max(1, round(cfg.test_fraction * n))) if n > 1 else 0
-        test = sorted(int(e) for e in perm[n - n_test :])
+        test, source = sorted(int(e) for e in perm[n - n_test :]), f"seeded {cfg.test_fraction:.0%} hold-out"
+    bad = [e for e in test if not 0 <= e < n]
+    if bad:
+        raise ValueError(f"test episodes {bad} (from {source}) out of range: the dataset has {n} episodes")
     train = [e for e in range(n) if e not in set(test)]
     if not train:
         raise ValueError("no training episodes left after the test split")
-    return train, test
+    return train, test, source
 
 
 @dataclass
@@ -264,9 +273,11 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    episodes = load_episodes(cfg.repo_id, cfg.root)
-    train_eps, test_eps = split_episodes(len(episodes), cfg)
-    (out / SPLIT_FILE).write_text(json.dumps({"train": train_eps, "test": test_eps}))
+    ds = load_dough_dataset(cfg.repo_id, root=cfg.root)
+    episodes = list(iter_episodes(ds))
+    train_eps, test_eps, split_source = split_episodes(len(episodes), cfg, ds.root)
+    logger.info("test split (%s): episodes %s", split_source, test_eps)
+    (out / SPLIT_FILE).write_text(json.dumps({"train": train_eps, "test": test_eps, "source": split_source}))
     device = torch.device(cfg.device)
     train = TransitionSet.from_episodes([episodes[i] for i in train_eps], cfg.image_size)
     test = TransitionSet.from_episodes([episodes[i] for i in test_eps], cfg.image_size) if test_eps else None
@@ -284,6 +295,7 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
                 channel_mults=tuple(cfg.channel_mults),
                 residual=cfg.residual,
                 crop_scale=crop,
+                dough_weight=cfg.dough_weight,
             )
         ).to(device)
 

@@ -10,6 +10,11 @@ failure modes of thesis 5.2.2 / 7.2:
   the action and state positions through it (``x' = (x - x0) / u``). Input and target then share one
   magnification, so the model never learns "output = magnified input", the cause of the step-wise magnification
   the thesis observed when crops were drawn independently (and in the diffusion model, see diffusion.py).
+
+``dough_weight`` > 0 up-weights the squared error on the dough (the union of the dough masks of ``s_t`` and
+``s_{t+1}``, dilated by ``dough_dilate`` px) by ``1 + dough_weight``. The dough covers a few percent of the image,
+so plain MSE spends the model's capacity on the gripper and the background, while Table 6.1 and the reward only
+look at the dough.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lerobot_dough.augment.imaging import random_resized_crop_batch
+from lerobot_dough.augment.imaging import dough_masks, random_resized_crop_batch
 from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig
 from lerobot_dough.constants import ACTION_DIM, GAMMA_INDEX
 
@@ -35,6 +40,9 @@ class WorldModelConfig:
     condition_on_state: bool = True
     #: (low, high) scale of the paired random-resize-crop regularisation; None disables it
     crop_scale: tuple[float, float] | None = None
+    #: extra weight of the squared error on dough pixels (0 = the thesis's plain MSE, Eq. 5.2)
+    dough_weight: float = 0.0
+    dough_dilate: int = 1
     extra: dict = field(default_factory=dict)
 
     def unet_config(self) -> UNetConfig:
@@ -90,7 +98,8 @@ class WorldModel(nn.Module):
         next_image: torch.Tensor,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """MSE between ``s'`` and ``U_theta(s, a)``, with the paired crop when ``crop_scale`` is set."""
+        """MSE between ``s'`` and ``U_theta(s, a)``, with the paired crop when ``crop_scale`` is set and dough
+        pixels weighted by ``1 + dough_weight`` (normalised by the mean weight, so it stays an average error)."""
         if self.config.crop_scale is not None:
             (image, next_image), p = random_resized_crop_batch(
                 [image, next_image], self.config.crop_scale, generator
@@ -99,7 +108,16 @@ class WorldModel(nn.Module):
             for vec in (action, state):
                 vec[:, 0] = (vec[:, 0] - p[:, 0]) / p[:, 2]
                 vec[:, 1] = (vec[:, 1] - p[:, 1]) / p[:, 2]
-        return F.mse_loss(self(image, action, state), next_image)
+        if self.config.dough_weight <= 0:
+            return F.mse_loss(self(image, action, state), next_image)
+        with torch.no_grad():
+            dough = torch.maximum(dough_masks(image), dough_masks(next_image))
+            if self.config.dough_dilate > 0:
+                d = self.config.dough_dilate
+                dough = F.max_pool2d(dough, kernel_size=2 * d + 1, stride=1, padding=d)
+            weight = 1.0 + self.config.dough_weight * dough
+        err = (self(image, action, state) - next_image).pow(2) * weight
+        return err.mean() / weight.mean()
 
     def checkpoint(self) -> dict:
         return {"kind": "world_model", "config": asdict(self.config), "state_dict": self.state_dict()}

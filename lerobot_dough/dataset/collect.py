@@ -5,7 +5,9 @@ episode whose goal sits at a random x offset; the player presses "Next goal" whe
 (see :mod:`lerobot_dough.dataset.demonstrator`). Sessions run in parallel worker processes; each worker records
 its own crash-safe shard with :class:`DoughRecorder` (``<root>.shards/worker-k``), so a killed collection resumes
 where it stopped (a half-played session continues with its next goal on a fresh block). The shards are then
-merged into ``root`` with LeRobot's ``aggregate_datasets`` and a goal-stratified split is written.
+merged into ``root`` with LeRobot's ``aggregate_datasets``, a goal-stratified split is written, and a summary to
+compare with the human data (share of rewards near 0, final-IoU histogram; :func:`collection_summary`) is
+printed and written to ``meta/dough_collect_summary.json``.
 
     lerobot-dough collect --repo_id=user/dough_scripted --preset=thesis --workers=2
 """
@@ -19,11 +21,12 @@ import shutil
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_dough.constants import GOAL_NAMES
+from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
 from lerobot_dough.utils.cli import run_command
@@ -33,7 +36,7 @@ logger = logging.getLogger(__name__)
 #: preset -> (sessions, step limit per goal, simulator fidelity)
 PRESETS: dict[str, tuple[int, int, str]] = {
     "quick": (1, 4, "fast"),
-    "thesis": (24, 100, "fast"),  # 24 x 5 = 120 episodes (thesis: 116), ~60 transitions each
+    "thesis": (24, 100, "fast"),  # 120 episodes (thesis 116); 6300 transitions at seed 0 (thesis 7250)
 }
 
 
@@ -140,7 +143,6 @@ def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: P
                     initial_iou=iou,
                     meta={"goal_x_offset": offset, "profile": profile.__dict__, "fidelity": fidelity},
                 )
-                best, since_best = iou, 0
                 for _ in range(cfg.step_limit):
                     state = cell.gripper_state.astype(np.float32)
                     planned = demo.next_action(image, goal, state)
@@ -156,9 +158,8 @@ def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: P
                         keyframe=planned.keyframe,
                     )
                     image, iou = next_image, next_iou
-                    best, since_best = (iou, 0) if iou > best + 1e-3 else (best, since_best + 1)
-                    if iou >= profile.satisfied_iou or since_best >= profile.patience:
-                        break  # "Next goal"
+                    if demo.wants_next_goal(iou):  # the player sees the running score and presses "Next goal"
+                        break
                 rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
                 recorded += 1
     return recorded
@@ -194,11 +195,75 @@ def merge_shards(cfg: CollectConfig, shards: list[Path], root: Path) -> None:
     (root / EPISODES_SIDECAR).write_text("\n".join(lines) + "\n")
 
 
+#: Rewards below this count as "near 0" (thesis Fig. 5.2: about 10 % of the human rewards).
+NEAR_ZERO_REWARD: float = 0.05
+#: Where the collection summary is written inside the dataset folder.
+SUMMARY_FILE: str = "meta/dough_collect_summary.json"
+
+
+def collection_summary(ds) -> dict[str, Any]:
+    """What to compare with the human data (thesis 5.1.2): reward and final-IoU distributions.
+
+    ``near_zero_after_switch_share`` is the share of transitions whose reward is near 0 while the dough has not
+    yet reached the episode's goal (no earlier reward of the episode at or above ``NEAR_ZERO_REWARD``): the
+    reset after a goal switch. ``final_iou_hist`` counts episodes per 0.1-wide bin of their final IoU.
+    """
+    cols = ds.hf_dataset.select_columns([REWARD, DONE, "episode_index"]).with_format("numpy")[:]
+    reward = np.asarray(cols[REWARD], dtype=np.float64).reshape(-1)
+    done = np.asarray(cols[DONE]).reshape(-1).astype(bool)
+    episode = np.asarray(cols["episode_index"]).reshape(-1)
+    near = reward < NEAR_ZERO_REWARD
+    after_switch = np.zeros_like(near)
+    for e in np.unique(episode):
+        idx = np.flatnonzero((episode == e) & ~done)
+        reached = np.maximum.accumulate(~near[idx])  # True from the first reward >= NEAR_ZERO_REWARD on
+        after_switch[idx] = near[idx] & ~reached
+    transitions = ~done  # the terminal frames repeat the last reward: not a transition
+    final = reward[done]
+    counts, edges = np.histogram(final, bins=10, range=(0.0, 1.0))
+    n = max(int(transitions.sum()), 1)
+    return {
+        "episodes": int(done.sum()),
+        "transitions": int(transitions.sum()),
+        "reward_mean": float(reward[transitions].mean()) if transitions.any() else 0.0,
+        "reward_near_zero_share": float((near & transitions).sum() / n),
+        "near_zero_after_switch_share": float((after_switch & transitions).sum() / n),
+        "final_iou_mean": float(final.mean()) if len(final) else 0.0,
+        "final_iou_share_0.6_0.85": float(np.mean((final >= 0.6) & (final <= 0.85))) if len(final) else 0.0,
+        "final_iou_share_below_0.5": float(np.mean(final < 0.5)) if len(final) else 0.0,
+        "final_iou_hist": {"edges": edges.round(2).tolist(), "counts": counts.tolist()},
+        "reward_hist": {
+            "edges": np.linspace(0, 1, 21).round(2).tolist(),
+            "counts": np.histogram(reward[transitions], bins=20, range=(0.0, 1.0))[0].tolist(),
+        },
+    }
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary as a few lines of text (what ``collect`` prints)."""
+    hist = summary["final_iou_hist"]
+    bars = "\n".join(
+        f"  [{lo:.1f}, {hi:.1f}) {count:4d} {'#' * count}"
+        for lo, hi, count in zip(hist["edges"][:-1], hist["edges"][1:], hist["counts"], strict=True)
+    )
+    return (
+        f"{summary['episodes']} episodes, {summary['transitions']} transitions, mean reward "
+        f"{summary['reward_mean']:.3f}\n"
+        f"rewards < {NEAR_ZERO_REWARD}: {100 * summary['reward_near_zero_share']:.1f} % of transitions "
+        f"({100 * summary['near_zero_after_switch_share']:.1f} % right after a goal switch, before the dough "
+        f"reaches the goal; human data: about 10 %)\n"
+        f"final IoU: mean {summary['final_iou_mean']:.3f}, in [0.6, 0.85]: "
+        f"{100 * summary['final_iou_share_0.6_0.85']:.1f} %, below 0.5: "
+        f"{100 * summary['final_iou_share_below_0.5']:.1f} %\n"
+        f"final IoU histogram (episodes):\n{bars}"
+    )
+
+
 def collect(cfg: CollectConfig) -> Path:
     """Run the collection; returns the merged dataset folder."""
     from lerobot.datasets import LeRobotDataset
 
-    from lerobot_dough.dataset.hub import push_dough_dataset, reward_histogram, reward_statistics
+    from lerobot_dough.dataset.hub import push_dough_dataset, reward_histogram
     from lerobot_dough.dataset.splits import make_splits
 
     root = cfg.dataset_root()
@@ -224,15 +289,9 @@ def collect(cfg: CollectConfig) -> Path:
     if ds.num_episodes >= 2:
         make_splits(ds, seed=cfg.seed)
     counts, path = reward_histogram(ds)
-    stats = reward_statistics(ds)
-    logger.info(
-        "%d episodes, %d transitions; rewards < 0.05: %.1f %%; final IoU mean %.3f, in [0.6, 0.85]: %.1f %%",
-        stats["episodes"],
-        stats["transitions"],
-        100 * stats["reward_near_zero_share"],
-        stats["final_iou_mean"],
-        100 * stats["final_iou_share_0.6_0.85"],
-    )
+    summary = collection_summary(ds)
+    (root / SUMMARY_FILE).write_text(json.dumps(summary, indent=1) + "\n")
+    logger.info("collection summary (%s):\n%s", root / SUMMARY_FILE, format_summary(summary))
     logger.info("reward histogram (20 bins over [0, 1]): %s -> %s", counts.tolist(), path)
     if cfg.push_to_hub:
         push_dough_dataset(ds, cfg.repo_id, private=cfg.private)

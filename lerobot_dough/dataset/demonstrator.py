@@ -1,50 +1,84 @@
 """A scripted demonstrator that plays the dough game like a (fallible) person.
 
 It sees only what a player sees: the image-derived dough mask (``lerobot_dough.reward.dough_mask``), the goal
-relief and where its own gripper is. Each decision compares the dough's relief with the goal's, column by column,
-and picks one manipulation, executed as a few absolute actions (move above, descend, act, lift):
+outline, its own gripper and the running score (the IoU the game shows, itself computed from the image and the
+goal). Each decision compares the dough's relief with the goal's, column by column, and picks the first
+manipulation of a fixed priority list that applies, executed as a few absolute actions (move above, descend,
+act, lift):
 
-- dough outside the goal's footprint beside it: push it toward the goal with the closed gripper;
-- dough in a gap of the goal (``split``): cut it with the gripper turned edge-on (keyframe "cut");
-- dough higher than the goal: press it down to the goal height (keyframe "dent");
-- dough lower/narrower than the goal: squeeze it from the sides with the open gripper (keyframe "grip").
+1. ``align``: a dough part sits off its goal part (every new goal appears at a random x offset): push it sideways
+   from behind with the closed fingertips (the whole dough while the numbers of parts differ);
+2. ``cut``: dough bridges a gap of the goal (``split``): press the closed fingertips through it to the table;
+3. ``trim``: dough sticks out beyond the goal's footprint: push that side in;
+4. ``press``: dough is higher than the goal (a block's top for ``dent``, the slab for ``smooth``): press it down
+   to the goal height (keyframe "dent");
+5. ``squeeze``: dough is lower than the goal over a part: squeeze that part from both sides with the open
+   gripper, which pushes it up and narrower (keyframe "grip").
 
-A per-session :class:`PlayerProfile` sets the noise on clicks, how often a random action is tried, the IoU that
-satisfies the player and how long they keep trying without progress: this is what makes the data look human
-(mixed quality, most episodes ending around IoU 0.6-0.85, a reset to low reward after every goal switch).
+People are not perfect or patient: a per-session :class:`PlayerProfile` sets the click noise, how often a random
+action is tried, how far one push dares to go (far goals take several pushes, so the score stays near 0 for a
+while after a goal switch, as in thesis Fig. 5.2), the smallest error worth fixing, the score that satisfies
+the player and how many actions without a new best score they tolerate before pressing "Next goal" anyway.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from lerobot_dough.constants import ABS_ACTION_HIGH, ABS_ACTION_LOW, TABLE_ROW_FRACTION
-from lerobot_dough.reward import dough_mask, relief_from_mask
+from lerobot_dough.reward import dough_mask, relief_from_mask, resample_goal
 
 #: Height (image y) at which the gripper travels above the dough.
 SAFE_Y: float = 0.3
 #: How far below the table line a press/cut may reach (the table stops the fingers anyway).
 TABLE_Y: float = TABLE_ROW_FRACTION - 0.01
+#: Fingertip height of a sideways push: on the table (the fingertips are taller than the dough), so that the
+#: whole side moves instead of the dough tilting over a film left under the tips.
+PUSH_Y: float = TABLE_Y
+#: Half the image width of the closed fingertips (the blade a player sees; 2.5 cm of the 30 cm view): a
+#: push's leading face and a cut's edges are this far from the commanded x.
+BLADE_HALF_WIDTH: float = 0.042
+#: Opening ``d = 1`` spreads the fingertips' inner faces this far apart (10 cm of the 30 cm view).
+OPENING_WIDTH: float = 0.333
+#: Clearance between the dough and a fingertip that comes down beside it.
+CLEARANCE: float = 0.02
+#: Relief below this (fraction of the image height) counts as "no dough / no goal" in a column.
+EMPTY: float = 0.01
+#: Dough lower than this is a film or crumb, not a part worth pushing.
+SOLID: float = 0.03
+#: Scores below this mean the dough has not reached the (new) goal yet: no reason to give up.
+NEAR_ZERO: float = 0.05
+#: A stuck player settles for a score this close to the best one seen for the goal.
+SETTLE_MARGIN: float = 0.02
+#: ... if that best is at most this far below the score the player hoped for.
+SETTLE_BELOW_SATISFIED: float = 0.15
 
 
 @dataclass(frozen=True)
 class PlayerProfile:
-    """How one simulated player plays: noise, curiosity, satisfaction and patience."""
+    """How one simulated player plays: noise, curiosity, caution, standards and patience."""
 
     click_noise: float  # std of the x/y click error (normalised image units)
     random_action_prob: float  # chance of an exploratory random action instead of the plan
+    push_reach: float  # the longest sideways push dared in one go (normalised image widths)
+    tolerance: float  # the smallest offset / height error the player bothers to fix
+    press_depth: float  # how far below the goal's top the player presses (dough springs back a little)
     satisfied_iou: float  # "Next goal" once the running score reaches this
-    patience: int  # ... or after this many steps without a new best score
+    patience: int  # ... or after this many actions without a new best score
 
     @classmethod
     def sample(cls, rng: np.random.Generator) -> PlayerProfile:
         return cls(
-            click_noise=float(rng.uniform(0.005, 0.035)),
-            random_action_prob=float(rng.uniform(0.03, 0.2)),
-            satisfied_iou=float(rng.uniform(0.62, 0.88)),
-            patience=int(rng.integers(8, 22)),
+            click_noise=float(rng.uniform(0.003, 0.015)),
+            random_action_prob=float(rng.uniform(0.0, 0.06)),
+            push_reach=float(rng.uniform(0.025, 0.07)),
+            tolerance=float(rng.uniform(0.005, 0.015)),
+            press_depth=float(rng.uniform(0.0, 0.015)),
+            satisfied_iou=float(rng.uniform(0.62, 0.86)),
+            patience=int(rng.integers(20, 50)),
         )
 
 
@@ -54,102 +88,252 @@ class PlannedAction:
     keyframe: bool = False
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Half-open index runs where ``mask`` is True."""
+def _runs(mask: np.ndarray, min_gap: int = 0) -> list[tuple[int, int]]:
+    """Half-open index runs where ``mask`` is True; runs separated by <= ``min_gap`` False entries merge."""
     padded = np.concatenate([[False], mask, [False]])
     edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+    runs = list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+    merged: list[tuple[int, int]] = []
+    for a, b in runs:
+        if merged and a - merged[-1][1] <= min_gap:
+            merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    return merged
+
+
+@dataclass
+class Scene:
+    """What the player compares: the dough's and the goal's relief per image column."""
+
+    relief: np.ndarray  # dough height above the table per column (fraction of the image height)
+    goal: np.ndarray  # goal height per column, resampled to the image width
+
+    @property
+    def width(self) -> int:
+        return len(self.relief)
+
+    def x(self, column: float) -> float:
+        """Normalised image x of a (fractional) column index's centre."""
+        return (column + 0.5) / self.width
+
+    def dough_parts(self) -> list[tuple[int, int]]:
+        # Crumbs and flat films are ignored: they hardly change the score, and pushing them does not move the
+        # dough. A part must hold a tenth of the dough.
+        runs = _runs(self.relief > SOLID, min_gap=1)
+        areas = [float(self.relief[a:b].sum()) for a, b in runs]
+        return [
+            r for r, area in zip(runs, areas, strict=True) if area >= 0.1 * sum(areas) and r[1] - r[0] > 2
+        ]
+
+    def goal_parts(self) -> list[tuple[int, int]]:
+        return _runs(self.goal > EMPTY)
+
+    def centroid(self, relief: np.ndarray, part: tuple[int, int]) -> float:
+        """Area-weighted centre column of ``relief`` over ``part``."""
+        a, b = part
+        weights = relief[a:b]
+        return float(a + np.average(np.arange(b - a), weights=weights)) if weights.sum() > 0 else (a + b) / 2
 
 
 class ScriptedDemonstrator:
-    """Chooses the next manipulation from the current image and goal; yields absolute actions."""
+    """Chooses the next manipulation from the current image and goal; yields absolute actions.
+
+    Call :meth:`reset` at every goal switch, :meth:`next_action` for every action and :meth:`wants_next_goal`
+    with the running score after it.
+    """
 
     def __init__(self, profile: PlayerProfile, rng: np.random.Generator):
         self.profile = profile
         self.rng = rng
         self._queue: list[PlannedAction] = []
+        self._best = -1.0
+        self._since_best = 0
+        self._score = 0.0
+        # Like a person, the player stops repeating a manipulation that did not raise the best score and tries
+        # the next one on the list, until some manipulation helps again.
+        self._current: str | None = None
+        self._improved = False
+        self._stale: set[str] = set()
+        #: The heuristics in priority order: the first that returns a plan is executed.
+        self.heuristics: tuple[Callable[[Scene], list[PlannedAction] | None], ...] = (
+            self._align,
+            self._cut,
+            self._trim,
+            self._press,
+            self._squeeze,
+        )
 
     def reset(self) -> None:
-        """Forget the current plan (new goal)."""
+        """Forget the current plan and score history (new goal)."""
         self._queue.clear()
+        self._best, self._since_best, self._score = -1.0, 0, 0.0
+        self._current, self._improved = None, False
+        self._stale.clear()
+
+    def wants_next_goal(self, score: float) -> bool:
+        """Whether the player presses "Next goal" now: satisfied, or no new best score for too long."""
+        self._score = score
+        if score > self._best + 1e-3:
+            self._best, self._since_best = score, 0
+            self._improved = True
+            self._stale.clear()
+        elif score >= NEAR_ZERO:  # while the dough is still on its way to the goal, pushing on is progress
+            self._since_best += 1
+        if score >= self.profile.satisfied_iou:
+            return True
+        # Stuck for a while with a fair best score: settle for the score once it is back near that best one.
+        # Give up after ``patience`` actions without a new best anyway.
+        fair = self._best >= self.profile.satisfied_iou - SETTLE_BELOW_SATISFIED
+        settle = (
+            fair and self._since_best >= self.profile.patience // 2 and score >= self._best - SETTLE_MARGIN
+        )
+        return settle or self._since_best >= self.profile.patience
 
     def next_action(self, image: np.ndarray, goal: np.ndarray, gripper: np.ndarray) -> PlannedAction:
         if not self._queue:
-            self._queue = self._plan(image, goal, gripper)
+            self._queue = self._plan(image, goal)
         planned = self._queue.pop(0)
         planned.action = self._noisy(planned.action)
         return planned
 
     # -- planning --------------------------------------------------------------------------------------------
 
-    def _plan(self, image: np.ndarray, goal: np.ndarray, gripper: np.ndarray) -> list[PlannedAction]:
-        rng = self.rng
-        if rng.random() < self.profile.random_action_prob:
+    def _plan(self, image: np.ndarray, goal: np.ndarray) -> list[PlannedAction]:
+        if self.rng.random() < self.profile.random_action_prob:
             return [PlannedAction(self._random_action())]
-        width = image.shape[1]
         relief = relief_from_mask(dough_mask(image))
-        if len(goal) != width:
-            goal = np.interp(np.linspace(0, len(goal) - 1, width), np.arange(len(goal)), goal).astype(
-                np.float32
-            )
-        col = (np.arange(width) + 0.5) / width
-        inside = goal > 0.01
-        has_dough = relief > 0.01
-        gx0, gx1 = np.flatnonzero(inside)[[0, -1]] if inside.any() else (0, width - 1)
+        scene = Scene(relief, resample_goal(np.asarray(goal, dtype=np.float32), len(relief)))
+        if not scene.dough_parts() or not scene.goal_parts():
+            return [PlannedAction(self._random_action())]
+        if self._current is not None and not self._improved and self._score >= NEAR_ZERO:
+            self._stale.add(self._current)
+        self._improved = False
+        for _ in range(2):  # a second round once every applicable manipulation has gone stale
+            for heuristic in self.heuristics:
+                name = heuristic.__name__
+                plan = None if name in self._stale else heuristic(scene)
+                if plan:
+                    self._current = name
+                    return plan
+            self._stale.clear()
+        # Nothing worth fixing (within the player's tolerance): a small touch-up press at the worst column.
+        self._current = None
+        return self._press(scene, force=True) or [PlannedAction(self._random_action())]
 
-        # Dough in a gap between goal parts (e.g. "split"): cut it.
-        gaps = [(a, b) for a, b in _runs(~inside) if a > gx0 and b <= gx1 and has_dough[a:b].mean() > 0.5]
-        if gaps:
-            a, b = max(gaps, key=lambda r: r[1] - r[0])
-            x = float(col[(a + b) // 2])
-            return self._press(x, TABLE_Y, gamma=float(rng.choice([-1.0, 1.0])), gripper=gripper)
-        # Dough beside the goal's footprint: push it toward the goal.
-        outside = has_dough & ~inside
-        if outside.sum() > 0.04 * width:
-            left, right = outside[:gx0].sum(), outside[gx1 + 1 :].sum()
-            if left >= right:
-                start = float(col[np.flatnonzero(outside[:gx0])[0]]) - 0.04
-                return self._push(start, float(col[gx0]) + 0.02, gripper)
-            start = float(col[gx1 + 1 + np.flatnonzero(outside[gx1 + 1 :])[-1]]) + 0.04
-            return self._push(start, float(col[gx1]) - 0.02, gripper)
-        excess = np.where(inside, relief - goal, 0.0)
-        deficit = np.where(inside, goal - relief, 0.0)
-        if excess.max() >= deficit.max() and excess.max() > 0.015:
-            c = int(np.argmax(excess))
-            y = TABLE_ROW_FRACTION - float(goal[c]) + 0.01
-            return self._press(float(col[c]), y, gamma=0.0, gripper=gripper)
-        if has_dough.any():
-            dough_cols = np.flatnonzero(has_dough)
-            centre = float(col[dough_cols].mean())
-            return self._squeeze(centre, gripper)
-        return [PlannedAction(self._random_action())]
+    def _cut(self, scene: Scene) -> list[PlannedAction] | None:
+        """Dough bridging a gap between goal parts: cut through it at the gap's centre."""
+        goal_parts = scene.goal_parts()
+        gaps = [(goal_parts[i][1], goal_parts[i + 1][0]) for i in range(len(goal_parts) - 1)]
+        bridged = [(a, b) for a, b in gaps if (scene.relief[a:b] > EMPTY).mean() > 0.5]
+        if not bridged:
+            return None
+        a, b = max(bridged, key=lambda g: g[1] - g[0])
+        return self._press_at(scene.x((a + b - 1) / 2), TABLE_Y)
 
-    def _press(self, x: float, y: float, gamma: float, gripper: np.ndarray) -> list[PlannedAction]:
-        """Move above ``x``, press down to ``y`` (a dent, or a cut when edge-on), lift."""
+    def _align(self, scene: Scene) -> list[PlannedAction] | None:
+        """Push the dough part that sits furthest off its goal part toward it (the whole dough if the numbers of
+        parts differ), at most ``push_reach`` per push."""
+        dough, goal = scene.dough_parts(), scene.goal_parts()
+        if len(dough) == len(goal):
+            pairs = list(zip(dough, goal, strict=True))
+        else:
+            pairs = [((dough[0][0], dough[-1][1]), (goal[0][0], goal[-1][1]))]
+        shifts = [
+            (scene.centroid(scene.goal, g) - scene.centroid(scene.relief, d)) / scene.width for d, g in pairs
+        ]
+        for k in np.argsort(-np.abs(shifts)):
+            if abs(shifts[k]) <= max(self.profile.tolerance, 1.5 / scene.width):
+                return None
+            a, b = pairs[k][0]
+            plan = self._push_part(scene.x(a - 0.5), scene.x(b - 0.5), shifts[k])
+            if plan:
+                return plan
+        return None
+
+    def _trim(self, scene: Scene) -> list[PlannedAction] | None:
+        """Dough beyond the outer ends of the goal: push the worse side in to the goal's edge."""
+        dough, goal = scene.dough_parts(), scene.goal_parts()
+        left_over = goal[0][0] - dough[0][0]  # columns of dough left of the goal
+        right_over = dough[-1][1] - goal[-1][1]
+        over = max(left_over, right_over)
+        if over / scene.width <= max(self.profile.tolerance, 2.5 / scene.width):
+            return None
+        if left_over >= right_over:
+            edge = scene.x(dough[0][0] - 0.5)
+            return self._push_part(edge, edge, scene.x(goal[0][0] - 0.5) - edge)
+        edge = scene.x(dough[-1][1] - 0.5)
+        return self._push_part(edge, edge, scene.x(goal[-1][1] - 0.5) - edge)
+
+    def _press(self, scene: Scene, force: bool = False) -> list[PlannedAction] | None:
+        """Dough higher than the goal: press the blade down to the goal's height where the excess is largest."""
+        blade = max(1, round(2 * BLADE_HALF_WIDTH * scene.width))
+        # Beyond the goal's footprint trimming (a push) is the right move, so only excess over the goal counts.
+        excess = np.where(scene.goal > EMPTY, np.clip(scene.relief - scene.goal, 0.0, None), 0.0)
+        excess = np.convolve(excess, np.ones(blade) / blade, mode="same")
+        c = int(np.argmax(excess))
+        if excess[c] <= (0.0 if force else self.profile.tolerance):
+            return None
+        lo, hi = max(0, c - blade // 2), min(scene.width, c + blade // 2 + 1)
+        target = float(scene.goal[lo:hi].max())  # do not dig below the goal anywhere under the blade
+        return self._press_at(scene.x(c), TABLE_ROW_FRACTION - target + self.profile.press_depth)
+
+    def _squeeze(self, scene: Scene) -> list[PlannedAction] | None:
+        """Dough lower than the goal: squeeze the part around the deficit to the goal part's width."""
+        deficit = np.clip(scene.goal - scene.relief, 0.0, None)
+        c = int(np.argmax(deficit))
+        if deficit[c] <= self.profile.tolerance:
+            return None
+        part = next(((a, b) for a, b in scene.dough_parts() if a <= c < b), None)
+        goal_part = next(((a, b) for a, b in scene.goal_parts() if a <= c < b), None)
+        if part is None or goal_part is None:
+            return None
+        outer = (part[1] - part[0]) / scene.width + 2 * CLEARANCE
+        inner = (goal_part[1] - goal_part[0]) / scene.width
+        if inner >= outer - 2 * CLEARANCE or outer > OPENING_WIDTH:
+            return None  # already as narrow as the goal, or too wide to grip: squeezing would not raise it
+        centre = scene.x((part[0] + part[1] - 1) / 2)
+        return self._grip_at(centre, open_d=outer / OPENING_WIDTH, closed_d=inner / OPENING_WIDTH)
+
+    # -- manipulations ---------------------------------------------------------------------------------------
+
+    def _push_part(self, left: float, right: float, shift: float) -> list[PlannedAction] | None:
+        """Push the dough spanning ``[left, right]`` by ``shift`` (capped by the player's reach) from behind."""
+        shift = float(np.clip(shift, -self.profile.push_reach, self.profile.push_reach))
+        if shift > 0:
+            start = left - BLADE_HALF_WIDTH - CLEARANCE
+            end = left - BLADE_HALF_WIDTH + shift
+        else:
+            start = right + BLADE_HALF_WIDTH + CLEARANCE
+            end = right + BLADE_HALF_WIDTH + shift
+        # Against the image border there is no room behind the dough: come down on its edge and push as far.
+        travel = end - start
+        start = float(np.clip(start, BLADE_HALF_WIDTH, 1.0 - BLADE_HALF_WIDTH))
+        end = start + travel
+        return [
+            PlannedAction(np.array([start, SAFE_Y, 0.0, 0.0])),
+            PlannedAction(np.array([start, PUSH_Y, 0.0, 0.0])),
+            PlannedAction(np.array([end, PUSH_Y, 0.0, 0.0])),
+            PlannedAction(np.array([end, SAFE_Y, 0.0, 0.0])),
+        ]
+
+    def _press_at(self, x: float, y: float, gamma: float = 0.0) -> list[PlannedAction]:
+        """Move above ``x``, press the closed fingertips down to ``y`` (a dent, or a cut at the table), lift."""
         return [
             PlannedAction(np.array([x, SAFE_Y, gamma, 0.0])),
-            PlannedAction(np.array([x, y, gamma, 0.0]), keyframe=True),
+            PlannedAction(np.array([x, min(y, TABLE_Y), gamma, 0.0]), keyframe=True),
             PlannedAction(np.array([x, SAFE_Y, gamma, 0.0])),
         ]
 
-    def _push(self, x_from: float, x_to: float, gripper: np.ndarray) -> list[PlannedAction]:
-        y = TABLE_Y - 0.03
-        return [
-            PlannedAction(np.array([x_from, SAFE_Y, 0.0, 0.0])),
-            PlannedAction(np.array([x_from, y, 0.0, 0.0])),
-            PlannedAction(np.array([x_to, y, 0.0, 0.0])),
-            PlannedAction(np.array([x_to, SAFE_Y, 0.0, 0.0])),
-        ]
-
-    def _squeeze(self, x: float, gripper: np.ndarray) -> list[PlannedAction]:
+    def _grip_at(self, x: float, open_d: float, closed_d: float) -> list[PlannedAction]:
         """Open around the dough, close on it (a grip that pushes it up and narrower), open and lift."""
         y = TABLE_Y - 0.04
-        closed = float(self.rng.uniform(0.15, 0.45))
         return [
-            PlannedAction(np.array([x, SAFE_Y, 0.0, 1.0])),
-            PlannedAction(np.array([x, y, 0.0, 1.0])),
-            PlannedAction(np.array([x, y, 0.0, closed]), keyframe=True),
-            PlannedAction(np.array([x, SAFE_Y, 0.0, 1.0])),
+            PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
+            PlannedAction(np.array([x, y, 0.0, open_d])),
+            PlannedAction(np.array([x, y, 0.0, closed_d]), keyframe=True),
+            PlannedAction(np.array([x, y, 0.0, open_d])),
+            PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
         ]
 
     def _random_action(self) -> np.ndarray:

@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import csv
+import json
 
+import numpy as np
+import pytest
+
+from lerobot_dough.augment.episodes import read_episode
 from lerobot_dough.cli import main as cli_main
+from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.reward import dough_mask, iou
+from lerobot_dough.reward.iou import resize_for_reward
 
 
 def test_train_then_evaluate(toy_root, tmp_path) -> None:
@@ -33,10 +41,44 @@ def test_train_then_evaluate(toy_root, tmp_path) -> None:
         assert [int(r["step"]) for r in rows] == [4, 8]
         assert all(float(r["test_loss"]) > 0 for r in rows)
         assert (out / f"losses_{model}.png").stat().st_size > 1000
-    cli_main(["evaluate-model", "--repo_id=local/toy", f"--root={toy_root}", f"--models_dir={out}", "--k=3"])
+    cli_main(
+        [
+            "evaluate-model",
+            "--repo_id=local/toy",
+            f"--root={toy_root}",
+            f"--models_dir={out}",
+            "--k=3",
+            "--static_repeats=2",
+        ]
+    )
     table = (out / "table_6_1.md").read_text()
-    assert table.count("| U_theta") == 6  # 3 models x (all states, last state)
+    assert table.count("| U_theta") == 8  # U_theta, one step, + U_psi, dough kept: (all states, last state)
+    assert table.count("| no change (s_0 copied) |") == 2  # the required no-change baseline row
     rows = list(csv.DictReader((out / "table_6_1.csv").read_text().splitlines()))
-    assert {r["model"] for r in rows} == {"none", "all", "outside_dough"}
+    assert [r["model"] for r in rows[::2]] == [
+        "copy",
+        "previous",
+        "resize",
+        "none",
+        "one_step",
+        "all",
+        "outside_dough",
+    ]
     for r in rows:
         assert 0.0 <= float(r["min"]) <= float(r["mean"]) <= float(r["max"]) <= 1.0
+    # the copy row is exactly (masks at the policy image size, as the reward pipeline computes them) the IoU of s_0's dough mask with every later true state's
+    ds = load_dough_dataset("local/toy", root=toy_root)
+    test = json.loads((out / "split.json").read_text())["test"]
+    masks = [[dough_mask(resize_for_reward(im)) for im in read_episode(ds, e).images] for e in test]
+    copy_all = np.mean([iou(m[0], x) for m in masks for x in m[1:]])
+    copy_row = next(r for r in rows if r["model"] == "copy" and r["iou"] == "all")
+    assert float(copy_row["mean"]) == pytest.approx(copy_all, abs=1e-6)
+    # U_psi alone on unchanged s_0: keeping the dough pixels keeps the dough's mask, whole-image re-projection
+    # with a barely trained U_psi does not
+    static = {
+        r["model"]: r
+        for r in csv.DictReader((out / "static_reprojection.csv").read_text().splitlines())
+        if r["iou"] == "all"
+    }
+    assert float(static["outside_dough"]["mean"]) >= 0.9
+    assert float(static["outside_dough"]["mean"]) > float(static["all"]["mean"])

@@ -19,6 +19,7 @@ from lerobot_dough.constants import (
     GOAL_WIDTH,
     OBS_GOAL,
     OBS_IMAGE,
+    OBS_IOU,
     OBS_STATE,
     POLICY_IMAGE_SIZE,
     REWARD,
@@ -96,12 +97,14 @@ def dough_like_dataset(
         ACTION: {"dtype": "float32", "shape": (4,), "names": list(ACTION_NAMES)},
         REWARD: {"dtype": "float32", "shape": (1,), "names": None},
         DONE: {"dtype": "bool", "shape": (1,), "names": None},
+        OBS_IOU: {"dtype": "float32", "shape": (1,), "names": None},
     }
     ds = LeRobotDataset.create(repo_id, fps=5, root=root, features=features, use_videos=False)
     yy, xx = np.mgrid[0:size, 0:size] / size
     goal = np.zeros(GOAL_WIDTH, dtype=np.float32)
     goal[40:90] = 0.3
     for _ in range(episodes):
+        iou = 0.1  # IoU(s_t): the previous step's reward IoU(s_{t+1}), as the dough schema defines it
         state = np.array(
             [rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8), rng.integers(-1, 2), rng.uniform()], np.float32
         )
@@ -132,10 +135,11 @@ def dough_like_dataset(
                     ACTION: action,
                     REWARD: np.array([reward], dtype=np.float32),
                     DONE: np.array([terminal]),
+                    OBS_IOU: np.array([iou], dtype=np.float32),
                     "task": "block",
                 }
             )
-            state = action.copy()
+            state, iou = action.copy(), reward
         ds.save_episode()
     ds.finalize()
     return ds

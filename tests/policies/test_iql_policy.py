@@ -10,11 +10,12 @@ from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import get_policy_class, make_policy, make_pre_post_processors
 
-from lerobot_dough.constants import ACTION, DONE, GAMMA_INDEX, OBS_GOAL, OBS_IMAGE, OBS_STATE, REWARD
+from lerobot_dough.constants import ACTION, DONE, GAMMA_INDEX, OBS_GOAL, OBS_IMAGE, OBS_IOU, OBS_STATE, REWARD
 from lerobot_dough.dataset.relative import to_absolute_action, to_relative_action
 from lerobot_dough.policies.iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, random_shift
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
 
 
 def _dough_setup(root, **cfg_kwargs):
@@ -172,3 +173,32 @@ def test_policy_rejects_non_square_images():
     )
     with pytest.raises(ValueError, match="square"):
         IQLPolicy(cfg)
+
+
+def test_relative_rewards_in_both_training_paths(dough_like_root):
+    """``relative_rewards`` trains on IoU(s_{t+1}) - IoU(s_t): in lerobot-train batches and in the fast buffer."""
+    policy, pre, _, dataset = _dough_setup(dough_like_root, relative_rewards=True)
+    raw = next(iter(torch.utils.data.DataLoader(dataset, batch_size=8, shuffle=False)))
+    batch = pre(dict(raw))
+    torch.testing.assert_close(batch[REWARD], raw[REWARD] - raw[OBS_IOU][:, 0])
+    assert (batch[REWARD] < 0).any()  # IoU falls on some steps of the tiny dataset: not the absolute reward
+    assert torch.isfinite(policy.forward(batch)[0])
+
+    plain = LeRobotDataset(repo_id="test/dough_like", root=dough_like_root)
+    keys = [OBS_IMAGE, OBS_STATE, OBS_GOAL]
+    buffer = ReplayBuffer.from_dataset(plain, keys, pre, "cpu")
+    stored = torch.stack(
+        [plain[i][REWARD].reshape(()) - plain[i][OBS_IOU].reshape(()) for i in range(len(plain))]
+    )
+    torch.testing.assert_close(buffer.reward, stored)
+    _, absolute_pre, _, _ = _dough_setup(dough_like_root)
+    absolute = ReplayBuffer.from_dataset(plain, keys, absolute_pre, "cpu")
+    torch.testing.assert_close(
+        absolute.reward, torch.stack([plain[i][REWARD].reshape(()) for i in range(len(plain))])
+    )
+
+
+def test_relative_rewards_need_the_iou_column(point_mass_root):
+    meta = LeRobotDataset(repo_id="test/point_mass", root=point_mass_root).meta
+    with pytest.raises(ValueError, match=r"observation\.iou"):
+        make_policy(IQLConfig(device="cpu", relative_rewards=True), ds_meta=meta)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 import numpy as np
@@ -76,8 +77,8 @@ def test_click_moves_the_gripper_and_counts_a_turn(make_client) -> None:
         # The new image follows the state (a binary JPEG frame).
         drv.until(lambda m: drv.frames > frames_before, limit=50) if drv.frames == frames_before else None
         assert drv.frames > frames_before
-        # Stopping commits the episode of the clicked goal. (Leaving without "stop" commits too, from the
-        # socket's close handler; TestClient gives no point in time to wait for that, so it is not asserted.)
+        # Stopping commits the episode of the clicked goal (leaving without "stop" commits too: see
+        # test_leaving_commits_the_episode_even_while_the_worker_is_busy).
         drv.send(type="stop")
         drv.state(lambda s: session_of(s) is None)
     assert recorder.num_episodes == 1
@@ -241,3 +242,25 @@ def test_state_json_is_serialisable_and_has_the_goal_line(make_client) -> None:
     assert len(line) == 160 and all(0 <= x <= 1 and 0 <= y <= 1 for x, y in line)
     assert state["session"]["goal_name"] == "block" and state["n_goals"] == 5
     json.dumps(state)
+
+
+def test_leaving_commits_the_episode_even_while_the_worker_is_busy(make_client) -> None:
+    """The commit on leave is queued behind a slow robot command; closing the socket must not drop it."""
+    client, _, recorder = make_client()
+    hub = client.app.state.hub
+    release = threading.Event()
+    with client.websocket_connect("/ws") as ws:
+        drv = WsDriver(ws)
+        drv.send(type="start", name="Ann")
+        drv.state(lambda s: session_of(s) is not None)
+        drv.send(type="click", x=0.5, y=0.55, gamma=0, d=0.2)
+        drv.state(lambda s: session_of(s)["turn"] == 1 and not s["busy"])
+        hub.executor.submit(release.wait, 30)  # the single worker is busy when the player leaves
+    time.sleep(0.5)
+    assert recorder.in_episode
+    release.set()
+    deadline = time.monotonic() + 60
+    while recorder.in_episode and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not recorder.in_episode
+    assert recorder.num_episodes == 1

@@ -108,6 +108,9 @@ class IQLConfig(PreTrainedConfig):
     #: r' = reward_scale * r + reward_bias before the TD target (Q is then bounded by max|r'| / (1 - discount)).
     reward_scale: float = 1.0
     reward_bias: float = 0.0
+    #: Train on IoU *changes* r = IoU(s_{t+1}) - IoU(s_t) (thesis 5.1.3) instead of the stored IoU(s_{t+1}):
+    #: the pre-processor converts ``next.reward`` with the dataset's ``observation.iou``.
+    relative_rewards: bool = False
     #: Upper clip of exp(beta * advantage) (IQL, CORL and d3rlpy all use 100).
     max_exp_advantage: float = 100.0
     #: DrQ random-shift padding in pixels for training images (0 = off); 4 px at 128 px as in DrQ-v2.
@@ -222,6 +225,11 @@ class IQLConfig(PreTrainedConfig):
         if self.dough_actions and self.action_feature.shape != (ACTION_DIM,):
             raise ValueError(
                 f"dough_actions expects {ACTION_DIM}-d actions, got {self.action_feature.shape}."
+            )
+        if self.relative_rewards and OBS_IOU not in self.input_features:
+            raise ValueError(
+                f"relative_rewards needs the dataset's {OBS_IOU!r} column (IoU of s_t); it has "
+                f"{sorted(self.input_features)}."
             )
         if self.uses_relative_actions and self.robot_state_feature is None:
             raise ValueError(

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import math
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, rand
 logger = logging.getLogger(__name__)
 
 N_GAMMA_CLASSES = len(GAMMA_VALUES)
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class ObservationEncoder(nn.Module):
@@ -117,7 +119,8 @@ class Actor(nn.Module):
         """Log-likelihood of dataset actions, and the deterministic action for the same observations."""
         mean, std, logits = self(obs)
         cont = action[:, self.continuous_idx]
-        logp = torch.distributions.Normal(mean, std).log_prob(cont).sum(-1)
+        # Normal log-density written out: torch.distributions' argument checks cost more than the maths here.
+        logp = (-0.5 * ((cont - mean) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
         if logits is not None:
             target = gamma_to_class(action[:, self.gamma_index])
             logp = logp + torch.gather(F.log_softmax(logits, -1), 1, target[:, None]).squeeze(1)

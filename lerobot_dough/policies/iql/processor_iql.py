@@ -1,7 +1,7 @@
 """Pre/post-processors of the IQL policy: relative dough actions and normalisation.
 
 Pre-processor: rename -> add batch dim -> absolute-to-relative dough actions (caches ``observation.state``)
--> device -> normalise. Post-processor: unnormalise -> relative-to-absolute -> cpu. The relative-to-absolute
+-> relative rewards (``relative_rewards``, off by default) -> device -> normalise. Post-processor: unnormalise -> relative-to-absolute -> cpu. The relative-to-absolute
 step is off by default (``output_to="relative"``: the dough env's default action mode takes the relative
 action); with ``output_to="absolute"`` it adds ``observation.state`` back (absolute-mode env, robot).
 
@@ -20,7 +20,11 @@ from lerobot.processor.factory import make_default_policy_processor_steps, make_
 from torch import Tensor
 
 from lerobot_dough.constants import OBS_GOAL
-from lerobot_dough.dataset.relative import AbsoluteActionProcessorStep, RelativeActionProcessorStep
+from lerobot_dough.dataset.relative import (
+    AbsoluteActionProcessorStep,
+    RelativeActionProcessorStep,
+    RelativeRewardProcessorStep,
+)
 from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, IQLConfig
 
 #: Smallest standard deviation used for mean/std normalisation. A feature that is constant in a small dataset
@@ -66,6 +70,13 @@ def make_iql_pre_post_processors(
         enabled=relative and config.output_to == OUTPUT_ABSOLUTE, relative_step=rel_step
     )
     return make_policy_processor_pipelines(
-        input_steps=[s.rename_observations, s.add_batch_dim, rel_step, s.to_device, s.normalize],
+        input_steps=[
+            s.rename_observations,
+            s.add_batch_dim,
+            rel_step,
+            RelativeRewardProcessorStep(enabled=config.relative_rewards),
+            s.to_device,
+            s.normalize,
+        ],
         output_steps=[s.unnormalize, abs_step, s.to_cpu],
     )

@@ -1,7 +1,7 @@
 """A tensor replay buffer holding a whole (small) LeRobot dataset, already pre-processed, on one device.
 
-The dataset is decoded once, passed through the policy's pre-processor once (relative actions, normalisation;
-both are per-frame, so doing it up front equals doing it per batch) and kept as contiguous tensors. Next-frame
+The dataset is decoded once, passed through the policy's pre-processor once (relative actions and rewards,
+normalisation; all per-frame, so doing it up front equals doing it per batch) and kept as contiguous tensors. Next-frame
 indices are precomputed per episode; the last frame of an episode points at itself and is marked done, so it
 never bootstraps on itself (like LeRobot's padding + ``next.done``).
 """
@@ -17,7 +17,7 @@ from lerobot.datasets import LeRobotDataset
 from torch import Tensor
 from tqdm import tqdm
 
-from lerobot_dough.constants import ACTION, DONE, KEYFRAME, REWARD
+from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, REWARD
 
 logger = logging.getLogger(__name__)
 
@@ -93,11 +93,14 @@ class ReplayBuffer:
             # LeRobot collates (1,)-shaped features to (n,): restore (n, *shape) before the processors.
             batch = {k: _frame_shaped(raw[k], dataset.features[k], n) for k in obs_keys}
             batch[ACTION] = _frame_shaped(raw[ACTION], dataset.features[ACTION], n)
+            batch[REWARD] = raw[REWARD].reshape(n).float()
+            if OBS_IOU in raw:  # IoU(s_t), for the relative-reward step of the pre-processor
+                batch[OBS_IOU] = raw[OBS_IOU].reshape(n).float()
             processed = preprocessor(batch)
             for k in obs_keys:
                 parts.setdefault(k, []).append(processed[k].reshape(batch[k].shape).to(device))
             parts.setdefault(ACTION, []).append(processed[ACTION].reshape(batch[ACTION].shape).to(device))
-            parts.setdefault(REWARD, []).append(raw[REWARD].reshape(n).float().to(device))
+            parts.setdefault(REWARD, []).append(processed[REWARD].reshape(n).float().to(device))
             done = raw[DONE].reshape(n).bool() if DONE in raw else torch.zeros(n, dtype=torch.bool)
             parts.setdefault(DONE, []).append(done.to(device))
             parts.setdefault("episode_index", []).append(raw["episode_index"].reshape(n).to(device))

@@ -248,8 +248,16 @@ class GameHub:
             if self.controller_id == client.id:
                 # The player left: commit their data and free the robot for the next player.
                 self.controller_id = None
-                with contextlib.suppress(Exception):
-                    await self.run_in_worker(self.game.stop)
+                # Shielded: a server that cancels this handler as the socket goes (TestClient, an ASGI
+                # server shutting down) must not drop the queued commit of the player's episode.
+                commit = asyncio.ensure_future(self.run_in_worker(self.game.stop))
+                try:
+                    await asyncio.shield(commit)
+                except asyncio.CancelledError:
+                    self.notify()
+                    raise
+                except Exception:
+                    logger.exception("committing the episode of a leaving player failed")
             self.notify()
 
     async def _error(self, client: _Client, text: str) -> None:

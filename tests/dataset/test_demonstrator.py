@@ -1,0 +1,157 @@
+"""The scripted demonstrator: its stopping rule, determinism, and how it plays in the simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import synthetic_frame, synthetic_goal
+
+from lerobot_dough.dataset.demonstrator import NEAR_ZERO, PlayerProfile, ScriptedDemonstrator
+from lerobot_dough.reward import compute_reward, make_goal, offset_bounds
+
+
+def _profile(**overrides: float) -> PlayerProfile:
+    values = dict(
+        click_noise=0.005,
+        random_action_prob=0.0,
+        push_reach=0.05,
+        tolerance=0.01,
+        press_depth=0.005,
+        satisfied_iou=0.7,
+        patience=10,
+    )
+    values.update(overrides)
+    return PlayerProfile(**values)
+
+
+def test_next_goal_when_satisfied() -> None:
+    demo = ScriptedDemonstrator(_profile(), np.random.default_rng(0))
+    assert not demo.wants_next_goal(0.3)
+    assert demo.wants_next_goal(0.71)
+
+
+def test_patience_ignores_scores_near_zero_and_gives_up_after_it() -> None:
+    demo = ScriptedDemonstrator(_profile(patience=4), np.random.default_rng(0))
+    # The dough is still on its way to a far goal: no reason to give up, however long it takes.
+    assert not any(demo.wants_next_goal(0.0) for _ in range(30))
+    assert not demo.wants_next_goal(0.3)  # a new best
+    verdicts = [demo.wants_next_goal(0.2) for _ in range(4)]  # worse than the best: lost patience at the 4th
+    assert verdicts == [False, False, False, True]
+    demo.reset()  # a new goal forgets the old best
+    assert not demo.wants_next_goal(0.2)
+
+
+def test_stuck_player_settles_near_a_fair_best_score() -> None:
+    demo = ScriptedDemonstrator(_profile(satisfied_iou=0.75, patience=10), np.random.default_rng(0))
+    assert not demo.wants_next_goal(0.68)  # best, 0.07 below what the player hoped for: fair
+    assert not any(demo.wants_next_goal(0.55) for _ in range(5))  # stuck, and well below the best
+    assert demo.wants_next_goal(0.67)  # stuck for patience // 2 and back near the best: settle
+
+
+def test_stuck_player_does_not_settle_for_a_poor_best_score() -> None:
+    demo = ScriptedDemonstrator(_profile(satisfied_iou=0.8, patience=10), np.random.default_rng(0))
+    assert not demo.wants_next_goal(0.4)
+    assert not any(demo.wants_next_goal(0.4) for _ in range(9))
+    assert demo.wants_next_goal(0.4)  # only patience ends it
+
+
+def test_profiles_and_plans_are_deterministic_per_seed() -> None:
+    def play(seed: int) -> list[np.ndarray]:
+        rng = np.random.default_rng(seed)
+        demo = ScriptedDemonstrator(PlayerProfile.sample(rng), rng)
+        frames = [synthetic_frame(np.random.default_rng(k)) for k in range(6)]
+        state = np.array([0.5, 0.3, 0.0, 1.0], np.float32)
+        return [demo.next_action(f, synthetic_goal(k % 5), state).action for k, f in enumerate(frames)]
+
+    a, b, c = play(3), play(3), play(4)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
+    for action in a:
+        assert action.dtype == np.float32 and action.shape == (4,) and action[2] in (-1.0, 0.0, 1.0)
+
+
+def test_profiles_vary_between_players() -> None:
+    profiles = [PlayerProfile.sample(np.random.default_rng(s)) for s in range(20)]
+    satisfied = np.array([p.satisfied_iou for p in profiles])
+    # Some players are content with 0.6-0.7, others aim for 0.8 and more (mixed quality).
+    assert satisfied.min() < 0.68 and satisfied.max() > 0.8 and np.all((satisfied > 0.6) & (satisfied < 0.9))
+    assert len({p.patience for p in profiles}) > 5
+
+
+@pytest.mark.timeout(120)
+def test_far_goal_takes_several_pushes_from_near_zero_to_a_good_score() -> None:
+    """A block goal at the far left, the dough on the right: the score stays near 0 while the player pushes the
+    dough over in reach-limited pushes (like the reset after a goal switch in thesis Fig. 5.2), then climbs to
+    what satisfies the player."""
+    from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
+
+    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
+    cell.reset(DoughLayout.rectangle(0.75, 0.27, 0.15), seed=2)
+    goal = make_goal("block", x_offset=offset_bounds("block")[0])
+    demo = ScriptedDemonstrator(_profile(patience=30), np.random.default_rng(0))
+    image = cell.render()
+    assert compute_reward(image, goal).iou < NEAR_ZERO
+    rewards, keyframes = [], 0
+    for _ in range(80):
+        planned = demo.next_action(image, goal, cell.gripper_state)
+        cell.step(planned.action)
+        image = cell.render()
+        rewards.append(compute_reward(image, goal).iou)
+        keyframes += planned.keyframe
+        if demo.wants_next_goal(rewards[-1]):
+            break
+    rewards = np.array(rewards)
+    first_reached = int(np.argmax(rewards >= NEAR_ZERO))
+    # The gap is about 0.27 image widths, pushes reach 0.05: at least two whole pushes of 4 actions each.
+    assert first_reached >= 8, rewards.round(2)
+    assert rewards[-1] >= 0.7, rewards.round(2)  # satisfied: "Next goal"
+    assert len(rewards) < 80
+
+
+def test_summary_counts_near_zero_rewards_after_goal_switches(tmp_path) -> None:
+    """``collection_summary`` on hand-made episodes: which near-0 rewards count as 'right after a switch'."""
+    from lerobot_dough.dataset.collect import collection_summary
+    from lerobot_dough.dataset.recorder import DoughRecorder
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    rng = np.random.default_rng(0)
+    state = np.array([0.5, 0.3, 0.0, 1.0], np.float32)
+    episodes = {"block": ([0.0, 0.01, 0.3, 0.02, 0.75], 0.0), "dent": ([0.2, 0.01, 0.65], 0.2)}
+    with DoughRecorder.create("local/summary", tmp_path / "ds") as rec:
+        for task, (rewards, start) in episodes.items():
+            rec.start_episode(task, synthetic_goal(0), "scripted", initial_iou=start)
+            ious = [start, *rewards[:-1]]
+            for reward, iou in zip(rewards, ious, strict=True):
+                rec.add_transition(synthetic_frame(rng), state, state, reward=reward, iou_before=iou)
+            rec.end_episode(synthetic_frame(rng), state, rewards[-1])
+    summary = collection_summary(load_dough_dataset("local/summary", root=tmp_path / "ds"))
+    assert summary["episodes"] == 2 and summary["transitions"] == 8
+    # near 0: block 0.0, 0.01, 0.02 and dent 0.01; before the dough reached the goal: only block's first two.
+    assert summary["reward_near_zero_share"] == pytest.approx(4 / 8)
+    assert summary["near_zero_after_switch_share"] == pytest.approx(2 / 8)
+    assert summary["final_iou_hist"]["counts"] == [0, 0, 0, 0, 0, 0, 1, 1, 0, 0]
+    assert summary["final_iou_share_0.6_0.85"] == 1.0 and summary["final_iou_mean"] == pytest.approx(0.7)
+
+
+@pytest.mark.timeout(300)
+def test_small_collection_looks_like_human_data(tmp_path) -> None:
+    """Two far goals in a row (seed 31: the block appears at the far right of the fresh dough, the dent far to
+    the left of where the block was shaped): both episodes start with rewards near 0 that last until the dough
+    has been pushed over, and both end with a score the player accepts."""
+    import json
+
+    from lerobot_dough.dataset.collect import SUMMARY_FILE, CollectConfig, collect, collection_summary
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    root = tmp_path / "ds"
+    cfg = CollectConfig(
+        repo_id="local/human_like", root=str(root), goals=("block", "dent"), max_steps=60, workers=1, seed=31
+    )
+    collect(cfg)
+    summary = collection_summary(load_dough_dataset("local/human_like", root=root))
+    assert json.loads((root / SUMMARY_FILE).read_text()) == summary
+    assert summary["episodes"] == 2
+    assert summary["near_zero_after_switch_share"] >= 0.05, summary
+    assert summary["near_zero_after_switch_share"] == summary["reward_near_zero_share"], summary
+    assert summary["final_iou_share_0.6_0.85"] >= 0.5, summary
+    assert summary["final_iou_mean"] >= 0.55, summary
