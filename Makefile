@@ -5,16 +5,28 @@ SHELL := /bin/bash
 PYTHON ?= python
 UV_VERSION := 0.13.14
 VENV := .venv
+LOCK := requirements.lock
+PLUGINS := $(wildcard plugins/lerobot_*_dough)
 UV := $(PYTHON) -m uv
 
-.PHONY: setup browser demo test test-all lint
+.PHONY: setup browser demo test test-all lint lock
 
 setup: $(VENV)/.synced
 
-$(VENV)/.synced: pyproject.toml uv.lock $(wildcard plugins/*/pyproject.toml)
+# requirements.lock pins every third-party package by version and hash (exported from uv's resolution); the
+# package and its plug-in shims are then installed editable on top, without dependencies.
+$(VENV)/.synced: pyproject.toml $(LOCK) $(wildcard plugins/*/pyproject.toml)
 	@$(UV) --version >/dev/null 2>&1 || $(PYTHON) -m pip install --quiet "uv==$(UV_VERSION)"
-	$(UV) sync --frozen
+	$(UV) venv --allow-existing $(VENV)
+	$(UV) pip sync --python $(VENV)/bin/python $(LOCK)
+	$(UV) pip install --python $(VENV)/bin/python --no-deps -e . $(addprefix -e ,$(PLUGINS))
 	@touch $@
+
+# After changing dependencies in pyproject.toml: resolve again and re-export the lock. uv's own uv.lock is only
+# an intermediate here (it records download locations; the exported lock keeps versions and hashes).
+lock:
+	$(UV) lock && $(UV) export --frozen --no-emit-workspace --no-header --format requirements-txt -o $(LOCK)
+	rm -f uv.lock
 
 # Debian's Chromium for the browser tests (no browser download from elsewhere is needed).
 browser:

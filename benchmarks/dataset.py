@@ -5,7 +5,11 @@ crash-safe commit), bytes per transition on disk, and training-time loading thro
 DataLoader with delta timestamps [0, 1 frame] on the image, as IQL loads it). At the display size (480x640) the
 same is measured with a plain LeRobot dataset (the dough schema's policy image is square).
 
-    python benchmarks/dataset.py --episodes 6 --steps 20
+Then the merge of two recorder-written datasets (one file per episode, as ``collect`` merges its worker shards),
+with LeRobot's packing (each source file appended to a growing destination file, re-written every time) against
+one file per episode (``concatenate=False``, what ``collect`` uses).
+
+    python benchmarks/dataset.py --episodes 6 --steps 20 [--merge-episodes 15]
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import torch
 from lerobot.datasets import LeRobotDataset
 
 from lerobot_dough.constants import DATASET_FPS, DISPLAY_IMAGE_HW, OBS_IMAGE, POLICY_IMAGE_SIZE, REWARD
+from lerobot_dough.dataset.aggregate import aggregate_dough_datasets
 from lerobot_dough.dataset.recorder import DoughRecorder
 
 
@@ -43,13 +48,15 @@ def dir_bytes(root: Path) -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
 
 
-def record_dough(root: Path, use_videos: bool, episodes: int, steps: int) -> tuple[float, int]:
+def record_dough(
+    root: Path, use_videos: bool, episodes: int, steps: int, repo_id: str = "bench/dough"
+) -> tuple[float, int]:
     rng = np.random.default_rng(0)
     state = np.array([0.5, 0.5, 0.0, 1.0], np.float32)
     goal = np.full(128, 0.1, np.float32)
     imgs = frames(rng, (POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE), steps + 1)
     start = time.perf_counter()
-    with DoughRecorder.create("bench/dough", root, use_videos=use_videos) as rec:
+    with DoughRecorder.create(repo_id, root, use_videos=use_videos) as rec:
         for _ in range(episodes):
             rec.start_episode("block", goal, "scripted", initial_iou=0.1)
             for t in range(steps):
@@ -101,6 +108,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--batches", type=int, default=8)
+    parser.add_argument(
+        "--merge-episodes", type=int, default=15, help="episodes per merged dataset (0: skip)"
+    )
     args = parser.parse_args()
     rows = []
     tmp = Path(tempfile.mkdtemp())
@@ -127,6 +137,34 @@ def main() -> None:
             img = rows[i - 1]
             ratio = f"record x{img[2] / rec:.2f}, size x{img[3] / size:.2f}, load x{img[4] / load:.2f}"
         print(f"{label:<18} {storage:<7} {rec:>12.1f} {size:>10.0f} {load:>10.1f}  {ratio}")
+    if args.merge_episodes > 0:
+        merge_table(args.merge_episodes, args.steps)
+
+
+def merge_table(episodes: int, steps: int) -> None:
+    """Seconds to merge two recorder datasets, packed (LeRobot's default) vs one file per episode."""
+    tmp = Path(tempfile.mkdtemp())
+    try:
+        roots = [tmp / "a", tmp / "b"]
+        for k, root in enumerate(roots):
+            record_dough(root, False, episodes, steps, repo_id=f"bench/shard{k}")
+        secs = {}
+        for concatenate in (True, False):
+            start = time.perf_counter()
+            out = tmp / f"merged-{concatenate}"
+            aggregate_dough_datasets(
+                ["bench/shard0", "bench/shard1"], "bench/merged", roots, out, concatenate
+            )
+            secs[concatenate] = time.perf_counter() - start
+            assert LeRobotDataset("bench/merged", root=out).meta.total_episodes == 2 * episodes
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"\nmerge of 2 x {episodes} one-episode files ({steps} transitions each, 128x128 images)")
+    print(f"{'mode':<32} {'seconds':>8}  vs packed")
+    print(f"{'packed (LeRobot default)':<32} {secs[True]:>8.1f}  x1.00")
+    print(
+        f"{'one file per episode (collect)':<32} {secs[False]:>8.1f}  x{secs[True] / secs[False]:.2f} faster"
+    )
 
 
 if __name__ == "__main__":

@@ -41,12 +41,27 @@ def repair_episode_file_pointers(root: str | Path) -> int:
 
 
 def aggregate_dough_datasets(
-    repo_ids: Sequence[str], aggr_repo_id: str, roots: Sequence[str | Path], aggr_root: str | Path
+    repo_ids: Sequence[str],
+    aggr_repo_id: str,
+    roots: Sequence[str | Path],
+    aggr_root: str | Path,
+    concatenate: bool = True,
 ) -> None:
-    """``lerobot.datasets.aggregate.aggregate_datasets`` whose output can itself be aggregated again."""
+    """``lerobot.datasets.aggregate.aggregate_datasets`` whose output can itself be aggregated again.
+
+    ``concatenate=False`` keeps one data (and video) file per source file instead of packing them. LeRobot packs
+    by re-reading and re-writing the growing destination file for every source file, which is quadratic in the
+    dataset size: for recorder output (one file per episode) at the thesis size that takes far longer than the
+    recording itself.
+    """
     from lerobot.datasets.aggregate import aggregate_datasets
 
     aggregate_datasets(
-        list(repo_ids), aggr_repo_id, roots=[Path(r) for r in roots], aggr_root=Path(aggr_root)
+        list(repo_ids),
+        aggr_repo_id,
+        roots=[Path(r) for r in roots],
+        aggr_root=Path(aggr_root),
+        concatenate_data=concatenate,
+        concatenate_videos=concatenate,
     )
     repair_episode_file_pointers(aggr_root)

@@ -184,6 +184,7 @@ def merge_shards(cfg: CollectConfig, shards: list[Path], root: Path) -> None:
         aggr_repo_id=cfg.repo_id,
         roots=nonempty,
         aggr_root=root,
+        concatenate=False,  # keep the recorder's one file per episode: packing is quadratic in the size
     )
     lines, offset = [], 0
     for shard in nonempty:

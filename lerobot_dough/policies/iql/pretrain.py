@@ -159,7 +159,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            total += float(loss) * idx.numel()
+            total += float(loss.detach()) * idx.numel()
             count += idx.numel()
         history.append((epoch, total / count))
         logger.info("epoch %d %s loss %.4f", epoch, cfg.loss, total / count)
