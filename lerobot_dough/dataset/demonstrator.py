@@ -30,6 +30,10 @@ import numpy as np
 
 from lerobot_dough.constants import ABS_ACTION_HIGH, ABS_ACTION_LOW, TABLE_ROW_FRACTION
 from lerobot_dough.reward import dough_mask, relief_from_mask, resample_goal
+from lerobot_dough.sim.config import CellConfig
+
+#: The gripper geometry as the camera shows it comes from the simulated cell's one definition.
+_CELL = CellConfig()
 
 #: Height (image y) at which the gripper travels above the dough.
 SAFE_Y: float = 0.3
@@ -38,11 +42,11 @@ TABLE_Y: float = TABLE_ROW_FRACTION - 0.01
 #: Fingertip height of a sideways push: on the table (the fingertips are taller than the dough), so that the
 #: whole side moves instead of the dough tilting over a film left under the tips.
 PUSH_Y: float = TABLE_Y
-#: Half the image width of the closed fingertips (the blade a player sees; 2.5 cm of the 30 cm view): a
+#: Half the image width of the closed fingertips (the blade a player sees; the cell's default geometry): a
 #: push's leading face and a cut's edges are this far from the commanded x.
-BLADE_HALF_WIDTH: float = 0.042
-#: Opening ``d = 1`` spreads the fingertips' inner faces this far apart (10 cm of the 30 cm view).
-OPENING_WIDTH: float = 0.333
+BLADE_HALF_WIDTH: float = _CELL.blade_width / 2.0 / _CELL.fov_width
+#: Opening ``d = 1`` spreads the fingertips' inner faces this far apart (fraction of the image width).
+OPENING_WIDTH: float = _CELL.max_opening / _CELL.fov_width
 #: Clearance between the dough and a fingertip that comes down beside it.
 CLEARANCE: float = 0.02
 #: Relief below this (fraction of the image height) counts as "no dough / no goal" in a column.

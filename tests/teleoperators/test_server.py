@@ -176,15 +176,21 @@ def test_leaderboard_persists_across_app_restarts(make_client, play_config) -> N
     assert client2.get("/api/leaderboard?limit=0").status_code == 422
 
 
+def _start_and_play_one_turn(ws) -> WsDriver:
+    """Start a session as "Ann" and play one click; returns the driver once the turn is done."""
+    drv = WsDriver(ws)
+    drv.send(type="start", name="Ann")
+    drv.state(lambda s: session_of(s) is not None)
+    drv.send(type="click", x=0.5, y=0.55, gamma=0, d=0.2)
+    drv.state(lambda s: session_of(s)["turn"] == 1 and not s["busy"])
+    return drv
+
+
 def test_outage_is_shown_and_recorded_episodes_survive(make_client) -> None:
     backend = FlakyBackend(SimCellBackend(seed=1))
     client, _, recorder = make_client(backend=backend)
     with client.websocket_connect("/ws") as ws:
-        drv = WsDriver(ws)
-        drv.send(type="start", name="Ann")
-        drv.state(lambda s: session_of(s) is not None)
-        drv.send(type="click", x=0.5, y=0.55, gamma=0, d=0.2)
-        drv.state(lambda s: session_of(s)["turn"] == 1 and not s["busy"])
+        drv = _start_and_play_one_turn(ws)
         backend.down = True
         drv.send(type="click", x=0.4, y=0.55, gamma=0, d=0.2)
         assert "robot controller not reachable" in drv.error()
@@ -250,11 +256,7 @@ def test_leaving_commits_the_episode_even_while_the_worker_is_busy(make_client) 
     hub = client.app.state.hub
     release = threading.Event()
     with client.websocket_connect("/ws") as ws:
-        drv = WsDriver(ws)
-        drv.send(type="start", name="Ann")
-        drv.state(lambda s: session_of(s) is not None)
-        drv.send(type="click", x=0.5, y=0.55, gamma=0, d=0.2)
-        drv.state(lambda s: session_of(s)["turn"] == 1 and not s["busy"])
+        _start_and_play_one_turn(ws)
         hub.executor.submit(release.wait, 30)  # the single worker is busy when the player leaves
     time.sleep(0.5)
     assert recorder.in_episode
