@@ -28,7 +28,7 @@ from diffusers import DDPMScheduler
 from torch import nn
 
 from lerobot_dough.augment.imaging import random_resized_crop_batch
-from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, config_from_checkpoint
 
 
 @dataclass
@@ -127,12 +127,6 @@ class ReprojectionModel(nn.Module):
 
     @classmethod
     def from_checkpoint(cls, ckpt: dict) -> ReprojectionModel:
-        if ckpt.get("kind") != "diffusion":
-            raise ValueError(f"checkpoint holds a {ckpt.get('kind')!r} model, not a diffusion model")
-        cfg = dict(ckpt["config"])
-        cfg["channel_mults"] = tuple(cfg["channel_mults"])
-        if cfg.get("crop_scale") is not None:
-            cfg["crop_scale"] = tuple(cfg["crop_scale"])
-        model = cls(DiffusionConfig(**cfg))
+        model = cls(DiffusionConfig(**config_from_checkpoint(ckpt, "diffusion", "a diffusion model")))
         model.unet.load_state_dict(ckpt["state_dict"])
         return model

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lerobot_dough.augment.imaging import dough_masks, random_resized_crop_batch
-from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, config_from_checkpoint
 from lerobot_dough.constants import ACTION_DIM, GAMMA_INDEX
 
 
@@ -124,12 +124,6 @@ class WorldModel(nn.Module):
 
     @classmethod
     def from_checkpoint(cls, ckpt: dict) -> WorldModel:
-        if ckpt.get("kind") != "world_model":
-            raise ValueError(f"checkpoint holds a {ckpt.get('kind')!r} model, not a world model")
-        cfg = dict(ckpt["config"])
-        cfg["channel_mults"] = tuple(cfg["channel_mults"])
-        if cfg.get("crop_scale") is not None:
-            cfg["crop_scale"] = tuple(cfg["crop_scale"])
-        model = cls(WorldModelConfig(**cfg))
+        model = cls(WorldModelConfig(**config_from_checkpoint(ckpt, "world_model", "a world model")))
         model.load_state_dict(ckpt["state_dict"])
         return model
