@@ -4,11 +4,12 @@ Same data (mixed-quality Pendulum-v1, benchmarks/pendulum_data.py), same network
 actor, twin Q and V), batch 64, expectile 0.9, beta 5. Run side by side in one invocation:
 
     bash benchmarks/setup_d3rlpy.sh            # once: d3rlpy in .venv-bench
-    .venv/bin/python benchmarks/iql.py --steps 2000 [--device cuda] [--threads 1]
+    .venv/bin/python benchmarks/iql.py --steps 2000 [--compile] [--lerobot-train-steps 200] [--device cuda]
 
 Our fast path's rate is measured inside its loop (fast_train's ``steps_per_s``, after a warm-up log window);
 lerobot-train's as (T(2N) - T(N)) / N over two subprocess runs, so start-up cancels out; d3rlpy's around its
-``fit`` after a warm-up. Prints a table with ratios against d3rlpy.
+``fit`` after a warm-up, once before and once after ours (the baseline is their mean). Prints a table with
+ratios against d3rlpy.
 """
 
 from __future__ import annotations
@@ -95,8 +96,18 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads for every contender")
-    p.add_argument("--compile", action="store_true", help="torch.compile our fast path's loss")
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time the fast path with --compile=true (compiles ~1.5 min)",
+    )
     p.add_argument("--skip-lerobot-train", action="store_true")
+    p.add_argument(
+        "--lerobot-train-steps",
+        type=int,
+        default=None,
+        help="timed steps for lerobot-train (default --steps; it is about 30x slower than the others)",
+    )
     p.add_argument("--workdir", type=Path, default=None)
     a = p.parse_args()
     import torch
@@ -106,15 +117,22 @@ def main() -> None:
     work = a.workdir or Path(tempfile.mkdtemp(prefix="iql_bench_"))
     ds_root, npz = write_datasets(work / "data")
     results: dict[str, float] = {}
-    results["d3rlpy IQL"] = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)["steps_per_s"]
+    d3rlpy_first = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)["steps_per_s"]
     results["ours: fast path (lerobot-dough train)"] = fast_path(
-        ds_root, work / f"fast_{time.time_ns()}", a.steps, a.device, a.batch, a.compile
+        ds_root, work / f"fast_{time.time_ns()}", a.steps, a.device, a.batch, False
     )
+    if a.compile:
+        results["ours: fast path, --compile=true"] = fast_path(
+            ds_root, work / f"fastc_{time.time_ns()}", a.steps, a.device, a.batch, True
+        )
     if not a.skip_lerobot_train:
         results["ours: lerobot-train --policy.type=iql"] = lerobot_train(
-            ds_root, work / f"lr_{time.time_ns()}", a.steps, a.device, a.batch, env
+            ds_root, work / f"lr_{time.time_ns()}", a.lerobot_train_steps or a.steps, a.device, a.batch, env
         )
-    base = results["d3rlpy IQL"]
+    # d3rlpy runs again last: its mean brackets ours in time, so a load change during the run cancels out.
+    d3rlpy_last = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)["steps_per_s"]
+    base = results["d3rlpy IQL"] = (d3rlpy_first + d3rlpy_last) / 2
+    results = {"d3rlpy IQL": base, **{k: v for k, v in results.items() if k != "d3rlpy IQL"}}
     print(
         f"\nIQL gradient steps/s, Pendulum-v1 mixed data, batch {a.batch}, [256, 256] MLPs, device {a.device}, "
         f"{a.threads} thread(s), {a.steps} timed steps"
@@ -122,7 +140,8 @@ def main() -> None:
     print(f"{'trainer':<42} {'steps/s':>10} {'vs d3rlpy':>10}")
     for name, value in results.items():
         print(f"{name:<42} {value:>10.1f} {value / base:>9.2f}x")
-    fast = results["ours: fast path (lerobot-dough train)"]
+    print(f"(d3rlpy: {d3rlpy_first:.1f} steps/s before ours, {d3rlpy_last:.1f} after)")
+    fast = max(v for k, v in results.items() if k.startswith("ours: fast path"))
     print(f"\n1M steps at this rate: fast path {1e6 / fast / 60:.1f} min, d3rlpy {1e6 / base / 60:.1f} min")
 
 

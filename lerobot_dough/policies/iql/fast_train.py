@@ -203,13 +203,17 @@ def train(cfg: FastTrainConfig) -> Path:
     if cfg.resume:
         step, optimizer, _ = load_training_state(last.resolve(), optimizer, None)
         logger.info("Resumed from %s at step %d", last.resolve(), step)
-    loss_fn = policy.compute_loss
-    if cfg.compile:
-        loss_fn = torch.compile(policy.compute_loss, mode=cfg.compile_mode)
+
+    def loss_and_metrics(*batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # The metrics as one stacked tensor: one accumulation per step instead of one per metric.
+        loss, metrics = policy.compute_loss(*batch)
+        return loss, torch.stack(list(metrics.values()))
+
+    loss_fn = torch.compile(loss_and_metrics, mode=cfg.compile_mode) if cfg.compile else loss_and_metrics
 
     policy.train()
     n_train = train_idx.numel()
-    acc: dict[str, torch.Tensor] = {}
+    acc: torch.Tensor | None = None
     acc_steps = 0
     t0 = time.perf_counter()
     ckpt = last
@@ -220,20 +224,22 @@ def train(cfg: FastTrainConfig) -> Path:
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if clip > 0:
-                metrics["grad_norm"] = torch.nn.utils.clip_grad_norm_(params, clip, foreach=True)
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, clip, foreach=True)
+                metrics = torch.cat([metrics, grad_norm[None]])
             optimizer.step()
             policy.update()
             step += 1
             bar.update(1)
-            for k, v in metrics.items():
-                acc[k] = acc[k] + v.detach() if k in acc else v.detach().clone()
+            acc = metrics.detach().clone() if acc is None else acc + metrics.detach()
             acc_steps += 1
             if step % cfg.log_freq == 0 or step == cfg.steps:
-                row = {"step": step, **{k: float(v) / acc_steps for k, v in acc.items()}}
+                names = [*IQLPolicy.METRICS, *(["grad_norm"] if clip > 0 else [])]
+                means = (acc / acc_steps).tolist()  # the one host sync of the log interval
+                row = {"step": step, **dict(zip(names, means, strict=True))}
                 row["steps_per_s"] = acc_steps / (time.perf_counter() - t0)
                 logger.info(" ".join(f"{k}:{v:.4g}" for k, v in row.items()))
                 _append_csv(output_dir / "train_metrics.csv", row)
-                acc, acc_steps, t0 = {}, 0, time.perf_counter()
+                acc, acc_steps, t0 = None, 0, time.perf_counter()
             if (cfg.eval_freq > 0 and step % cfg.eval_freq == 0) or step == cfg.steps:
                 row = _evaluate(policy, buffer, eval_sets, step)
                 if len(row) > 1:

@@ -156,6 +156,19 @@ class IQLPolicy(PreTrainedPolicy):
 
     config_class = IQLConfig
     name = "iql"
+    #: The scalars ``compute_loss`` reports, in this order.
+    METRICS = (
+        "v_loss",
+        "q_loss",
+        "actor_loss",
+        "q_mean",
+        "q_max",
+        "v_mean",
+        "q_bound",
+        "adv_mean",
+        "weight_mean",
+        "action_mae",
+    )
 
     def __init__(self, config: IQLConfig, **kwargs: Any) -> None:
         # LeRobot's make_policy passes dataset_stats / dataset_meta: normalisation lives in the processors.
@@ -340,18 +353,19 @@ class IQLPolicy(PreTrainedPolicy):
 
         loss = v_loss + q_loss + actor_loss
         q_min = torch.minimum(q1, q2).detach()
-        metrics = {
-            "v_loss": v_loss.detach(),
-            "q_loss": q_loss.detach(),
-            "actor_loss": actor_loss.detach(),
-            "q_mean": q_min.mean(),
-            "q_max": q_min.max(),
-            "v_mean": v.detach().mean(),
-            "q_bound": self.reward_abs_max / (1.0 - cfg.discount),
-            "adv_mean": advantage.mean(),
-            "weight_mean": weight.mean(),
-            "action_mae": (pred_action.detach() - action).abs().mean(),
-        }
+        values = (
+            v_loss.detach(),
+            q_loss.detach(),
+            actor_loss.detach(),
+            q_min.mean(),
+            q_min.max(),
+            v.detach().mean(),
+            self.reward_abs_max / (1.0 - cfg.discount),
+            advantage.mean(),
+            weight.mean(),
+            (pred_action.detach() - action).abs().mean(),
+        )
+        metrics = dict(zip(self.METRICS, values, strict=True))
         return loss, metrics
 
     @torch.no_grad()
