@@ -36,7 +36,7 @@ logger = logging.getLogger(__name__)
 #: preset -> (sessions, step limit per goal, simulator fidelity)
 PRESETS: dict[str, tuple[int, int, str]] = {
     "quick": (1, 4, "fast"),
-    "thesis": (24, 100, "fast"),  # 120 episodes (thesis 116); 6300 transitions at seed 0 (thesis 7250)
+    "thesis": (24, 100, "fast"),  # 120 episodes (thesis 116); 6440 transitions at seed 0 (thesis 7250)
 }
 
 
@@ -111,7 +111,7 @@ def _recorded(shard: Path) -> set[tuple[int, str]]:
 def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: Path) -> int:
     """Play ``sessions`` in one process into ``shard``; returns the number of episodes recorded now."""
     from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
-    from lerobot_dough.reward import compute_reward, random_goal
+    from lerobot_dough.reward import compute_reward
     from lerobot_dough.sim import DoughCell
     from lerobot_dough.sim.config import CellConfig
 
@@ -128,7 +128,7 @@ def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: P
             cell.reset(seed=int(rng.integers(2**31)))
             demo = ScriptedDemonstrator(profile, rng)
             for g, name in enumerate(cfg.goals):
-                goal, offset = random_goal(name, rng)
+                goal, offset = collection_goal(name, rng)
                 if (session, g) not in wanted or (session, name) in done:
                     continue
                 demo.reset()
@@ -163,6 +163,22 @@ def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: P
                 rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
                 recorded += 1
     return recorded
+
+
+#: Shape of the collection's goal-offset distribution, Beta(a, a) over ``offset_bounds``: a < 1 favours the ends
+#: of the range, so that consecutive goals often sit far apart and the dough starts without overlap, as after
+#: most switches in the human game (a uniform draw leaves only 15-20 % of switches without overlap: the
+#: workspace is narrow compared with the goals).
+GOAL_OFFSET_BETA: float = 0.4
+
+
+def collection_goal(name: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """Goal ``name`` at an x offset drawn for collection (see :data:`GOAL_OFFSET_BETA`): ``(goal, x_offset)``."""
+    from lerobot_dough.reward import make_goal, offset_bounds
+
+    low, high = offset_bounds(name)
+    x_offset = float(low + (high - low) * rng.beta(GOAL_OFFSET_BETA, GOAL_OFFSET_BETA))
+    return make_goal(name, x_offset=x_offset), x_offset
 
 
 def _shard_dirs(root: Path, workers: int) -> list[Path]:
@@ -205,10 +221,13 @@ SUMMARY_FILE: str = "meta/dough_collect_summary.json"
 def collection_summary(ds) -> dict[str, Any]:
     """What to compare with the human data (thesis 5.1.2): reward and final-IoU distributions.
 
+    ``final_iou_mean_by_goal`` maps each goal (task) to its episodes' mean final IoU.
     ``near_zero_after_switch_share`` is the share of transitions whose reward is near 0 while the dough has not
     yet reached the episode's goal (no earlier reward of the episode at or above ``NEAR_ZERO_REWARD``): the
     reset after a goal switch. ``final_iou_hist`` counts episodes per 0.1-wide bin of their final IoU.
     """
+    from lerobot_dough.dataset.splits import _episode_tasks
+
     cols = ds.hf_dataset.select_columns([REWARD, DONE, "episode_index"]).with_format("numpy")[:]
     reward = np.asarray(cols[REWARD], dtype=np.float64).reshape(-1)
     done = np.asarray(cols[DONE]).reshape(-1).astype(bool)
@@ -221,6 +240,9 @@ def collection_summary(ds) -> dict[str, Any]:
         after_switch[idx] = near[idx] & ~reached
     transitions = ~done  # the terminal frames repeat the last reward: not a transition
     final = reward[done]
+    task_of = _episode_tasks(ds)
+    final_tasks = np.array([task_of[int(e)] for e in episode[done]])
+    by_goal = {t: float(final[final_tasks == t].mean()) for t in dict.fromkeys(task_of.values())}
     counts, edges = np.histogram(final, bins=10, range=(0.0, 1.0))
     n = max(int(transitions.sum()), 1)
     return {
@@ -232,6 +254,7 @@ def collection_summary(ds) -> dict[str, Any]:
         "final_iou_mean": float(final.mean()) if len(final) else 0.0,
         "final_iou_share_0.6_0.85": float(np.mean((final >= 0.6) & (final <= 0.85))) if len(final) else 0.0,
         "final_iou_share_below_0.5": float(np.mean(final < 0.5)) if len(final) else 0.0,
+        "final_iou_mean_by_goal": by_goal,
         "final_iou_hist": {"edges": edges.round(2).tolist(), "counts": counts.tolist()},
         "reward_hist": {
             "edges": np.linspace(0, 1, 21).round(2).tolist(),
@@ -256,6 +279,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"final IoU: mean {summary['final_iou_mean']:.3f}, in [0.6, 0.85]: "
         f"{100 * summary['final_iou_share_0.6_0.85']:.1f} %, below 0.5: "
         f"{100 * summary['final_iou_share_below_0.5']:.1f} %\n"
+        f"final IoU mean per goal: "
+        f"{', '.join(f'{t} {v:.3f}' for t, v in summary['final_iou_mean_by_goal'].items())}\n"
         f"final IoU histogram (episodes):\n{bars}"
     )
 

@@ -6,19 +6,23 @@ goal). Each decision compares the dough's relief with the goal's, column by colu
 manipulation of a fixed priority list that applies, executed as a few absolute actions (move above, descend,
 act, lift):
 
-1. ``align``: a dough part sits off its goal part (every new goal appears at a random x offset): push it sideways
+1. ``carry``: a dough part sits far off its goal part and fits between the open fingers: grip it, lift it, carry
+   it over and put it down (the score stays near 0 while it is in the air);
+2. ``align``: a dough part sits off its goal part (every new goal appears at a random x offset): push it sideways
    from behind with the closed fingertips (the whole dough while the numbers of parts differ);
-2. ``cut``: dough bridges a gap of the goal (``split``): press the closed fingertips through it to the table;
-3. ``trim``: dough sticks out beyond the goal's footprint: push that side in;
-4. ``press``: dough is higher than the goal (a block's top for ``dent``, the slab for ``smooth``): press it down
-   to the goal height (keyframe "dent");
-5. ``squeeze``: dough is lower than the goal over a part: squeeze that part from both sides with the open
+3. ``cut``: dough bridges a gap of the goal (``split``): press the closed fingertips through it to the table;
+4. ``trim``: dough sticks out beyond the goal's footprint: push that side in;
+5. ``press``: dough is higher than the goal (a block's top for ``dent``, the slab for ``smooth``): press it down
+   to the goal height (keyframe "dent"), with the turned gripper (one wide, flat tool) where the goal is flat;
+6. ``squeeze``: dough is lower than the goal over a part: squeeze that part from both sides with the open
    gripper, which pushes it up and narrower (keyframe "grip").
 
 People are not perfect or patient: a per-session :class:`PlayerProfile` sets the click noise, how often a random
 action is tried, how far one push dares to go (far goals take several pushes, so the score stays near 0 for a
-while after a goal switch, as in thesis Fig. 5.2), the smallest error worth fixing, the score that satisfies
-the player and how many actions without a new best score they tolerate before pressing "Next goal" anyway.
+while after a goal switch, as in thesis Fig. 5.2), a few exploratory moves over a new goal the dough does not
+touch yet, the smallest error worth fixing, the score that satisfies the player (a bar that drops as the effort
+on one goal grows, down to ``MIN_BAR``) and how many actions without a new best score they tolerate before
+pressing "Next goal" anyway.
 """
 
 from __future__ import annotations
@@ -45,8 +49,18 @@ PUSH_Y: float = TABLE_Y
 #: Half the image width of the closed fingertips (the blade a player sees; the cell's default geometry): a
 #: push's leading face and a cut's edges are this far from the commanded x.
 BLADE_HALF_WIDTH: float = _CELL.blade_width / 2.0 / _CELL.fov_width
+#: Half the image width of the turned gripper (gamma = +-1: both finger groups as one wide, flat tool).
+WIDE_HALF_WIDTH: float = _CELL.finger_depth / 2.0 / _CELL.fov_width
+#: A goal whose height varies by less than this under the wide tool is flat there: press it with the wide tool.
+FLAT: float = 0.01
 #: Opening ``d = 1`` spreads the fingertips' inner faces this far apart (fraction of the image width).
 OPENING_WIDTH: float = _CELL.max_opening / _CELL.fov_width
+#: Parts at least this far off their goal part are carried (gripped, lifted, put down) rather than pushed.
+CARRY_FROM: float = 0.08
+#: How much narrower than the part the gripper closes to hold it (enough to lift, little squeezing).
+GRIP_BITE: float = 0.05
+#: Height the gripper lifts a carried part to.
+LIFT_Y: float = 0.55
 #: Clearance between the dough and a fingertip that comes down beside it.
 CLEARANCE: float = 0.02
 #: Relief below this (fraction of the image height) counts as "no dough / no goal" in a column.
@@ -55,6 +69,8 @@ EMPTY: float = 0.01
 SOLID: float = 0.03
 #: Scores below this mean the dough has not reached the (new) goal yet: no reason to give up.
 NEAR_ZERO: float = 0.05
+#: However long a goal takes, the player's bar does not drop below this score.
+MIN_BAR: float = 0.6
 #: A stuck player settles for a score this close to the best one seen for the goal.
 SETTLE_MARGIN: float = 0.02
 #: ... if that best is at most this far below the score the player hoped for.
@@ -70,8 +86,14 @@ class PlayerProfile:
     push_reach: float  # the longest sideways push dared in one go (normalised image widths)
     tolerance: float  # the smallest offset / height error the player bothers to fix
     press_depth: float  # how far below the goal's top the player presses (dough springs back a little)
-    satisfied_iou: float  # "Next goal" once the running score reaches this
+    satisfied_iou: float  # "Next goal" once the running score reaches this (at first; see ``bar_decay``)
     patience: int  # ... or after this many actions without a new best score
+    #: How fast the hoped-for score drops per action spent on a goal (people lower their bar as the effort grows;
+    #: never below ``MIN_BAR``).
+    bar_decay: float = 0.0
+    #: Exploratory moves right after a goal switch while the dough does not overlap the new goal: the player
+    #: first moves the gripper over the goal and tries orientation and opening, touching nothing (near-0 scores).
+    warmup_moves: int = 0
 
     @classmethod
     def sample(cls, rng: np.random.Generator) -> PlayerProfile:
@@ -81,8 +103,10 @@ class PlayerProfile:
             push_reach=float(rng.uniform(0.025, 0.07)),
             tolerance=float(rng.uniform(0.005, 0.015)),
             press_depth=float(rng.uniform(0.0, 0.015)),
-            satisfied_iou=float(rng.uniform(0.62, 0.86)),
-            patience=int(rng.integers(20, 50)),
+            satisfied_iou=float(rng.uniform(0.62, 0.9)),
+            patience=int(rng.integers(30, 70)),
+            warmup_moves=int(rng.integers(3, 11)),
+            bar_decay=float(rng.uniform(0.003, 0.01)),
         )
 
 
@@ -133,6 +157,13 @@ class Scene:
     def goal_parts(self) -> list[tuple[int, int]]:
         return _runs(self.goal > EMPTY)
 
+    def part_pairs(self) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+        """(dough part, goal part) pairs from left to right; the whole dough and goal while their numbers differ."""
+        dough, goal = self.dough_parts(), self.goal_parts()
+        if len(dough) == len(goal):
+            return list(zip(dough, goal, strict=True))
+        return [((dough[0][0], dough[-1][1]), (goal[0][0], goal[-1][1]))]
+
     def centroid(self, relief: np.ndarray, part: tuple[int, int]) -> float:
         """Area-weighted centre column of ``relief`` over ``part``."""
         a, b = part
@@ -154,13 +185,16 @@ class ScriptedDemonstrator:
         self._best = -1.0
         self._since_best = 0
         self._score = 0.0
+        self._actions = 0
         # Like a person, the player stops repeating a manipulation that did not raise the best score and tries
         # the next one on the list, until some manipulation helps again.
         self._current: str | None = None
         self._improved = False
         self._stale: set[str] = set()
+        self._warmup_left = profile.warmup_moves
         #: The heuristics in priority order: the first that returns a plan is executed.
         self.heuristics: tuple[Callable[[Scene], list[PlannedAction] | None], ...] = (
+            self._carry,
             self._align,
             self._cut,
             self._trim,
@@ -172,8 +206,16 @@ class ScriptedDemonstrator:
         """Forget the current plan and score history (new goal)."""
         self._queue.clear()
         self._best, self._since_best, self._score = -1.0, 0, 0.0
+        self._actions = 0
         self._current, self._improved = None, False
         self._stale.clear()
+        self._warmup_left = self.profile.warmup_moves
+
+    @property
+    def bar(self) -> float:
+        """The score the player would be content with now: ``satisfied_iou``, lowered with the effort spent."""
+        lowered = self.profile.satisfied_iou - self.profile.bar_decay * self._actions
+        return max(min(MIN_BAR, self.profile.satisfied_iou), lowered)
 
     def wants_next_goal(self, score: float) -> bool:
         """Whether the player presses "Next goal" now: satisfied, or no new best score for too long."""
@@ -184,11 +226,12 @@ class ScriptedDemonstrator:
             self._stale.clear()
         elif score >= NEAR_ZERO:  # while the dough is still on its way to the goal, pushing on is progress
             self._since_best += 1
-        if score >= self.profile.satisfied_iou:
+        self._actions += 1
+        if score >= self.bar:
             return True
         # Stuck for a while with a fair best score: settle for the score once it is back near that best one.
         # Give up after ``patience`` actions without a new best anyway.
-        fair = self._best >= self.profile.satisfied_iou - SETTLE_BELOW_SATISFIED
+        fair = self._best >= self.bar - SETTLE_BELOW_SATISFIED
         settle = (
             fair and self._since_best >= self.profile.patience // 2 and score >= self._best - SETTLE_MARGIN
         )
@@ -210,6 +253,11 @@ class ScriptedDemonstrator:
         scene = Scene(relief, resample_goal(np.asarray(goal, dtype=np.float32), len(relief)))
         if not scene.dough_parts() or not scene.goal_parts():
             return [PlannedAction(self._random_action())]
+        if self._warmup_left > 0:
+            self._warmup_left -= 1
+            if not np.any((scene.relief > EMPTY) & (scene.goal > EMPTY)):
+                return [PlannedAction(self._warmup_move(scene))]
+            self._warmup_left = 0  # the dough already overlaps the goal: straight to work
         if self._current is not None and not self._improved and self._score >= NEAR_ZERO:
             self._stale.add(self._current)
         self._improved = False
@@ -238,11 +286,7 @@ class ScriptedDemonstrator:
     def _align(self, scene: Scene) -> list[PlannedAction] | None:
         """Push the dough part that sits furthest off its goal part toward it (the whole dough if the numbers of
         parts differ), at most ``push_reach`` per push."""
-        dough, goal = scene.dough_parts(), scene.goal_parts()
-        if len(dough) == len(goal):
-            pairs = list(zip(dough, goal, strict=True))
-        else:
-            pairs = [((dough[0][0], dough[-1][1]), (goal[0][0], goal[-1][1]))]
+        pairs = scene.part_pairs()
         shifts = [
             (scene.centroid(scene.goal, g) - scene.centroid(scene.relief, d)) / scene.width for d, g in pairs
         ]
@@ -255,6 +299,34 @@ class ScriptedDemonstrator:
                 return plan
         return None
 
+    def _carry(self, scene: Scene) -> list[PlannedAction] | None:
+        """A dough part far (``CARRY_FROM``) from its goal part and narrower than the open gripper: grip it, lift
+        it, carry it over and put it down (pushing that far piles the dough up against the fingertips). The
+        score stays near 0 on the way: the lifted dough is above the goal."""
+        candidates = []
+        for d, g in scene.part_pairs():
+            shift = (scene.centroid(scene.goal, g) - scene.centroid(scene.relief, d)) / scene.width
+            width = (d[1] - d[0]) / scene.width
+            if abs(shift) >= CARRY_FROM and width < OPENING_WIDTH:
+                candidates.append((abs(shift), shift, width, d))
+        if not candidates:
+            return None
+        _, shift, width, (a, b) = max(candidates)
+        x = scene.x((a + b - 1) / 2)
+        open_d = min(1.0, (width + 2 * CLEARANCE) / OPENING_WIDTH)
+        closed_d = max(0.0, (width - GRIP_BITE) / OPENING_WIDTH)
+        y, to = TABLE_Y, x + shift
+        return [
+            PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
+            PlannedAction(np.array([x, y, 0.0, open_d])),
+            PlannedAction(np.array([x, y, 0.0, closed_d]), keyframe=True),
+            PlannedAction(np.array([x, LIFT_Y, 0.0, closed_d])),
+            PlannedAction(np.array([to, LIFT_Y, 0.0, closed_d])),
+            PlannedAction(np.array([to, y, 0.0, closed_d])),
+            PlannedAction(np.array([to, y, 0.0, open_d])),
+            PlannedAction(np.array([to, SAFE_Y, 0.0, open_d])),
+        ]
+
     def _trim(self, scene: Scene) -> list[PlannedAction] | None:
         """Dough beyond the outer ends of the goal: push the worse side in to the goal's edge."""
         dough, goal = scene.dough_parts(), scene.goal_parts()
@@ -263,10 +335,16 @@ class ScriptedDemonstrator:
         over = max(left_over, right_over)
         if over / scene.width <= max(self.profile.tolerance, 2.5 / scene.width):
             return None
+        # No room beside the dough at the image border: the blade would come down on the dough and plough it.
+        room = 2 * BLADE_HALF_WIDTH + CLEARANCE
         if left_over >= right_over:
             edge = scene.x(dough[0][0] - 0.5)
+            if edge < room:
+                return None
             return self._push_part(edge, edge, scene.x(goal[0][0] - 0.5) - edge)
         edge = scene.x(dough[-1][1] - 0.5)
+        if edge > 1.0 - room:
+            return None
         return self._push_part(edge, edge, scene.x(goal[-1][1] - 0.5) - edge)
 
     def _press(self, scene: Scene, force: bool = False) -> list[PlannedAction] | None:
@@ -278,6 +356,14 @@ class ScriptedDemonstrator:
         c = int(np.argmax(excess))
         if excess[c] <= (0.0 if force else self.profile.tolerance):
             return None
+        # Where the goal is flat under it, the turned (wide) tool levels the top instead of denting it.
+        wide = max(1, round(2 * WIDE_HALF_WIDTH * scene.width))
+        wlo, whi = max(0, c - wide // 2), min(scene.width, c + wide // 2 + 1)
+        under = scene.goal[wlo:whi]
+        if under.min() > EMPTY and float(under.max() - under.min()) < FLAT:
+            return self._press_at(
+                scene.x(c), TABLE_ROW_FRACTION - float(under.max()) + self.profile.press_depth, gamma=1.0
+            )
         lo, hi = max(0, c - blade // 2), min(scene.width, c + blade // 2 + 1)
         target = float(scene.goal[lo:hi].max())  # do not dig below the goal anywhere under the blade
         return self._press_at(scene.x(c), TABLE_ROW_FRACTION - target + self.profile.press_depth)
@@ -339,6 +425,19 @@ class ScriptedDemonstrator:
             PlannedAction(np.array([x, y, 0.0, open_d])),
             PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
         ]
+
+    def _warmup_move(self, scene: Scene) -> np.ndarray:
+        """Hover somewhere over the new goal (where there is no dough) with a tried-out orientation and opening."""
+        rng = self.rng
+        a, b = rng.choice(scene.goal_parts())
+        return np.array(
+            [
+                scene.x(rng.uniform(a, b - 1)),
+                rng.uniform(SAFE_Y, SAFE_Y + 0.15),
+                rng.choice([-1.0, 0.0, 1.0]),
+                rng.uniform(),
+            ]
+        )
 
     def _random_action(self) -> np.ndarray:
         rng = self.rng

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 from conftest import synthetic_frame, synthetic_goal
 
-from lerobot_dough.dataset.demonstrator import NEAR_ZERO, PlayerProfile, ScriptedDemonstrator
-from lerobot_dough.reward import compute_reward, make_goal, offset_bounds
+from lerobot_dough.dataset.demonstrator import (
+    MIN_BAR,
+    NEAR_ZERO,
+    SAFE_Y,
+    PlayerProfile,
+    ScriptedDemonstrator,
+)
+from lerobot_dough.reward import compute_reward, dough_mask, make_goal, offset_bounds
 
 
 def _profile(**overrides: float) -> PlayerProfile:
@@ -55,6 +61,89 @@ def test_stuck_player_does_not_settle_for_a_poor_best_score() -> None:
     assert demo.wants_next_goal(0.4)  # only patience ends it
 
 
+def test_bar_drops_with_the_effort_but_not_below_min_bar() -> None:
+    demo = ScriptedDemonstrator(
+        _profile(satisfied_iou=0.8, bar_decay=0.01, patience=1000), np.random.default_rng(0)
+    )
+    assert demo.bar == pytest.approx(0.8)
+    assert not demo.wants_next_goal(0.1)
+    for _ in range(9):  # 10 actions on this goal: the bar is 0.1 lower
+        demo.wants_next_goal(0.1)
+    assert demo.bar == pytest.approx(0.7)
+    assert demo.wants_next_goal(0.71)  # would not have satisfied the player at first
+    demo.reset()
+    assert demo.bar == pytest.approx(0.8)  # a new goal, fresh hopes
+    for _ in range(200):
+        demo.wants_next_goal(0.1)
+    assert demo.bar == pytest.approx(MIN_BAR)
+    assert not demo.wants_next_goal(MIN_BAR - 0.01)
+    # A player who hoped for less than MIN_BAR keeps their own bar.
+    modest = ScriptedDemonstrator(_profile(satisfied_iou=0.55, bar_decay=0.01), np.random.default_rng(0))
+    assert modest.bar == pytest.approx(0.55) and modest.wants_next_goal(0.56)
+
+
+def _far_block_cell():
+    """The fast cell with the block on the right and a block goal at the far left: no overlap."""
+    from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
+
+    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
+    cell.reset(DoughLayout.rectangle(0.75, 0.27, 0.15), seed=2)
+    return cell, make_goal("block", x_offset=offset_bounds("block")[0])
+
+
+@pytest.mark.timeout(120)
+def test_warmup_moves_hover_over_a_new_goal_without_touching_the_dough() -> None:
+    cell, goal = _far_block_cell()
+    demo = ScriptedDemonstrator(_profile(warmup_moves=3), np.random.default_rng(0))
+    image = cell.render()
+    mask = dough_mask(image)
+    goal_columns = np.flatnonzero(goal > 0.01) / len(goal)
+    for _ in range(3):
+        planned = demo.next_action(image, goal, cell.gripper_state)
+        x, y = float(planned.action[0]), float(planned.action[1])
+        assert (
+            goal_columns.min() - 0.02 <= x <= goal_columns.max() + 0.02 and SAFE_Y - 0.05 <= y <= SAFE_Y + 0.2
+        )
+        assert not cell.step(planned.action).contact
+        image = cell.render()
+        assert compute_reward(image, goal).iou < NEAR_ZERO
+    assert np.array_equal(dough_mask(image), mask)  # nothing touched
+    demo.wants_next_goal(0.0)
+    after = demo.next_action(image, goal, cell.gripper_state)  # warm-up over: the player goes for the dough
+    assert after.action[0] > 0.5, after.action
+
+
+def test_no_warmup_when_the_dough_already_overlaps_the_goal() -> None:
+    from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
+
+    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
+    cell.reset(DoughLayout.rectangle(0.5, 0.27, 0.15), seed=2)
+    goal = make_goal("dent", x_offset=0.05)
+    image = cell.render()
+    warm = ScriptedDemonstrator(_profile(warmup_moves=5), np.random.default_rng(0))
+    cold = ScriptedDemonstrator(_profile(warmup_moves=0), np.random.default_rng(0))
+    # Same plan as a player without warm-up (the warm-up consumes no random numbers when skipped).
+    a = warm.next_action(image, goal, cell.gripper_state).action
+    b = cold.next_action(image, goal, cell.gripper_state).action
+    assert np.array_equal(a, b)
+
+
+def test_collection_goals_favour_the_ends_of_the_offset_range() -> None:
+    from lerobot_dough.dataset.collect import collection_goal
+
+    for name in ("block", "snail"):
+        low, high = offset_bounds(name)
+        draws = [collection_goal(name, np.random.default_rng([7, k])) for k in range(2000)]
+        offsets = np.array([o for _, o in draws])
+        assert np.all((offsets >= low) & (offsets <= high))
+        near_ends = np.mean(np.minimum(offsets - low, high - offsets) < 0.15 * (high - low))
+        assert near_ends > 0.5, near_ends  # uniform: 0.3
+        goal, offset = draws[0]
+        assert np.array_equal(goal, make_goal(name, x_offset=offset))
+    again = collection_goal("dent", np.random.default_rng(3))
+    assert again[1] == collection_goal("dent", np.random.default_rng(3))[1]
+
+
 def test_profiles_and_plans_are_deterministic_per_seed() -> None:
     def play(seed: int) -> list[np.ndarray]:
         rng = np.random.default_rng(seed)
@@ -79,38 +168,36 @@ def test_profiles_vary_between_players() -> None:
 
 
 @pytest.mark.timeout(120)
-def test_far_goal_takes_several_pushes_from_near_zero_to_a_good_score() -> None:
-    """A block goal at the far left, the dough on the right: the score stays near 0 while the player pushes the
-    dough over in reach-limited pushes (like the reset after a goal switch in thesis Fig. 5.2), then climbs to
-    what satisfies the player."""
-    from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
-
-    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
-    cell.reset(DoughLayout.rectangle(0.75, 0.27, 0.15), seed=2)
-    goal = make_goal("block", x_offset=offset_bounds("block")[0])
+def test_far_goal_is_carried_over_from_near_zero_to_a_good_score() -> None:
+    """A block goal at the far left, the dough on the right: the player grips the block, carries it over (the
+    score stays near 0 until it is put down, like the reset after a goal switch in thesis Fig. 5.2), then
+    climbs to what satisfies the player."""
+    cell, goal = _far_block_cell()
     demo = ScriptedDemonstrator(_profile(patience=30), np.random.default_rng(0))
     image = cell.render()
     assert compute_reward(image, goal).iou < NEAR_ZERO
-    rewards, keyframes = [], 0
+    rewards, lifted = [], False
     for _ in range(80):
         planned = demo.next_action(image, goal, cell.gripper_state)
         cell.step(planned.action)
         image = cell.render()
         rewards.append(compute_reward(image, goal).iou)
-        keyframes += planned.keyframe
+        # While carried, most of the dough is off the table (particle heights in metres).
+        lifted |= bool(np.quantile(cell.particles()[:, 1], 0.1) > 0.01)
         if demo.wants_next_goal(rewards[-1]):
             break
     rewards = np.array(rewards)
     first_reached = int(np.argmax(rewards >= NEAR_ZERO))
-    # The gap is about 0.27 image widths, pushes reach 0.05: at least two whole pushes of 4 actions each.
-    assert first_reached >= 8, rewards.round(2)
+    # Above, down, grip, lift, carry, down: at least four actions before the dough lands on the goal.
+    assert first_reached >= 4, rewards.round(2)
+    assert lifted, rewards.round(2)
     assert rewards[-1] >= 0.7, rewards.round(2)  # satisfied: "Next goal"
     assert len(rewards) < 80
 
 
 def test_summary_counts_near_zero_rewards_after_goal_switches(tmp_path) -> None:
     """``collection_summary`` on hand-made episodes: which near-0 rewards count as 'right after a switch'."""
-    from lerobot_dough.dataset.collect import collection_summary
+    from lerobot_dough.dataset.collect import collection_summary, format_summary
     from lerobot_dough.dataset.recorder import DoughRecorder
     from lerobot_dough.dataset.schema import load_dough_dataset
 
@@ -131,13 +218,16 @@ def test_summary_counts_near_zero_rewards_after_goal_switches(tmp_path) -> None:
     assert summary["near_zero_after_switch_share"] == pytest.approx(2 / 8)
     assert summary["final_iou_hist"]["counts"] == [0, 0, 0, 0, 0, 0, 1, 1, 0, 0]
     assert summary["final_iou_share_0.6_0.85"] == 1.0 and summary["final_iou_mean"] == pytest.approx(0.7)
+    assert summary["final_iou_mean_by_goal"] == pytest.approx({"block": 0.75, "dent": 0.65})
+    assert "block 0.750, dent 0.650" in format_summary(summary)
 
 
 @pytest.mark.timeout(300)
 def test_small_collection_looks_like_human_data(tmp_path) -> None:
-    """Two far goals in a row (seed 31: the block appears at the far right of the fresh dough, the dent far to
-    the left of where the block was shaped): both episodes start with rewards near 0 that last until the dough
-    has been pushed over, and both end with a score the player accepts."""
+    """Two far goals in a row (seed 17: the block goal appears at the far left of the fresh dough, the dent far to
+    the right of it): both episodes start with rewards near 0 (warm-up moves over the new goal, then the way
+    over) and end with a score the player accepts. The same holds for the other far-start seeds 13, 35, 37,
+    40, 52 and 67 (near-0 share 0.12-0.58, finals 0.57-0.76)."""
     import json
 
     from lerobot_dough.dataset.collect import SUMMARY_FILE, CollectConfig, collect, collection_summary
@@ -145,13 +235,13 @@ def test_small_collection_looks_like_human_data(tmp_path) -> None:
 
     root = tmp_path / "ds"
     cfg = CollectConfig(
-        repo_id="local/human_like", root=str(root), goals=("block", "dent"), max_steps=60, workers=1, seed=31
+        repo_id="local/human_like", root=str(root), goals=("block", "dent"), max_steps=60, workers=1, seed=17
     )
     collect(cfg)
     summary = collection_summary(load_dough_dataset("local/human_like", root=root))
     assert json.loads((root / SUMMARY_FILE).read_text()) == summary
     assert summary["episodes"] == 2
-    assert summary["near_zero_after_switch_share"] >= 0.05, summary
+    assert summary["near_zero_after_switch_share"] >= 0.1, summary
     assert summary["near_zero_after_switch_share"] == summary["reward_near_zero_share"], summary
     assert summary["final_iou_share_0.6_0.85"] >= 0.5, summary
-    assert summary["final_iou_mean"] >= 0.55, summary
+    assert summary["final_iou_mean"] >= 0.6, summary
