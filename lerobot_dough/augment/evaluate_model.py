@@ -79,6 +79,8 @@ class EvaluateModelConfig:
     #: rows of the table; default: copy, previous, resize, none, one_step and (with U_psi) all, outside_dough
     modes: list[str] | None = None
     k: int = 20
+    #: snap every predicted state to the colours of its trajectory's s_0 before feeding it back (model_aug.py)
+    snap: bool = False
     batch_size: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -265,6 +267,7 @@ def evaluate_model(cfg: EvaluateModelConfig) -> dict[str, dict]:
                     k=cfg.k,
                     reproject="none" if mode == "one_step" else mode,  # type: ignore[arg-type]
                     batch_size=cfg.batch_size,
+                    snap=cfg.snap,
                 ),
                 device=cfg.device,
             )

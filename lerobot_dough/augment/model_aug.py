@@ -13,6 +13,11 @@ perturbed (it is discrete). The terminal frame holds the last predicted image an
 Re-projection modes (``reproject``): ``"none"`` (U_theta alone), ``"all"`` (the thesis: the whole image),
 ``"outside_dough"`` (mask-preserving guidance: the dough pixels of U_theta's prediction are kept, see
 diffusion.py). ``blend`` mixes the re-projected image with U_theta's, a second knob against lighting drift.
+
+``snap`` replaces every predicted pixel by the nearest colour of the trajectory's own s_0 (at model resolution)
+before it becomes the next input: a rendered scene only ever shows the colours of its curtain, table, dough and
+gripper, so the blur a regression model adds at each step (a green-blue haze that spreads and is read as dough)
+cannot build up over the rollout.
 """
 
 from __future__ import annotations
@@ -67,6 +72,10 @@ class ModelAugConfig:
     batch_size: int = 16
     #: bf16 autocast for the U-Nets on CUDA
     bf16: bool = False
+    #: snap each prediction to the colours of s_0 before it is fed back (see the module docstring)
+    snap: bool = False
+    #: colours are grouped into bins of this many grey levels per channel to build the s_0 palette
+    snap_bin: int = 4
 
     def validate(self) -> None:
         if self.sigma_xy < 0 or self.sigma_d < 0:
@@ -79,6 +88,8 @@ class ModelAugConfig:
             raise ValueError(f"blend must be in [0, 1], got {self.blend}")
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not 1 <= self.snap_bin <= 128:
+            raise ValueError(f"snap_bin must be in [1, 128] grey levels, got {self.snap_bin}")
 
 
 def perturb_actions(
@@ -99,6 +110,28 @@ def perturb_actions(
     new_actions[:, GAMMA_INDEX] = actions[:, GAMMA_INDEX]
     new_actions[-1] = new_states[-1]  # terminal hold action
     return new_actions.astype(np.float32), new_states.astype(np.float32)
+
+
+def palettes(images: torch.Tensor, bin_size: int) -> list[torch.Tensor]:
+    """Per image (B, 3, h, w) in [-1, 1]: its distinct colours (n_b, 3), binned by ``bin_size`` grey levels
+    per channel (bin centres), the palette :func:`snap_to_palette` snaps to."""
+    q = ((images + 1.0) * 127.5).round().clamp(0, 255).long() // bin_size
+    out = []
+    for img in q:
+        codes = torch.unique((img[0] * 256 + img[1]) * 256 + img[2])
+        rgb = torch.stack([codes // 65536, (codes // 256) % 256, codes % 256], dim=1).float()
+        out.append((rgb * bin_size + (bin_size - 1) / 2.0) / 127.5 - 1.0)
+    return out
+
+
+def snap_to_palette(images: torch.Tensor, palette: list[torch.Tensor]) -> torch.Tensor:
+    """Every pixel of ``images`` (B, 3, h, w) replaced by the nearest (RGB distance) colour of its palette."""
+    out = torch.empty_like(images)
+    for b, (img, pal) in enumerate(zip(images, palette, strict=True)):
+        pix = img.flatten(1).T  # (h * w, 3)
+        nearest = torch.cdist(pix, pal.to(pix)).argmin(dim=1)
+        out[b] = pal.to(pix)[nearest].T.reshape(img.shape)
+    return out
 
 
 def dough_keep_mask(images: torch.Tensor, dilate: int = 1) -> torch.Tensor:
@@ -164,6 +197,7 @@ class ModelAugmenter:
         lengths = [len(a) - 1 for a in actions]
         horizon = max(lengths)
         x = to_model(s0, self.size, self.device)
+        palette = palettes(x, self.config.snap_bin) if self.config.snap else None
         frames: list[list[np.ndarray]] = [[s0[b]] for b in range(len(lengths))]
         active = np.arange(len(lengths))
         for t in range(horizon):
@@ -171,6 +205,8 @@ class ModelAugmenter:
             a = torch.as_tensor(np.stack([actions[b][t] for b in active]), device=self.device)
             s = torch.as_tensor(np.stack([states[b][t] for b in active]), device=self.device)
             nxt = self.step(x[torch.as_tensor(active, device=self.device)], a, s, generator)
+            if palette is not None:
+                nxt = snap_to_palette(nxt, [palette[b] for b in active])
             x = x.clone()
             x[torch.as_tensor(active, device=self.device)] = nxt
             imgs = to_uint8(nxt, out_size)

@@ -63,12 +63,27 @@ class TrainWorldModelConfig:
     batch_size: int = 32
     diffusion_batch_size: int = 64
     lr: float = 2e-4
+    #: cosine (decay to 0 over the steps or the time budget, whichever ends first) | constant
+    lr_schedule: str = "cosine"
+    #: linear learning-rate warm-up over the first steps
+    warmup_steps: int = 20
+    #: U_theta's loss unrolls this many steps from the true s_t with the true actions, feeding its own
+    #: predictions back (1 = the thesis's one-step loss); measured: 4 (after unroll_from) lifts the rollout
+    #: IoU far more than the same time spent on one-step training
+    unroll_steps: int = 4
+    #: push-forward trick: no gradient through the earlier steps of the unroll (False: backprop through all)
+    unroll_detach: bool = False
+    #: fraction of the run (steps or time budget) trained one-step before the unroll starts: one-step steps
+    #: are unroll_steps times cheaper and teach the basics; the unroll then fixes the compounding errors
+    unroll_from: float = 0.5
     eval_every: int = 100
     #: stop each model's training after this many seconds (0 = no limit)
     time_budget_s: float = 0.0
     test_fraction: float = 0.17
     test_episodes: list[int] | None = None
     k: int = 20
+    #: prediction.png: snap predicted states to the colours of s_0 between steps (as evaluate-model --snap)
+    snap: bool = False
     device: str = "cpu"
     seed: int = 0
 
@@ -103,10 +118,11 @@ class TransitionSet:
     actions: torch.Tensor  # (n_frames, 4)
     states: torch.Tensor  # (n_frames, 4)
     src: torch.Tensor  # (n_transitions,) frame index of s_t; s_{t+1} is src + 1
+    last: torch.Tensor  # (n_frames,) frame index of the last (terminal) frame of each frame's episode
 
     @classmethod
     def from_episodes(cls, episodes: list[Episode], size: int) -> TransitionSet:
-        imgs, acts, sts, src = [], [], [], []
+        imgs, acts, sts, src, last = [], [], [], [], []
         offset = 0
         for ep in episodes:
             x = ((to_model(ep.images, size) + 1.0) * 127.5).round().to(torch.uint8)
@@ -114,8 +130,11 @@ class TransitionSet:
             acts.append(torch.as_tensor(ep.actions))
             sts.append(torch.as_tensor(ep.states))
             src.append(torch.arange(offset, offset + ep.length - 1))
+            last.append(torch.full((ep.length,), offset + ep.length - 1))
             offset += ep.length
-        return cls(torch.cat(imgs), torch.cat(acts).float(), torch.cat(sts).float(), torch.cat(src))
+        return cls(
+            torch.cat(imgs), torch.cat(acts).float(), torch.cat(sts).float(), torch.cat(src), torch.cat(last)
+        )
 
     def __len__(self) -> int:
         return len(self.src)
@@ -131,6 +150,21 @@ class TransitionSet:
             self.states[i].to(device),
             self.frames(i + 1, device),
         )
+
+    def windows(self, idx: torch.Tensor, k: int, device: torch.device):
+        """k consecutive transitions of one episode from each s_t = ``src[idx]``: frames (B, k + 1, 3, h, w),
+        actions and states (B, k, 4), and valid (B, k). Steps past the episode's end are invalid and repeat its
+        last frame, so a window never reaches into the next episode."""
+        if k < 1:
+            raise ValueError(f"unroll_steps must be >= 1, got {k}")
+        start = self.src[idx]
+        steps = torch.arange(k + 1)
+        frame = torch.minimum(start[:, None] + steps, self.last[start][:, None])  # (B, k + 1)
+        valid = (start[:, None] + steps[1:]) <= self.last[start][:, None]
+        b = len(idx)
+        images = self.frames(frame.flatten(), device).reshape(b, k + 1, *self.images.shape[1:])
+        src = frame[:, :k]
+        return images, self.actions[src].to(device), self.states[src].to(device), valid.to(device)
 
 
 def _plot(rows: list[dict], path: Path, title: str) -> None:
@@ -163,6 +197,23 @@ def _write_curve(rows: list[dict], out: Path, name: str, title: str) -> None:
     _plot(rows, out / f"losses_{name}.png", title)
 
 
+def progress(cfg: TrainWorldModelConfig, step: int, steps: int, elapsed_s: float) -> float:
+    """How far a run is, in [0, 1]: through its steps or its time budget, whichever is further."""
+    frac = step / steps
+    if cfg.time_budget_s > 0:
+        frac = max(frac, elapsed_s / cfg.time_budget_s)
+    return min(frac, 1.0)
+
+
+def learning_rate(cfg: TrainWorldModelConfig, step: int, frac: float) -> float:
+    """Linear warm-up, then cosine decay to 0 at the end of the run (``frac`` = :func:`progress`), so that a
+    budget-limited run still ends on a small step size instead of stopping mid-plateau."""
+    warm = min(1.0, step / cfg.warmup_steps) if cfg.warmup_steps > 0 else 1.0
+    if cfg.lr_schedule == "constant":
+        return cfg.lr * warm
+    return cfg.lr * warm * 0.5 * (1.0 + math.cos(math.pi * frac))
+
+
 def fit(
     model: torch.nn.Module,
     loss_fn,
@@ -174,7 +225,8 @@ def fit(
     save,
     name: str,
 ) -> list[dict]:
-    """A plain Adam loop: random batches, test loss every ``eval_every`` steps, checkpoint via ``save``."""
+    """An AdamW loop: random batches, test loss every ``eval_every`` steps, checkpoint via ``save``.
+    ``loss_fn(idx, split, generator, frac)`` gets the run's :func:`progress` (``frac``; 1 for test losses)."""
     gen = torch.Generator().manual_seed(cfg.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
     rows: list[dict] = []
@@ -182,11 +234,16 @@ def fit(
     t0 = time.monotonic()
     from tqdm import tqdm
 
+    if cfg.lr_schedule not in ("cosine", "constant"):
+        raise ValueError(f"--lr_schedule must be cosine or constant, got {cfg.lr_schedule!r}")
     bar = tqdm(range(1, steps + 1), desc=f"train {name}", unit="step", disable=None)
     for step in bar:
         model.train()
+        frac = progress(cfg, step - 1, steps, time.monotonic() - t0)
+        for group in opt.param_groups:
+            group["lr"] = learning_rate(cfg, step, frac)
         idx = torch.randint(0, n_train, (min(batch_size, n_train),), generator=gen)
-        loss = loss_fn(idx, "train", gen)
+        loss = loss_fn(idx, "train", gen, frac)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -202,7 +259,7 @@ def fit(
                     losses = []
                     for start in range(0, min(n_test, 256), batch_size):
                         tidx = torch.arange(start, min(start + batch_size, n_test, 256))
-                        losses.append(float(loss_fn(tidx, "test", eval_gen)) * len(tidx))
+                        losses.append(float(loss_fn(tidx, "test", eval_gen, 1.0)) * len(tidx))
                     test_loss = sum(losses) / min(n_test, 256)
             rows.append(
                 {
@@ -238,7 +295,9 @@ def _prediction_figure(
     modes = ["none"] + (["all", "outside_dough"] if diffusion is not None else [])
     labels = {"none": "U_theta", "all": "U_theta + U_psi", "outside_dough": "U_theta + U_psi (dough kept)"}
     for mode in modes:
-        aug = ModelAugmenter(world, diffusion, ModelAugConfig(k=cfg.k, reproject=mode), device="cpu")
+        aug = ModelAugmenter(
+            world, diffusion, ModelAugConfig(k=cfg.k, reproject=mode, snap=cfg.snap), device="cpu"
+        )
         gen = torch.Generator().manual_seed(cfg.seed)
         rows[labels[mode]] = aug.rollout(episode.images[:1], [episode.actions], [episode.states], gen)[0]
     n = episode.length
@@ -270,6 +329,10 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         raise ValueError(f"--which must be both, dynamics or diffusion, got {cfg.which!r}")
     if not cfg.repo_id:
         raise ValueError("--repo_id is required")
+    if cfg.unroll_steps < 1 or not 0.0 <= cfg.unroll_from <= 1.0:
+        raise ValueError(
+            f"need --unroll_steps >= 1 and --unroll_from in [0, 1], got {cfg.unroll_steps} and {cfg.unroll_from}"
+        )
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -299,10 +362,13 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
             )
         ).to(device)
 
-        def dyn_loss(idx, split, gen):
+        def dyn_loss(idx, split, gen, frac):
             data = train if split == "train" else test
-            s, a, st, s2 = data.batch(idx, device)
-            return world.loss(s, a, st, s2, generator=gen if split == "train" else None)
+            k = cfg.unroll_steps if frac >= cfg.unroll_from else 1
+            frames, a, st, valid = data.windows(idx, k, device)
+            return world.unrolled_loss(
+                frames, a, st, valid, generator=gen if split == "train" else None, detach=cfg.unroll_detach
+            )
 
         rows = fit(
             world,
@@ -327,7 +393,7 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
             )
         ).to(device)
 
-        def diff_loss(idx, split, gen):
+        def diff_loss(idx, split, gen, frac):
             data = train if split == "train" else test
             return diffusion.loss(data.frames(idx % len(data.images), device), generator=gen)
 

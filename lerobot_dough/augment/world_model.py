@@ -15,6 +15,10 @@ failure modes of thesis 5.2.2 / 7.2:
 ``s_{t+1}``, dilated by ``dough_dilate`` px) by ``1 + dough_weight``. The dough covers a few percent of the image,
 so plain MSE spends the model's capacity on the gripper and the background, while Table 6.1 and the reward only
 look at the dough.
+
+:meth:`WorldModel.unrolled_loss` trains for rollouts (Algorithm 1 feeds every prediction back): k steps from a
+true s_t with the true actions, each step's input being the previous prediction, the loss on every step. A
+one-step model only ever sees clean inputs and its small blur compounds along a trajectory.
 """
 
 from __future__ import annotations
@@ -100,24 +104,65 @@ class WorldModel(nn.Module):
     ) -> torch.Tensor:
         """MSE between ``s'`` and ``U_theta(s, a)``, with the paired crop when ``crop_scale`` is set and dough
         pixels weighted by ``1 + dough_weight`` (normalised by the mean weight, so it stays an average error)."""
-        if self.config.crop_scale is not None:
-            (image, next_image), p = random_resized_crop_batch(
-                [image, next_image], self.config.crop_scale, generator
+        frames = torch.stack([image, next_image], dim=1)
+        valid = torch.ones(len(image), 1, dtype=torch.bool, device=image.device)
+        return self.unrolled_loss(frames, action[:, None], state[:, None], valid, generator)
+
+    def unrolled_loss(
+        self,
+        frames: torch.Tensor,
+        actions: torch.Tensor,
+        states: torch.Tensor,
+        valid: torch.Tensor,
+        generator: torch.Generator | None = None,
+        detach: bool = False,
+    ) -> torch.Tensor:
+        """Multi-step loss: from the true ``frames[:, 0]`` predict ``k`` steps with the true ``actions`` /
+        ``states`` (B, k, 4), each prediction (clamped, as in a rollout) being the next input, and average the
+        (dough-weighted) squared error of every predicted step against ``frames[:, 1:]`` (B, k + 1, 3, h, w).
+
+        ``valid`` (B, k) masks steps past the end of a window's episode. ``detach=True`` is the push-forward
+        trick (no gradient through earlier steps: each step learns to correct its own input); ``False``
+        backpropagates through the whole unroll. With k = 1 this is the one-step loss of Eq. 5.2.
+        """
+        b, k = actions.shape[:2]
+        if frames.shape[:2] != (b, k + 1) or valid.shape != (b, k):
+            raise ValueError(
+                f"unrolled_loss needs frames (B, k+1, ...) and valid (B, k) for actions (B, k, 4): got "
+                f"frames {tuple(frames.shape[:2])}, valid {tuple(valid.shape)}, actions {tuple(actions.shape)}"
             )
-            action, state = action.clone(), state.clone()
-            for vec in (action, state):
-                vec[:, 0] = (vec[:, 0] - p[:, 0]) / p[:, 2]
-                vec[:, 1] = (vec[:, 1] - p[:, 1]) / p[:, 2]
+        if not bool(valid[:, 0].all()):
+            raise ValueError("every window needs a valid first step")
+        if self.config.crop_scale is not None:
+            # one window per sample for all its steps, so magnification stays consistent along the unroll
+            cropped, p = random_resized_crop_batch(list(frames.unbind(1)), self.config.crop_scale, generator)
+            frames = torch.stack(cropped, dim=1)
+            actions, states = actions.clone(), states.clone()
+            for vec in (actions, states):
+                vec[..., 0] = (vec[..., 0] - p[:, None, 0]) / p[:, None, 2]
+                vec[..., 1] = (vec[..., 1] - p[:, None, 1]) / p[:, None, 2]
+        x = frames[:, 0]
+        num = den = frames.new_zeros(())
+        for j in range(k):
+            pred = self(x, actions[:, j], states[:, j])
+            weight = self._weights(frames[:, j], frames[:, j + 1]) * valid[:, j, None, None, None]
+            num = num + ((pred - frames[:, j + 1]).pow(2) * weight).sum()
+            den = den + weight.sum() * pred.shape[1]
+            x = pred.clamp(-1.0, 1.0)
+            if detach:
+                x = x.detach()
+        return num / den
+
+    @torch.no_grad()
+    def _weights(self, image: torch.Tensor, next_image: torch.Tensor) -> torch.Tensor:
+        """(B, 1, h, w) per-pixel loss weights: ``1 + dough_weight`` on the (dilated) dough of s and s'."""
         if self.config.dough_weight <= 0:
-            return F.mse_loss(self(image, action, state), next_image)
-        with torch.no_grad():
-            dough = torch.maximum(dough_masks(image), dough_masks(next_image))
-            if self.config.dough_dilate > 0:
-                d = self.config.dough_dilate
-                dough = F.max_pool2d(dough, kernel_size=2 * d + 1, stride=1, padding=d)
-            weight = 1.0 + self.config.dough_weight * dough
-        err = (self(image, action, state) - next_image).pow(2) * weight
-        return err.mean() / weight.mean()
+            return torch.ones_like(image[:, :1])
+        dough = torch.maximum(dough_masks(image), dough_masks(next_image))
+        if self.config.dough_dilate > 0:
+            d = self.config.dough_dilate
+            dough = F.max_pool2d(dough, kernel_size=2 * d + 1, stride=1, padding=d)
+        return 1.0 + self.config.dough_weight * dough
 
     def checkpoint(self) -> dict:
         return {"kind": "world_model", "config": asdict(self.config), "state_dict": self.state_dict()}

@@ -1,4 +1,5 @@
-"""Table 6.1 metrics, the held-out split the world models use, and the dough-weighted dynamics loss."""
+"""Table 6.1 metrics, the held-out split the world models use, the dough-weighted dynamics loss, and a briefly
+trained world model against the no-change baseline."""
 
 from __future__ import annotations
 
@@ -8,16 +9,27 @@ import numpy as np
 import pytest
 import torch
 
-from lerobot_dough.augment.evaluate_model import STATIC_IOU, summarise, trajectory_metrics
-from lerobot_dough.augment.train_models import TrainWorldModelConfig, split_episodes
+from lerobot_dough.augment.episodes import iter_episodes
+from lerobot_dough.augment.evaluate_model import (
+    STATIC_IOU,
+    evaluate_rollouts,
+    reference_predictions,
+    summarise,
+    trajectory_metrics,
+)
+from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
+from lerobot_dough.augment.train_models import TrainWorldModelConfig, TransitionSet, split_episodes
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
+from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.dataset.splits import SPLITS_FILE
 from lerobot_dough.reward import dough_mask, iou
 
 from .conftest import TINY
-from .toy import render
+from .toy import make_toy_dataset, render
 
 SIZE = 128
+#: optimiser steps of the toy world model (a few seconds on a CI core)
+TOY_STEPS = 200
 
 
 def _block(width: float) -> np.ndarray:
@@ -97,3 +109,31 @@ def test_dough_weight_scales_the_error_on_dough_pixels() -> None:
 
     assert loss(10.0, on_dough) > 3.0 * loss(0.0, on_dough)
     assert loss(10.0, off_dough) < 0.7 * loss(0.0, off_dough)
+
+
+def test_a_briefly_trained_world_model_beats_no_change(tmp_path) -> None:
+    """A toy cell whose press plate spans the image flattens the dough to the plate's height at every step;
+    a U_theta trained for a few hundred steps (one-step, then unrolled) must predict held-out trajectories from
+    s_0 and their actions better than the no-change (copy) row."""
+    root = make_toy_dataset(tmp_path / "src", episodes=12, steps=4, size=32, seed=1, tool=0.5)
+    eps = list(iter_episodes(load_dough_dataset("local/toy", root=root)))
+    train, test = eps[:10], eps[10:]
+    data = TransitionSet.from_episodes(train, 32)
+    torch.manual_seed(0)
+    world = WorldModel(
+        WorldModelConfig(image_size=32, base_channels=8, channel_mults=(1, 2, 2, 2), dough_weight=10)
+    )
+    opt = torch.optim.Adam(world.parameters(), lr=3e-3)
+    gen = torch.Generator().manual_seed(0)
+    for step in range(TOY_STEPS):
+        idx = torch.randint(0, len(data), (16,), generator=gen)
+        frames, a, st, valid = data.windows(idx, 1 if step < TOY_STEPS // 2 else 2, torch.device("cpu"))
+        loss = world.unrolled_loss(frames, a, st, valid)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model = evaluate_rollouts(ModelAugmenter(world, None, ModelAugConfig(reproject="none")), test)
+    copy = summarise([trajectory_metrics(ep.images, reference_predictions("copy", ep, 32)) for ep in test])
+    assert copy["all"]["mean"] < 0.8  # the toy dough does change
+    assert model["all"]["mean"] > copy["all"]["mean"] + 0.1
+    assert model["last"]["mean"] > copy["last"]["mean"] + 0.1

@@ -10,6 +10,8 @@ from lerobot.datasets import LeRobotDataset
 
 from lerobot_dough.augment.diffusion import DiffusionConfig, ReprojectionModel
 from lerobot_dough.augment.episodes import iter_episodes
+from lerobot_dough.augment.imaging import to_model
+from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter, palettes, snap_to_palette
 from lerobot_dough.augment.train_models import TransitionSet
 from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, count_parameters
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
@@ -124,3 +126,90 @@ def test_checkpoints_round_trip(tmp_path) -> None:
     assert back.config == world.config
     with pytest.raises(ValueError, match="not a diffusion"):
         ReprojectionModel.from_checkpoint(world.checkpoint())
+
+
+def test_unroll_windows_stay_inside_one_episode(toy_root) -> None:
+    """Every window holds k consecutive transitions of its own episode; steps past the episode's end are
+    invalid and repeat its terminal frame instead of reaching into the next episode."""
+    eps = list(iter_episodes(LeRobotDataset("local/toy", root=toy_root)))
+    data = TransitionSet.from_episodes(eps, 32)
+    k = 3
+    frames, actions, states, valid = data.windows(torch.arange(len(data)), k, torch.device("cpu"))
+    assert frames.shape == (len(data), k + 1, 3, 32, 32) and actions.shape == (len(data), k, 4)
+    i = 0
+    for ep in eps:
+        true = ((to_model(ep.images, 32) + 1.0) * 127.5).round() / 127.5 - 1.0
+        n = ep.length - 1  # transitions of the episode
+        for t in range(n):
+            steps = min(k, n - t)
+            assert valid[i].tolist() == [True] * steps + [False] * (k - steps)
+            torch.testing.assert_close(frames[i], true[[min(t + j, n) for j in range(k + 1)]])
+            torch.testing.assert_close(actions[i, :steps], torch.as_tensor(ep.actions[t : t + steps]))
+            torch.testing.assert_close(states[i, :steps], torch.as_tensor(ep.states[t : t + steps]))
+            i += 1
+    assert i == len(data)
+    with pytest.raises(ValueError, match="unroll_steps"):
+        data.windows(torch.arange(2), 0, torch.device("cpu"))
+
+
+@pytest.mark.parametrize("detach", [False, True])
+def test_unrolled_loss_feeds_the_model_its_own_predictions(toy_root, monkeypatch, detach) -> None:
+    torch.manual_seed(0)
+    eps = list(iter_episodes(LeRobotDataset("local/toy", root=toy_root)))
+    data = TransitionSet.from_episodes(eps, 32)
+    world = WorldModel(WorldModelConfig(**TINY))
+    for p in world.parameters():  # a model that changes the image, so predictions differ from the truth
+        torch.nn.init.normal_(p, std=0.05)
+    frames, actions, states, valid = data.windows(torch.tensor([0, 3]), 2, torch.device("cpu"))
+    assert valid.tolist() == [[True, True], [True, False]]  # transition 3 is the last of episode 0
+    calls: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+    real_forward = WorldModel.forward
+
+    def spy(self, image, action, state=None):
+        out = real_forward(self, image, action, state)
+        calls.append((image, action, out))
+        return out
+
+    monkeypatch.setattr(WorldModel, "forward", spy)
+    loss = world.unrolled_loss(frames, actions, states, valid, detach=detach)
+    assert len(calls) == 2
+    torch.testing.assert_close(calls[0][0], frames[:, 0])  # step 1 starts from the true s_t ...
+    torch.testing.assert_close(calls[1][0], calls[0][2].clamp(-1, 1))  # ... step 2 from the prediction
+    torch.testing.assert_close(calls[1][1], actions[:, 1])
+    assert calls[1][0].requires_grad is not detach  # push-forward: no gradient into the earlier step
+    # the loss averages every valid step; the invalid second step of window 1 does not count
+    pred1, pred2 = calls[0][2], calls[1][2]
+    expected = torch.cat(
+        [(pred1 - frames[:, 1]).pow(2).flatten(), (pred2[0] - frames[0, 2]).pow(2).flatten()]
+    ).mean()
+    torch.testing.assert_close(loss, expected)
+    monkeypatch.setattr(WorldModel, "forward", real_forward)
+    one = torch.ones(2, 1, dtype=torch.bool)
+    with torch.no_grad():  # k = 1 is the one-step loss
+        torch.testing.assert_close(
+            world.unrolled_loss(frames[:, :2], actions[:, :1], states[:, :1], one),
+            world.loss(frames[:, 0], actions[:, 0], states[:, 0], frames[:, 1]),
+        )
+
+
+def test_snapping_keeps_a_rollout_in_the_colours_of_s0(toy_root) -> None:
+    eps = list(iter_episodes(LeRobotDataset("local/toy", root=toy_root)))
+    s0 = to_model(eps[0].images[:1], 32)
+    (pal,) = palettes(s0, 1)
+    assert len(pal) == torch.unique(s0[0].flatten(1), dim=1).shape[1]  # bin 1: every distinct colour of s_0
+    hazy = (0.6 * s0 + 0.4 * s0.roll(5, dims=-1)).clamp(-1, 1)  # a blur of s_0's colours
+    snapped = snap_to_palette(hazy, [pal])
+    colours = {tuple(c) for c in pal.tolist()}
+    assert {tuple(c) for c in snapped[0].flatten(1).T.tolist()} <= colours
+    far = torch.cdist(hazy[0].flatten(1).T, pal).min(dim=1).values
+    near = (snapped - hazy)[0].flatten(1).norm(dim=0)
+    torch.testing.assert_close(near, far)  # each pixel moved to its nearest palette colour
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(**TINY))
+    for p in world.parameters():
+        torch.nn.init.normal_(p, std=0.05)
+    aug = ModelAugmenter(world, None, ModelAugConfig(reproject="none", snap=True, snap_bin=1))
+    (pred,) = aug.rollout(eps[0].images[:1], [eps[0].actions], [eps[0].states])
+    assert len(pred) == eps[0].length
+    rolled = to_model(pred[1:], 32)
+    assert {tuple(c) for c in rolled.permute(0, 2, 3, 1).reshape(-1, 3).tolist()} <= colours
