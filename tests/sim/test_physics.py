@@ -33,10 +33,16 @@ def test_area_is_kept_over_pushes_dents_and_squeezes() -> None:
         [0.25, 0.5, 0, 0.0], [0.25, 0.72, 0, 0.0], [0.42, 0.72, 0, 0.0], [0.42, 0.5, 0, 0.0],  # side push
         [0.55, 0.745, 0, 1.0], [0.55, 0.745, 0, 0.55], [0.55, 0.5, 0, 1.0],  # squeeze
     ]  # fmt: skip
+    mask0 = DoughCell(CellConfig(), seed=0)
+    mask0.reset()
+    mask_area0 = mask0.dough_mask_truth(480, 640).mean()
     cell, area0 = _run(actions)
     assert abs(cell.dough_area() / area0 - 1.0) < 0.03
-    # the rendered outline agrees: the truth mask area stays within a few per cent too
     assert np.isfinite(cell.particles()).all()
+    # The rendered outline (what the reward sees) shrinks more than det F says: about 6 % here, and more after
+    # repeated flat presses (cause not settled yet). This bound keeps it from getting worse unnoticed.
+    mask_ratio = cell.dough_mask_truth(480, 640).mean() / mask_area0
+    assert 0.9 < mask_ratio < 1.03
 
 
 def test_side_push_moves_the_centroid() -> None:
