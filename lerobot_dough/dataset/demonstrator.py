@@ -170,6 +170,10 @@ class Scene:
         weights = relief[a:b]
         return float(a + np.average(np.arange(b - a), weights=weights)) if weights.sum() > 0 else (a + b) / 2
 
+    def shift(self, dough_part: tuple[int, int], goal_part: tuple[int, int]) -> float:
+        """How far the goal part's centre lies right of the dough part's (normalised image widths)."""
+        return (self.centroid(self.goal, goal_part) - self.centroid(self.relief, dough_part)) / self.width
+
 
 class ScriptedDemonstrator:
     """Chooses the next manipulation from the current image and goal; yields absolute actions.
@@ -287,9 +291,7 @@ class ScriptedDemonstrator:
         """Push the dough part that sits furthest off its goal part toward it (the whole dough if the numbers of
         parts differ), at most ``push_reach`` per push."""
         pairs = scene.part_pairs()
-        shifts = [
-            (scene.centroid(scene.goal, g) - scene.centroid(scene.relief, d)) / scene.width for d, g in pairs
-        ]
+        shifts = [scene.shift(d, g) for d, g in pairs]
         for k in np.argsort(-np.abs(shifts)):
             if abs(shifts[k]) <= max(self.profile.tolerance, 1.5 / scene.width):
                 return None
@@ -305,7 +307,7 @@ class ScriptedDemonstrator:
         score stays near 0 on the way: the lifted dough is above the goal."""
         candidates = []
         for d, g in scene.part_pairs():
-            shift = (scene.centroid(scene.goal, g) - scene.centroid(scene.relief, d)) / scene.width
+            shift = scene.shift(d, g)
             width = (d[1] - d[0]) / scene.width
             if abs(shift) >= CARRY_FROM and width < OPENING_WIDTH:
                 candidates.append((abs(shift), shift, width, d))
@@ -317,9 +319,7 @@ class ScriptedDemonstrator:
         closed_d = max(0.0, (width - GRIP_BITE) / OPENING_WIDTH)
         y, to = TABLE_Y, x + shift
         return [
-            PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
-            PlannedAction(np.array([x, y, 0.0, open_d])),
-            PlannedAction(np.array([x, y, 0.0, closed_d]), keyframe=True),
+            *_close_on(x, y, open_d, closed_d),
             PlannedAction(np.array([x, LIFT_Y, 0.0, closed_d])),
             PlannedAction(np.array([to, LIFT_Y, 0.0, closed_d])),
             PlannedAction(np.array([to, y, 0.0, closed_d])),
@@ -419,9 +419,7 @@ class ScriptedDemonstrator:
         """Open around the dough, close on it (a grip that pushes it up and narrower), open and lift."""
         y = TABLE_Y - 0.04
         return [
-            PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
-            PlannedAction(np.array([x, y, 0.0, open_d])),
-            PlannedAction(np.array([x, y, 0.0, closed_d]), keyframe=True),
+            *_close_on(x, y, open_d, closed_d),
             PlannedAction(np.array([x, y, 0.0, open_d])),
             PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
         ]
@@ -449,3 +447,12 @@ class ScriptedDemonstrator:
         out = np.asarray(action, dtype=np.float64).copy()
         out[:2] += self.rng.normal(0.0, self.profile.click_noise, size=2)
         return np.clip(out, ABS_ACTION_LOW, ABS_ACTION_HIGH).astype(np.float32)
+
+
+def _close_on(x: float, y: float, open_d: float, closed_d: float) -> list[PlannedAction]:
+    """Come down open beside the dough at (x, y) and close on it (the grip keyframe)."""
+    return [
+        PlannedAction(np.array([x, SAFE_Y, 0.0, open_d])),
+        PlannedAction(np.array([x, y, 0.0, open_d])),
+        PlannedAction(np.array([x, y, 0.0, closed_d]), keyframe=True),
+    ]
