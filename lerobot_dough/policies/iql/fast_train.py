@@ -3,8 +3,8 @@
 Same policy, losses and processors as ``lerobot-train --policy.type=iql``, but the whole dataset is decoded
 once into a pre-processed tensor replay buffer on the training device, batches are gathered with device-side
 random indices, and the loop never waits for the device between log intervals (metrics accumulate as
-tensors). ``--compile=true`` wraps the loss in ``torch.compile``; ``--compile_mode=reduce-overhead`` adds CUDA
-graphs on a GPU. Checkpoints use lerobot-train's layout, so
+tensors). ``--compile=true`` compiles the whole gradient step (see ``train_step.py``);
+``--compile_mode=reduce-overhead`` adds CUDA graphs on a GPU. Checkpoints use lerobot-train's layout, so
 ``lerobot-eval --policy.path=<output_dir>/checkpoints/last/pretrained_model`` loads them:
 
     <output_dir>/checkpoints/<step>/pretrained_model/   config.json, model.safetensors, processors
@@ -41,6 +41,7 @@ from tqdm import tqdm
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
+from lerobot_dough.policies.iql.train_step import TrainStep
 from lerobot_dough.utils.cli import run_command
 
 logger = logging.getLogger(__name__)
@@ -72,7 +73,8 @@ class FastTrainConfig:
     #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
     #: the dataset's ``keyframe`` column, if it has one.
     keyframes: list[int] = field(default_factory=list)
-    #: torch.compile the IQL loss; compile_mode "reduce-overhead" uses CUDA graphs on a GPU.
+    #: torch.compile the whole gradient step (loss, gradients, clipping, Adam, target update; about 1 min of
+    #: compiling on a CPU, then about 1.5x the eager rate); compile_mode "reduce-overhead" adds CUDA graphs.
     compile: bool = False
     compile_mode: str = "default"
     resume: bool = False
@@ -97,14 +99,19 @@ def _split_episodes(buffer: ReplayBuffer, cfg: FastTrainConfig) -> tuple[torch.T
     return buffer.episode_frames(train), buffer.episode_frames(test)
 
 
-def build_optimizer(policy: IQLPolicy) -> torch.optim.Optimizer:
+def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimizer:
     """The policy's optimiser preset (as lerobot-train builds it), as the fused Adam kernel where it applies.
 
     Same update rule and state-dict layout (so checkpoints resume in either trainer), but one kernel per
-    parameter instead of a Python loop over element-wise ops: about 1.5x the whole IQL step on CPU.
+    parameter instead of a Python loop over element-wise ops: about 1.5x the whole eager IQL step on CPU.
+    ``fused=False`` keeps PyTorch's default (foreach) implementation, which ``torch.compile`` fuses itself.
     """
     optimizer = policy.config.get_optimizer_preset().build(policy.get_optim_params())
-    if type(optimizer) in (torch.optim.Adam, torch.optim.AdamW) and optimizer.defaults.get("fused") is None:
+    if (
+        fused
+        and type(optimizer) in (torch.optim.Adam, torch.optim.AdamW)
+        and optimizer.defaults.get("fused") is None
+    ):
         defaults = {**optimizer.defaults, "foreach": None, "fused": True}
         optimizer = type(optimizer)(policy.get_optim_params(), **defaults)
     return optimizer
@@ -196,20 +203,18 @@ def train(cfg: FastTrainConfig) -> Path:
     elif buffer.keyframes is not None and buffer.keyframes.numel() > 0:
         eval_sets["keyframes"] = buffer.keyframes
 
-    optimizer = build_optimizer(policy)
-    params = policy.get_optim_params()
-    clip = policy.config.optimizer_grad_clip_norm
+    optimizer = build_optimizer(policy, fused=not cfg.compile)
     step = 0
     if cfg.resume:
         step, optimizer, _ = load_training_state(last.resolve(), optimizer, None)
         logger.info("Resumed from %s at step %d", last.resolve(), step)
-
-    def loss_and_metrics(*batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        # The metrics as one stacked tensor: one accumulation per step instead of one per metric.
-        loss, metrics = policy.compute_loss(*batch)
-        return loss, torch.stack(list(metrics.values()))
-
-    loss_fn = torch.compile(loss_and_metrics, mode=cfg.compile_mode) if cfg.compile else loss_and_metrics
+    train_step = TrainStep(
+        policy,
+        optimizer,
+        grad_clip_norm=policy.config.optimizer_grad_clip_norm,
+        compile=cfg.compile,
+        compile_mode=cfg.compile_mode,
+    )
 
     policy.train()
     n_train = train_idx.numel()
@@ -220,20 +225,13 @@ def train(cfg: FastTrainConfig) -> Path:
     with tqdm(total=cfg.steps, initial=step, desc="IQL", unit="step") as bar:
         while step < cfg.steps:
             idx = train_idx[torch.randint(n_train, (cfg.batch_size,), device=device)]
-            loss, metrics = loss_fn(*buffer.batch(idx))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if clip > 0:
-                grad_norm = torch.nn.utils.clip_grad_norm_(params, clip, foreach=True)
-                metrics = torch.cat([metrics, grad_norm[None]])
-            optimizer.step()
-            policy.update()
+            metrics = train_step(*buffer.batch(idx))
             step += 1
             bar.update(1)
-            acc = metrics.detach().clone() if acc is None else acc + metrics.detach()
+            acc = metrics.clone() if acc is None else acc + metrics
             acc_steps += 1
             if step % cfg.log_freq == 0 or step == cfg.steps:
-                names = [*IQLPolicy.METRICS, *(["grad_norm"] if clip > 0 else [])]
+                names = train_step.metric_names
                 means = (acc / acc_steps).tolist()  # the one host sync of the log interval
                 row = {"step": step, **dict(zip(names, means, strict=True))}
                 row["steps_per_s"] = acc_steps / (time.perf_counter() - t0)

@@ -330,15 +330,21 @@ class IQLPolicy(PreTrainedPolicy):
         action: Tensor,
         reward: Tensor,
         done: Tensor,
+        update_reward_bound: bool = True,
     ) -> tuple[Tensor, dict[str, Tensor]]:
-        """The summed IQL loss and detached metric tensors (no host sync: the caller decides when to read)."""
+        """The summed IQL loss and detached metric tensors (no host sync: the caller decides when to read).
+
+        ``update_reward_bound=False`` leaves the ``reward_abs_max`` buffer alone (a function transformed by
+        ``torch.func`` may not mutate it): the caller then calls ``track_reward_bound`` itself first.
+        """
         cfg = self.config
         obs, next_obs = self._augment(obs), self._augment(next_obs)
+        if update_reward_bound:
+            self.track_reward_bound(reward)
         reward = reward * cfg.reward_scale + cfg.reward_bias
         with torch.no_grad():
             target_q = torch.minimum(self.q1_target(obs, action), self.q2_target(obs, action))
             td_target = reward + cfg.discount * (1.0 - done) * self.value(next_obs)
-            self.reward_abs_max.copy_(torch.maximum(self.reward_abs_max, reward.abs().max()))
 
         v = self.value(obs)
         v_loss = expectile_loss(target_q - v, cfg.expectile)
@@ -367,6 +373,12 @@ class IQLPolicy(PreTrainedPolicy):
         )
         metrics = dict(zip(self.METRICS, values, strict=True))
         return loss, metrics
+
+    @torch.no_grad()
+    def track_reward_bound(self, reward: Tensor) -> None:
+        """Keep the largest |scaled reward| seen (the critics' r/(1-discount) bound is logged against it)."""
+        scaled = reward * self.config.reward_scale + self.config.reward_bias
+        self.reward_abs_max.copy_(torch.maximum(self.reward_abs_max, scaled.abs().max()))
 
     @torch.no_grad()
     def action_mae(self, obs: dict[str, Tensor], action: Tensor) -> Tensor:

@@ -1,0 +1,115 @@
+"""The fast trainer's gradient step: the functional (torch.func) and compiled steps are the eager step."""
+
+from __future__ import annotations
+
+import copy
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.datasets import LeRobotDataset
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from safetensors.torch import load_file
+
+from lerobot_dough.policies.iql import IQLConfig
+from lerobot_dough.policies.iql.fast_train import (
+    FastDatasetConfig,
+    FastTrainConfig,
+    build_optimizer,
+    train,
+)
+from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
+from lerobot_dough.policies.iql.train_step import TrainStep
+
+STEPS = 3
+
+
+def _setup(root: Path, repo_id: str, **cfg_kwargs) -> tuple[IQLPolicy, list[tuple[torch.Tensor, ...]]]:
+    meta = LeRobotDataset(repo_id, root=root).meta
+    cfg = IQLConfig(device="cpu", **cfg_kwargs)
+    policy = make_policy(cfg, ds_meta=meta)
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    buffer = ReplayBuffer.from_dataset(LeRobotDataset(repo_id, root=root), policy._input_keys(), pre, "cpu")
+    gen = torch.Generator().manual_seed(0)
+    batches = [buffer.batch(torch.randint(len(buffer), (16,), generator=gen)) for _ in range(STEPS)]
+    return policy, batches
+
+
+def _run(policy: IQLPolicy, batches, **step_kwargs) -> tuple[IQLPolicy, torch.Tensor]:
+    policy = copy.deepcopy(policy)
+    fused = not step_kwargs.get("compile", False)
+    step = TrainStep(policy, build_optimizer(policy, fused=fused), grad_clip_norm=1.0, **step_kwargs)
+    torch.manual_seed(1)  # the same random shifts in every run
+    metrics = torch.stack([step(*b) for b in batches])
+    assert metrics.shape == (STEPS, len(step.metric_names)) and not metrics.requires_grad
+    return policy, metrics
+
+
+def _flat(policy: IQLPolicy) -> torch.Tensor:
+    return torch.cat([t.detach().flatten() for t in policy.state_dict().values()])
+
+
+@pytest.mark.parametrize("data", ["dough_like", "point_mass"])
+def test_functional_step_is_the_eager_step(data, request):
+    """Gradients from torch.func instead of the autograd engine: the same update, to float precision."""
+    root = request.getfixturevalue(f"{data}_root")
+    kwargs = {"hidden_dims": (32, 32)}
+    if data == "dough_like":
+        kwargs.update(encoder_channels=(8, 8, 8, 8), random_shift_pad=2)
+    policy, batches = _setup(root, f"test/{data}", **kwargs)
+    eager, eager_metrics = _run(policy, batches)
+    functional, functional_metrics = _run(policy, batches, functional=True)
+    assert not torch.equal(_flat(eager), _flat(policy))  # the step did something
+    torch.testing.assert_close(_flat(functional), _flat(eager), rtol=0, atol=1e-6)
+    torch.testing.assert_close(functional_metrics, eager_metrics, rtol=1e-5, atol=1e-6)
+    # The target critics moved, and the reward bound was tracked, in both.
+    torch.testing.assert_close(functional.reward_abs_max, eager.reward_abs_max)
+    assert eager.reward_abs_max > 0
+
+
+def test_compiled_training_matches_eager(point_mass_root: Path, tmp_path: Path):
+    """``lerobot-dough train --compile=true``: the same steps, logs and a loadable checkpoint."""
+    runs = {}
+    for compiled in (False, True):
+        out = tmp_path / f"compile_{compiled}"
+        cfg = FastTrainConfig(
+            dataset=FastDatasetConfig(repo_id="test/point_mass", root=str(point_mass_root)),
+            policy=IQLConfig(device="cpu", hidden_dims=(32, 32)),
+            output_dir=str(out),
+            steps=STEPS,
+            batch_size=16,
+            log_freq=1,
+            eval_freq=0,
+            seed=0,
+            compile=compiled,
+        )
+        ckpt = train(cfg)
+        with open(out / "train_metrics.csv") as f:
+            rows = [{k: float(v) for k, v in r.items() if k != "steps_per_s"} for r in csv.DictReader(f)]
+        runs[compiled] = load_file(str(ckpt / "pretrained_model" / "model.safetensors")), rows
+    (eager, eager_rows), (compiled, compiled_rows) = runs[False], runs[True]
+    assert len(compiled_rows) == STEPS and all(r["grad_norm"] > 0 for r in compiled_rows)
+    for e, c in zip(eager_rows, compiled_rows, strict=True):
+        assert e.keys() == c.keys()
+        for key in e:
+            assert c[key] == pytest.approx(e[key], rel=1e-3, abs=1e-5), key
+    diff = torch.cat([(compiled[k] - eager[k]).abs().flatten() for k in eager])
+    # Fused kernels sum in another order; Adam's first steps (about lr * sign(g)) amplify that only where a
+    # gradient is ~0, so nearly all entries agree to float precision and none by more than the steps taken.
+    assert diff.median() < 1e-7
+    assert diff.max() < 2 * STEPS * IQLConfig().optimizer_lr
+    loaded = IQLPolicy.from_pretrained(
+        tmp_path / "compile_True" / "checkpoints" / "last" / "pretrained_model"
+    )
+    assert torch.isfinite(loaded.select_action({"observation.state": torch.zeros(1, 2)})).all()
+
+
+def test_compiled_step_needs_the_optimiser_to_hold_the_trainable_parameters(point_mass_root: Path):
+    policy, _ = _setup(point_mass_root, "test/point_mass", hidden_dims=(32, 32))
+    partial = torch.optim.Adam(policy.actor.parameters())
+    with pytest.raises(ValueError, match="trainable parameters"):
+        TrainStep(policy, partial, compile=True)
+    with pytest.raises(ValueError, match="functional"):
+        TrainStep(policy, partial, compile=True, functional=False)
