@@ -15,7 +15,9 @@ act, lift):
 5. ``press``: dough is higher than the goal (a block's top for ``dent``, the slab for ``smooth``): press it down
    to the goal height (keyframe "dent"), with the turned gripper (one wide, flat tool) where the goal is flat;
 6. ``squeeze``: dough is lower than the goal over a part: squeeze that part from both sides with the open
-   gripper, which pushes it up and narrower (keyframe "grip").
+   gripper, which pushes it up and narrower (keyframe "grip"); where the part is already as narrow as its goal
+   part or too wide to grip (``snail``'s slab), squeeze the dough around the goal's mound there (the shell) to
+   the mound's width instead.
 
 People are not perfect or patient: a per-session :class:`PlayerProfile` sets the click noise, how often a random
 action is tried, how far one push dares to go (far goals take several pushes, so the score stays near 0 for a
@@ -59,6 +61,8 @@ OPENING_WIDTH: float = _CELL.max_opening / _CELL.fov_width
 CARRY_FROM: float = 0.08
 #: How much narrower than the part the gripper closes to hold it (enough to lift, little squeezing).
 GRIP_BITE: float = 0.05
+#: How far beyond a goal mound's half-height width the fingers come down to squeeze dough up into it.
+RAISE_GATHER: float = 0.08
 #: Height the gripper lifts a carried part to.
 LIFT_Y: float = 0.55
 #: Clearance between the dough and a fingertip that comes down beside it.
@@ -85,7 +89,7 @@ class PlayerProfile:
     random_action_prob: float  # chance of an exploratory random action instead of the plan
     push_reach: float  # the longest sideways push dared in one go (normalised image widths)
     tolerance: float  # the smallest offset / height error the player bothers to fix
-    press_depth: float  # how far below the goal's top the player presses (dough springs back a little)
+    press_depth: float  # how far below the goal's top the player presses (negative: stops above it)
     satisfied_iou: float  # "Next goal" once the running score reaches this (at first; see ``bar_decay``)
     patience: int  # ... or after this many actions without a new best score
     #: How fast the hoped-for score drops per action spent on a goal (people lower their bar as the effort grows;
@@ -102,11 +106,11 @@ class PlayerProfile:
             random_action_prob=float(rng.uniform(0.0, 0.06)),
             push_reach=float(rng.uniform(0.025, 0.07)),
             tolerance=float(rng.uniform(0.005, 0.015)),
-            press_depth=float(rng.uniform(0.0, 0.015)),
+            press_depth=float(rng.uniform(-0.01, 0.005)),
             satisfied_iou=float(rng.uniform(0.62, 0.9)),
             patience=int(rng.integers(30, 70)),
-            warmup_moves=int(rng.integers(3, 11)),
-            bar_decay=float(rng.uniform(0.003, 0.01)),
+            warmup_moves=int(rng.integers(4, 15)),
+            bar_decay=float(rng.uniform(0.001, 0.005)),
         )
 
 
@@ -381,9 +385,24 @@ class ScriptedDemonstrator:
         outer = (part[1] - part[0]) / scene.width + 2 * CLEARANCE
         inner = (goal_part[1] - goal_part[0]) / scene.width
         if inner >= outer - 2 * CLEARANCE or outer > OPENING_WIDTH:
-            return None  # already as narrow as the goal, or too wide to grip: squeezing would not raise it
+            # The part is already as narrow as the goal part, or too wide to grip: raise the goal's mound
+            # there instead (snail's shell on its wide, low foot).
+            return self._raise(scene, c)
         centre = scene.x((part[0] + part[1] - 1) / 2)
         return self._grip_at(centre, open_d=outer / OPENING_WIDTH, closed_d=inner / OPENING_WIDTH)
+
+    def _raise(self, scene: Scene, c: int) -> list[PlannedAction] | None:
+        """The goal rises into a mound over part of a wider dough: squeeze the dough around column ``c`` from
+        both sides, ``RAISE_GATHER`` beyond the mound's width at half its height, to that width: the fingers
+        press the dough beside the mound down and push it up into the mound."""
+        level = 0.5 * float(scene.goal[c])
+        a, b = next(r for r in _runs(scene.goal >= level) if r[0] <= c < r[1])
+        width = (b - a) / scene.width
+        outer = min(OPENING_WIDTH, width + 2 * RAISE_GATHER)
+        if outer - width < 2 * CLEARANCE:
+            return None  # the mound is nearly as wide as the open gripper: nothing to gather
+        centre = scene.x((a + b - 1) / 2)
+        return self._grip_at(centre, open_d=outer / OPENING_WIDTH, closed_d=width / OPENING_WIDTH)
 
     # -- manipulations ---------------------------------------------------------------------------------------
 

@@ -14,6 +14,14 @@ from lerobot_dough.constants import TABLE_ROW_FRACTION
 
 Fidelity = Literal["fast", "default", "high"]
 
+#: Std of the Gaussian that smooths the particles' density into the rendered dough outline, in particle spacings:
+#: wide enough that the density inside the dough is flat (a particle lattice's ripple is about 1 % at 0.6), and
+#: as narrow as that allows, so that edges and small features stay sharp.
+DOUGH_SMOOTHING: float = 0.6
+#: Pores of the rendered dough narrower than this many particle spacings are closed: where the particles of
+#: worked dough drift apart, the sampling leaves gaps that the material does not have.
+DOUGH_PORE_CLOSING: float = 1.6
+
 #: Per-preset overrides: grid cells across the field of view, particles per cell side, substep length.
 _PRESETS: dict[str, dict[str, float | int]] = {
     "fast": {"grid_res": 48, "particles_per_cell_side": 2, "dt": 6e-4},

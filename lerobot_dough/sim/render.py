@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, DOUGH_HSV_HIGH, DOUGH_HSV_LOW
-from lerobot_dough.sim.config import CellConfig
+from lerobot_dough.sim.config import DOUGH_PORE_CLOSING, DOUGH_SMOOTHING, CellConfig
 from lerobot_dough.sim.geometry import finger_boxes
 
 # OpenCV HSV (H in [0, 180)). Safe margins to the segmentation thresholds, asserted by the tests.
@@ -79,11 +79,11 @@ class Renderer:
         self.table_px = round(cfg.table_row_fraction * h)
         self.px_per_m = np.array([w / cfg.fov_width, h / cfg.fov_height])
         s_px = spacing * self.px_per_m[0]
-        self.splat_radius = max(1, round(0.72 * s_px))
-        self._splat = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.splat_radius + 1,) * 2)
-        close = max(3, round(1.6 * s_px) | 1)
+        #: Display-pixel area of one particle's share of the dough (the sampling cell, spacing^2).
+        self.particle_px_area = float(spacing * spacing * self.px_per_m[0] * self.px_per_m[1])
+        self._blur_sigma = max(0.8, DOUGH_SMOOTHING * s_px)
+        close = max(3, round(DOUGH_PORE_CLOSING * s_px) | 1)
         self._close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close, close))
-        self._blur_sigma = max(0.8, 0.45 * s_px)
 
     # --- geometry -----------------------------------------------------------------------------------------
     def to_pixels(self, pts: np.ndarray) -> np.ndarray:
@@ -93,26 +93,38 @@ class Renderer:
         return np.stack([col, row], axis=-1)
 
     def dough_mask(self, particles: np.ndarray) -> np.ndarray:
-        """Occupancy of the dough at the display resolution (bool HxW), from the particle positions."""
+        """Occupancy of the dough at the display resolution (bool HxW), from the particle positions.
+
+        The outline is the half level of the smoothed material density: every particle adds its share of the
+        dough's area (one sampling cell) at its pixel, a Gaussian spreads it, and pixels where the density
+        reaches 0.5 are dough. Inside the dough the density is about 1, and at a straight edge it falls to 0.5
+        half a particle spacing beyond the last particles, where the material ends; torn, sparse or thin dough
+        shows with the area its particles hold; a closing fills pores narrower than ``DOUGH_PORE_CLOSING``
+        particle spacings. (Drawing a disc per particle and closing the gaps, as before, added a rim to every
+        outline and widened every crumb and strand: worked dough showed up to 40 % larger than its particles'
+        det F area.)
+        """
         h, w = self.hw
-        mask = np.zeros((h, w), dtype=np.uint8)
+        mask = np.zeros((h, w), dtype=bool)
         if len(particles) == 0:
-            return mask.astype(bool)
+            return mask
         px = self.to_pixels(particles)
         cols = np.clip(np.floor(px[:, 0]).astype(np.int64), 0, w - 1)
         rows = np.clip(np.floor(px[:, 1]).astype(np.int64), 0, h - 1)
-        pad = self.splat_radius + 4 * int(np.ceil(self._blur_sigma)) + self._close.shape[0]
+        pad = 4 * int(np.ceil(self._blur_sigma)) + 2
         r0, r1 = max(0, rows.min() - pad), min(h, rows.max() + pad + 1)
         c0, c1 = max(0, cols.min() - pad), min(w, cols.max() + pad + 1)
-        roi = np.zeros((r1 - r0, c1 - c0), dtype=np.uint8)
-        roi[rows - r0, cols - c0] = 255
-        roi = cv2.dilate(roi, self._splat)
-        roi = cv2.morphologyEx(roi, cv2.MORPH_CLOSE, self._close)
-        roi = cv2.GaussianBlur(roi, (0, 0), self._blur_sigma)
-        mask[r0:r1, c0:c1] = roi >= 128
+        roi_w = c1 - c0
+        # particles sharing a pixel add up (bincount: a scatter-add without a Python loop)
+        counts = np.bincount((rows - r0) * roi_w + (cols - c0), minlength=(r1 - r0) * roi_w)
+        density = counts.astype(np.float32) * np.float32(self.particle_px_area)
+        density = cv2.GaussianBlur(density.reshape(r1 - r0, roi_w), (0, 0), self._blur_sigma)
+        # pores narrower than the closing (gaps in the particle sampling, not in the dough) are filled
+        inside = cv2.morphologyEx((density >= 0.5).view(np.uint8), cv2.MORPH_CLOSE, self._close)
+        mask[r0:r1, c0:c1] = inside.view(bool)
         # nothing of the dough is visible below the table surface
-        mask[self.table_px :] = 0
-        return mask.astype(bool)
+        mask[self.table_px :] = False
+        return mask
 
     # --- drawing ----------------------------------------------------------------------------------------------
     def background(self, app: Appearance) -> np.ndarray:

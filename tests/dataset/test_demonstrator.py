@@ -245,3 +245,42 @@ def test_small_collection_looks_like_human_data(tmp_path) -> None:
     assert summary["near_zero_after_switch_share"] == summary["reward_near_zero_share"], summary
     assert summary["final_iou_share_0.6_0.85"] >= 0.5, summary
     assert summary["final_iou_mean"] >= 0.6, summary
+
+
+@pytest.mark.timeout(120)
+def test_raise_squeezes_a_wide_slab_up_into_the_snail_shell() -> None:
+    """A slab wider than the open gripper under a snail goal: the player squeezes the dough around the shell
+    (both fingers come down beside it and close to its width), which raises the dough there and the score while
+    the fingers hold it. (Here the raised shell slumps again once the open fingers are lifted away.)"""
+    from lerobot_dough.dataset.demonstrator import OPENING_WIDTH, Scene
+    from lerobot_dough.reward import relief_from_mask, resample_goal
+    from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
+
+    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
+    cell.reset(DoughLayout.rectangle(0.5, 0.47, 0.07), seed=2)
+    goal = make_goal("snail")
+    demo = ScriptedDemonstrator(_profile(click_noise=0.0), np.random.default_rng(0))
+    image = cell.render()
+    relief = relief_from_mask(dough_mask(image))
+    scene = Scene(relief, resample_goal(goal, len(relief)))
+    # the shell's columns at half its height (the head, at the other end, is not part of it)
+    top = int(np.argmax(scene.goal))
+    high = scene.goal >= 0.5 * scene.goal[top]
+    lo, hi = top, top
+    while high[lo - 1]:
+        lo -= 1
+    while high[hi + 1]:
+        hi += 1
+    shell = np.arange(lo, hi + 1)
+    plan = demo._squeeze(scene)
+    assert plan is not None and len(plan) == 5
+    grip = plan[2].action  # come down open, close on the dough
+    assert abs(grip[0] - scene.x(shell.mean())) < 0.02  # centred on the shell, not on the whole slab
+    assert grip[3] * OPENING_WIDTH == pytest.approx(len(shell) / scene.width, abs=0.02)
+    assert plan[1].action[3] > grip[3] and plan[2].keyframe
+    iou0, height0 = compute_reward(image, goal).iou, relief[shell].max()
+    for planned in plan[:3]:  # above, down open, close
+        cell.step(planned.action)
+    image = cell.render()
+    assert relief_from_mask(dough_mask(image))[shell].max() > height0 + 0.02
+    assert compute_reward(image, goal).iou > iou0 + 0.05

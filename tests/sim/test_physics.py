@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from lerobot_dough.constants import MIN_REGION_AREA_FRACTION
+from lerobot_dough.constants import MIN_REGION_AREA_FRACTION, TABLE_ROW_FRACTION
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout, DoughPiece
 
 
@@ -39,8 +39,10 @@ def test_area_is_kept_over_pushes_dents_and_squeezes() -> None:
     cell, area0 = _run(actions)
     assert abs(cell.dough_area() / area0 - 1.0) < 0.03
     assert np.isfinite(cell.particles()).all()
-    # The rendered outline (what the reward sees) shrinks more than det F says: about 6 % here, and more after
-    # repeated flat presses (cause not settled yet). This bound keeps it from getting worse unnoticed.
+    # The rendered outline (what the reward sees) shrinks more than det F says: about 9 % here, and far more after
+    # repeated flat presses at this ("default") fidelity, where the particles bunch up (median neighbour distance
+    # 0.8 -> 0.25 spacings after five wide presses) while det F stays near 1: a simulation effect, not a drawing
+    # one (see the wide-press test below). This bound keeps it from getting worse unnoticed.
     mask_ratio = cell.dough_mask_truth(480, 640).mean() / mask_area0
     assert 0.9 < mask_ratio < 1.03
 
@@ -72,9 +74,13 @@ def test_dent_lowers_the_local_height() -> None:
 
 def test_closed_blade_cut_gives_two_pieces_that_stay_apart() -> None:
     cell, _ = _run([[0.5, 0.5, 0, 0.0], [0.5, 0.75, 0, 0.0], [0.5, 0.4, 0, 0.0], [0.5, 0.3, 0, 0.0]])
-    comps = _components(cell)
-    assert len(comps) == 2
-    cols = [np.flatnonzero(c.any(axis=0)) for c in comps]
+    comps = sorted(_components(cell), key=lambda c: -int(c.sum()))
+    assert len(comps) >= 2
+    # The blade may leave a crumb in the cut; everything but the two halves is small.
+    halves = comps[0].sum() + comps[1].sum()
+    assert comps[1].sum() > 0.4 * comps[0].sum()
+    assert halves > 0.9 * cell.dough_mask_truth().sum()
+    cols = [np.flatnonzero(c.any(axis=0)) for c in comps[:2]]
     left, right = sorted(cols, key=lambda c: c.mean())
     assert right.min() > left.max()  # separated columns: the pieces did not flow back together
 
@@ -117,3 +123,22 @@ def test_rotated_gripper_acts_as_one_wide_tool(gamma: int) -> None:
     p = cell.particles()
     centre = np.abs(p[:, 0] - 0.5 * cell.cfg.fov_width) < 0.01
     assert p[centre, 1].max() < top0 - 0.008  # it dents like a wide blade instead of straddling the dough
+
+
+def test_rendered_area_follows_the_dough_area_over_wide_presses() -> None:
+    """The rendered outline (what the reward sees) keeps the dough's physical area (det F) while repeated wide
+    presses flatten and tear it, at the collection's fidelity. (The former disc-per-particle drawing grew
+    to +18 % here and to +40 % on worked dough; at the "default" fidelity the particles themselves bunch up
+    under such presses, a simulation effect that no drawing of the particles can undo.)"""
+    cell = DoughCell(CellConfig.preset("fast"), seed=0)
+    cell.reset()
+    renderer = cell._batch.renderer
+    px_area = float(np.prod(renderer.px_per_m))
+    median_height0 = np.median(cell.particles()[:, 1])
+    ratios = []
+    for x in (0.35, 0.45, 0.55, 0.65, 0.5):
+        for y in (0.3, TABLE_ROW_FRACTION - 0.025, 0.3):
+            cell.step(np.array([x, y, 1.0, 0.0]))
+        ratios.append(renderer.dough_mask(cell.particles()).sum() / (cell.dough_area() * px_area))
+    assert np.median(cell.particles()[:, 1]) < 0.7 * median_height0  # flattened
+    assert all(0.93 < r < 1.04 for r in ratios), np.round(ratios, 3)
