@@ -36,7 +36,7 @@ logger = logging.getLogger(__name__)
 #: preset -> (sessions, step limit per goal, simulator fidelity)
 PRESETS: dict[str, tuple[int, int, str]] = {
     "quick": (1, 4, "fast"),
-    "thesis": (24, 100, "fast"),  # 120 episodes (thesis 116); 6808 transitions at seed 0 (thesis 7250)
+    "thesis": (24, 100, "fast"),  # 120 episodes (thesis 116); 6908 transitions at seed 0 (thesis 7250)
 }
 
 

@@ -109,7 +109,7 @@ class PlayerProfile:
             press_depth=float(rng.uniform(-0.01, 0.005)),
             satisfied_iou=float(rng.uniform(0.62, 0.9)),
             patience=int(rng.integers(30, 70)),
-            warmup_moves=int(rng.integers(4, 15)),
+            warmup_moves=int(rng.integers(6, 21)),
             bar_decay=float(rng.uniform(0.001, 0.005)),
         )
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import synthetic_frame, synthetic_goal
 
+from lerobot_dough.constants import REWARD
 from lerobot_dough.dataset.demonstrator import (
     MIN_BAR,
     NEAR_ZERO,
@@ -242,7 +243,14 @@ def test_small_collection_looks_like_human_data(tmp_path) -> None:
     assert json.loads((root / SUMMARY_FILE).read_text()) == summary
     assert summary["episodes"] == 2
     assert summary["near_zero_after_switch_share"] >= 0.1, summary
-    assert summary["near_zero_after_switch_share"] == summary["reward_near_zero_share"], summary
+    # Every near-0 reward is on the way to the goal (warm-up, pushes or a carry over), none after the score
+    # first passed 0.3: the zeros come from the goal switch, not from a player who wrecks the dough.
+    ds = load_dough_dataset("local/human_like", root=root)
+    cols = ds.hf_dataset.select_columns([REWARD, "episode_index"]).with_format("numpy")[:]
+    reward, episode = np.asarray(cols[REWARD]).reshape(-1), np.asarray(cols["episode_index"]).reshape(-1)
+    for e in np.unique(episode):
+        r = reward[episode == e]
+        assert np.flatnonzero(r < 0.05).max() < np.flatnonzero(r >= 0.3).min(), np.round(r, 2)
     assert summary["final_iou_share_0.6_0.85"] >= 0.5, summary
     assert summary["final_iou_mean"] >= 0.6, summary
 
