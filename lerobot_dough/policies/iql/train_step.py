@@ -94,8 +94,7 @@ class TrainStep:
         return metrics.detach()
 
     def _functional_loss(self, params: dict[str, Tensor], *batch: Tensor) -> tuple[Tensor, Tensor]:
-        loss, metrics = torch.func.functional_call(self._loss, params, batch)
-        return loss, metrics
+        return torch.func.functional_call(self._loss, params, batch)
 
     def _functional_step(self, *batch: Tensor) -> Tensor:
         self.policy.track_reward_bound(batch[3])
