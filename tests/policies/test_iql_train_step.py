@@ -13,6 +13,7 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from safetensors.torch import load_file
 
 from lerobot_dough.policies.iql import IQLConfig
+from lerobot_dough.policies.iql.compile_passes import UnfuseBiasAddmm
 from lerobot_dough.policies.iql.fast_train import (
     FastDatasetConfig,
     FastTrainConfig,
@@ -21,7 +22,12 @@ from lerobot_dough.policies.iql.fast_train import (
 )
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
-from lerobot_dough.policies.iql.train_step import TrainStep
+from lerobot_dough.policies.iql.train_step import (
+    TrainStep,
+    adam_bias_corrections,
+    adam_update_,
+    init_adam_state,
+)
 
 STEPS = 3
 
@@ -37,14 +43,23 @@ def _setup(root: Path, repo_id: str, **cfg_kwargs) -> tuple[IQLPolicy, list[tupl
     return policy, batches
 
 
-def _run(policy: IQLPolicy, batches, **step_kwargs) -> tuple[IQLPolicy, torch.Tensor]:
+def _run(
+    policy: IQLPolicy, batches, optimizer=None, **step_kwargs
+) -> tuple[IQLPolicy, torch.Tensor, torch.optim.Optimizer]:
     policy = copy.deepcopy(policy)
     fused = not step_kwargs.get("compile", False)
-    step = TrainStep(policy, build_optimizer(policy, fused=fused), grad_clip_norm=1.0, **step_kwargs)
+    optimizer = (optimizer or (lambda pol: build_optimizer(pol, fused=fused)))(policy)
+    step = TrainStep(policy, optimizer, grad_clip_norm=1.0, **step_kwargs)
     torch.manual_seed(1)  # the same random shifts in every run
     metrics = torch.stack([step(*b) for b in batches])
     assert metrics.shape == (STEPS, len(step.metric_names)) and not metrics.requires_grad
-    return policy, metrics
+    return policy, metrics, optimizer
+
+
+def _optimizer_state(optimizer: torch.optim.Optimizer) -> list[torch.Tensor]:
+    return [
+        t.detach().flatten().float() for s in optimizer.state_dict()["state"].values() for t in s.values()
+    ]
 
 
 def _flat(policy: IQLPolicy) -> torch.Tensor:
@@ -59,11 +74,15 @@ def test_functional_step_is_the_eager_step(data, request):
     if data == "dough_like":
         kwargs.update(encoder_channels=(8, 8, 8, 8), random_shift_pad=2)
     policy, batches = _setup(root, f"test/{data}", **kwargs)
-    eager, eager_metrics = _run(policy, batches)
-    functional, functional_metrics = _run(policy, batches, functional=True)
+    eager, eager_metrics, eager_opt = _run(policy, batches)
+    functional, functional_metrics, functional_opt = _run(policy, batches, functional=True)
     assert not torch.equal(_flat(eager), _flat(policy))  # the step did something
     torch.testing.assert_close(_flat(functional), _flat(eager), rtol=0, atol=1e-6)
     torch.testing.assert_close(functional_metrics, eager_metrics, rtol=1e-5, atol=1e-6)
+    # Adam written out (adam_update_) leaves torch.optim's state: a checkpoint resumes in either trainer.
+    assert eager_opt.state_dict()["state"].keys() == functional_opt.state_dict()["state"].keys()
+    for f, e in zip(_optimizer_state(functional_opt), _optimizer_state(eager_opt), strict=True):
+        torch.testing.assert_close(f, e, rtol=1e-5, atol=1e-7)
     # The target critics moved, and the reward bound was tracked, in both.
     torch.testing.assert_close(functional.reward_abs_max, eager.reward_abs_max)
     assert eager.reward_abs_max > 0
@@ -113,3 +132,73 @@ def test_compiled_step_needs_the_optimiser_to_hold_the_trainable_parameters(poin
         TrainStep(policy, partial, compile=True)
     with pytest.raises(ValueError, match="functional"):
         TrainStep(policy, partial, compile=True, functional=False)
+
+
+@pytest.mark.parametrize(
+    "make_opt",
+    [
+        lambda ps: torch.optim.Adam(ps, lr=1e-2, betas=(0.8, 0.95), eps=1e-6),
+        lambda ps: torch.optim.Adam(ps, lr=1e-2, weight_decay=0.1),
+        lambda ps: torch.optim.AdamW(ps, lr=1e-2, weight_decay=0.1),
+        lambda ps: torch.optim.Adam([{"params": ps[:1], "lr": 1e-3}, {"params": ps[1:]}], lr=1e-2),
+    ],
+    ids=["betas", "adam-l2", "adamw", "groups"],
+)
+def test_written_out_adam_is_torch_adam(make_opt):
+    """adam_update_ against torch.optim on the same gradients: parameters and state, step by step."""
+    gen = torch.Generator().manual_seed(0)
+    ref = [torch.nn.Parameter(torch.randn(shape, generator=gen)) for shape in [(5, 3), (3,), (7,)]]
+    ours = [torch.nn.Parameter(p.detach().clone()) for p in ref]
+    ref_opt, our_opt = make_opt(ref), make_opt(ours)
+    init_adam_state(our_opt)
+    for _ in range(5):
+        grads = [torch.randn(p.shape, generator=gen) for p in ref]
+        for p, g in zip(ref, grads, strict=True):
+            p.grad = g
+        ref_opt.step()
+        with torch.no_grad():
+            adam_update_(our_opt, grads, adam_bias_corrections(our_opt))
+    for a, b in zip(ours, ref, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+    for a, b in zip(_optimizer_state(our_opt), _optimizer_state(ref_opt), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+
+
+def test_other_optimisers_keep_their_own_step(point_mass_root: Path):
+    """An optimiser adam_update_ does not cover (here amsgrad) runs its own step(): the same training."""
+    policy, batches = _setup(point_mass_root, "test/point_mass", hidden_dims=(32, 32))
+
+    def amsgrad(pol: IQLPolicy) -> torch.optim.Optimizer:
+        return torch.optim.Adam(pol.get_optim_params(), lr=3e-4, amsgrad=True)
+
+    eager, _, _ = _run(policy, batches, optimizer=amsgrad)
+    functional, _, optimizer = _run(policy, batches, optimizer=amsgrad, functional=True)
+    assert "max_exp_avg_sq" in next(iter(optimizer.state.values()))
+    torch.testing.assert_close(_flat(functional), _flat(eager), rtol=0, atol=1e-6)
+
+
+def test_unfuse_bias_addmm_rewrites_cpu_addmm():
+    """The compile pass turns addmm into mm + bias (fusable) and computes the same values."""
+    from torch.fx.experimental.proxy_tensor import make_fx
+
+    gen = torch.Generator().manual_seed(0)
+    x, w, b = (torch.randn(shape, generator=gen) for shape in [(8, 5), (4, 5), (4,)])
+    gm = make_fx(lambda x, w, b: torch.relu(torch.nn.functional.linear(x, w, b)))(x, w, b)
+    assert any(n.target is torch.ops.aten.addmm.default for n in gm.graph.nodes)
+    expected = gm(x, w, b)
+    UnfuseBiasAddmm()(gm.graph)
+    gm.recompile()
+    targets = {n.target for n in gm.graph.nodes}
+    assert torch.ops.aten.addmm.default not in targets and torch.ops.aten.mm.default in targets
+    torch.testing.assert_close(gm(x, w, b), expected)
+
+
+def test_compiled_steps_of_two_policies_in_one_process(point_mass_root: Path):
+    """The compiled step skips the module-structure guards: a second policy of other sizes and config must
+    still get its own graph and train like its eager step."""
+    for hidden, expectile in (((16, 16), 0.9), ((24, 24), 0.6)):
+        kwargs = {"hidden_dims": hidden, "expectile": expectile}
+        policy, batches = _setup(point_mass_root, "test/point_mass", **kwargs)
+        _, eager, _ = _run(policy, batches)
+        _, compiled, _ = _run(policy, batches, compile=True)
+        torch.testing.assert_close(compiled, eager, rtol=1e-3, atol=1e-5)

@@ -104,17 +104,23 @@ def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimi
 
     Same update rule and state-dict layout (so checkpoints resume in either trainer), but one kernel per
     parameter instead of a Python loop over element-wise ops: about 1.5x the whole eager IQL step on CPU.
-    ``fused=False`` keeps PyTorch's default (foreach) implementation, which ``torch.compile`` fuses itself.
+    ``fused=False`` is for the compiled step, which writes Adam out in its graph on the optimiser's state
+    (``train_step.adam_update_``); on a GPU its step counters then live on the device (``capturable``), so
+    the graph reads no host memory.
     """
     optimizer = policy.config.get_optimizer_preset().build(policy.get_optim_params())
     if (
-        fused
-        and type(optimizer) in (torch.optim.Adam, torch.optim.AdamW)
-        and optimizer.defaults.get("fused") is None
+        type(optimizer) not in (torch.optim.Adam, torch.optim.AdamW)
+        or optimizer.defaults.get("fused") is not None
     ):
+        return optimizer  # another optimiser, or the preset chose its kernel itself
+    if fused:
         defaults = {**optimizer.defaults, "foreach": None, "fused": True}
-        optimizer = type(optimizer)(policy.get_optim_params(), **defaults)
-    return optimizer
+    elif torch.device(policy.config.device).type != "cpu":
+        defaults = {**optimizer.defaults, "capturable": True}
+    else:
+        return optimizer
+    return type(optimizer)(policy.get_optim_params(), **defaults)
 
 
 def _save(policy: IQLPolicy, preprocessor, postprocessor, optimizer, cfg: FastTrainConfig, step: int) -> Path:

@@ -4,12 +4,15 @@ Two implementations of the same step:
 
 * eager: ``loss.backward()`` and the optimiser, as lerobot-train does it;
 * compiled (``compile=True``): the gradients come from ``torch.func.grad_and_value`` over the policy's
-  trainable parameters instead of the autograd engine, so that ``torch.compile`` sees the forward, the
-  backward, the clipping and the target update as graphs it can fuse (the optimiser step stays its own graph:
-  PyTorch breaks the graph around it on purpose). On a small MLP policy the eager step is dominated by the
+  trainable parameters instead of the autograd engine, and an Adam / AdamW optimiser's update is written out
+  on its own state tensors (``adam_update_``), so that ``torch.compile`` sees the forward, the backward, the
+  clipping, Adam and the target update as one graph. On a small MLP policy the eager step is dominated by the
   per-operation cost of a few hundred small operations, which this removes; the matrix products stay.
+  ``optimizer.step()`` itself would break the graph twice (PyTorch does so on purpose around it), and each
+  resumed graph re-checks its guards on every parameter and optimiser state: about 0.5 ms a step here.
 
-Both use the caller's optimiser, so the parameter and optimiser-state layout (and the checkpoints) is the same.
+Both use the caller's optimiser and its state, so the parameter and optimiser-state layout (and the
+checkpoints) is the same.
 """
 
 from __future__ import annotations
@@ -32,6 +35,79 @@ class _Loss(nn.Module):
     def forward(self, *batch: Tensor) -> tuple[Tensor, Tensor]:
         loss, metrics = self.policy.compute_loss(*batch, update_reward_bound=False)
         return loss, torch.stack(list(metrics.values()))
+
+
+def supports_adam_update(optimizer: torch.optim.Optimizer) -> bool:
+    """Whether ``adam_update_`` is this optimiser's update rule (plain Adam / AdamW, any lr, betas, eps and
+    weight decay; not amsgrad, maximize or differentiable)."""
+    if type(optimizer) not in (torch.optim.Adam, torch.optim.AdamW):
+        return False
+    return not any(
+        g.get("amsgrad") or g.get("maximize") or g.get("differentiable") for g in optimizer.param_groups
+    )
+
+
+def init_adam_state(optimizer: torch.optim.Optimizer) -> None:
+    """Create the state ``torch.optim.Adam`` creates on its first step, for parameters that have none yet."""
+    for group in optimizer.param_groups:
+        for p in group["params"]:
+            state = optimizer.state[p]
+            if not state:
+                step_device = p.device if group.get("fused") or group.get("capturable") else "cpu"
+                state["step"] = torch.zeros((), dtype=torch.float32, device=step_device)
+                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+
+
+def steps_in_lockstep(optimizer: torch.optim.Optimizer) -> bool:
+    """Whether the parameters of each group have taken the same number of steps (one host read, once)."""
+    for group in optimizer.param_groups:
+        steps = {float(optimizer.state[p]["step"]) for p in group["params"]}
+        if len(steps) > 1:
+            return False
+    return True
+
+
+def adam_bias_corrections(optimizer: torch.optim.Optimizer) -> Tensor:
+    """``[[lr / (1 - beta1^t), sqrt(1 - beta2^t)], ...]`` per parameter group for the coming step ``t``.
+
+    Computed before the compiled step and passed in: inside the graph, the compiler would recompute the two
+    powers for every vector of every parameter (a fifth of Adam's time on a CPU). Each group's parameters
+    share one step count (``adam_update_`` advances them together). Step counts on the CPU (torch's default)
+    are read there, in double precision as torch.optim does; device-side ones (``capturable``) stay there.
+    """
+    device = optimizer.param_groups[0]["params"][0].device
+    rows = []
+    for group in optimizer.param_groups:
+        step = optimizer.state[group["params"][0]]["step"]
+        beta1, beta2 = group["betas"]
+        if step.device.type == "cpu":
+            t = float(step) + 1
+            rows.append(torch.tensor([group["lr"] / (1 - beta1**t), (1 - beta2**t) ** 0.5]))
+        else:
+            t = step + 1
+            rows.append(torch.stack([group["lr"] / (1 - beta1**t), (1 - beta2**t).sqrt()]))
+    return torch.stack(rows).to(device, torch.float32)
+
+
+def adam_update_(optimizer: torch.optim.Optimizer, grads: list[Tensor], corrections: Tensor) -> None:
+    """One Adam / AdamW step of ``optimizer`` with ``grads`` (in ``param_groups`` order) and this step's
+    ``adam_bias_corrections``, in place on the parameters and the optimiser's own state (``step``,
+    ``exp_avg``, ``exp_avg_sq``): torch.optim's rule."""
+    grad_iter = iter(grads)
+    for group, (step_size, bias2_sqrt) in zip(optimizer.param_groups, corrections, strict=True):
+        lr, (beta1, beta2), eps, decay = group["lr"], group["betas"], group["eps"], group["weight_decay"]
+        decoupled = type(optimizer) is torch.optim.AdamW or group.get("decoupled_weight_decay", False)
+        for p in group["params"]:
+            state, g = optimizer.state[p], next(grad_iter)
+            if decay and decoupled:
+                p.mul_(1 - lr * decay)
+            elif decay:
+                g = g + decay * p
+            state["step"].add_(1)
+            state["exp_avg"].lerp_(g, 1 - beta1)
+            state["exp_avg_sq"].mul_(beta2).addcmul_(g, g, value=1 - beta2)
+            p.sub_(state["exp_avg"] / (state["exp_avg_sq"].sqrt() / bias2_sqrt + eps) * step_size)
 
 
 class TrainStep:
@@ -66,9 +142,29 @@ class TrainStep:
                     "the optimiser must hold exactly the policy's trainable parameters for the compiled step."
                 )
             self._grad_and_loss = torch.func.grad_and_value(self._functional_loss, has_aux=True)
-            self._step = (
-                torch.compile(self._functional_step, mode=compile_mode) if compile else self._functional_step
-            )
+            # Adam written out in the graph; any other optimiser runs its own step (and breaks the graph).
+            self.in_graph_adam = supports_adam_update(optimizer)
+            if self.in_graph_adam:
+                init_adam_state(optimizer)
+                self.in_graph_adam = steps_in_lockstep(optimizer)
+            if self.in_graph_adam:
+                names = {id(p): name for name, p in self.named.items()}
+                self._adam_order = [names[id(p)] for p in self.params]
+            self._step = self._functional_step
+            if compile and compile_mode == "default":
+                # imports Inductor
+                from lerobot_dough.policies.iql.compile_passes import (
+                    UnfuseBiasAddmm,
+                    skip_module_structure_guards,
+                )
+
+                options = {
+                    "post_grad_custom_post_pass": UnfuseBiasAddmm(),
+                    "guard_filter_fn": skip_module_structure_guards,
+                }
+                self._step = torch.compile(self._functional_step, options=options)
+            elif compile:  # torch.compile takes a mode or options, not both
+                self._step = torch.compile(self._functional_step, mode=compile_mode)
 
     @property
     def metric_names(self) -> list[str]:
@@ -79,7 +175,8 @@ class TrainStep:
             return self._step(*batch)
         # torch.func.grad differentiates inside; outside it, nothing needs an autograd graph.
         with torch.no_grad():
-            return self._step(*batch)
+            corrections = adam_bias_corrections(self.optimizer) if self.in_graph_adam else None
+            return self._step(corrections, *batch)
 
     def _eager_step(self, *batch: Tensor) -> Tensor:
         loss, metrics = self.policy.compute_loss(*batch)
@@ -96,7 +193,7 @@ class TrainStep:
     def _functional_loss(self, params: dict[str, Tensor], *batch: Tensor) -> tuple[Tensor, Tensor]:
         return torch.func.functional_call(self._loss, params, batch)
 
-    def _functional_step(self, *batch: Tensor) -> Tensor:
+    def _functional_step(self, adam_corrections: Tensor | None, *batch: Tensor) -> Tensor:
         self.policy.track_reward_bound(batch[3])
         grads, (_, metrics) = self._grad_and_loss(self.named, *batch)
         if self.clip > 0:
@@ -108,8 +205,11 @@ class TrainStep:
             scale = torch.clamp(self.clip / (norm + 1e-6), max=1.0)
             grads = {name: g * scale for name, g in grads.items()}
             metrics = torch.cat([metrics, norm[None]])
-        for name, p in self.named.items():
-            p.grad = grads[name]
-        self.optimizer.step()
+        if adam_corrections is not None:
+            adam_update_(self.optimizer, [grads[name] for name in self._adam_order], adam_corrections)
+        else:
+            for name, p in self.named.items():
+                p.grad = grads[name]
+            self.optimizer.step()
         self.policy.update()
         return metrics
