@@ -73,8 +73,9 @@ class FastTrainConfig:
     #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
     #: the dataset's ``keyframe`` column, if it has one.
     keyframes: list[int] = field(default_factory=list)
-    #: torch.compile the whole gradient step (loss, gradients, clipping, Adam, target update; about 1 min of
-    #: compiling on a CPU, then about 1.5x the eager rate); compile_mode "reduce-overhead" adds CUDA graphs.
+    #: torch.compile the whole gradient step as one graph (loss, gradients, clipping, Adam, target update;
+    #: 25-50 s of compiling an MLP policy on a CPU, then about 2x the eager rate); compile_mode
+    #: "reduce-overhead" adds CUDA graphs.
     compile: bool = False
     compile_mode: str = "default"
     resume: bool = False
