@@ -1,6 +1,7 @@
 """d3rlpy's IQL on an exported transition file; runs inside .venv-bench (see benchmarks/setup_d3rlpy.sh).
 
-Prints one JSON line: {"steps_per_s": ..., "return": ...}. Same sizes as our IQL: [256, 256] MLPs for actor,
+Prints one JSON line: {"steps_per_s": ..., "window_steps_per_s": [...], "return": ...}; the window rates are
+timed every ``--window`` steps inside ``fit`` (a step callback), like our trainer's log windows. Same sizes as our IQL: [256, 256] MLPs for actor,
 twin Q and V, batch 64, Adam 3e-4, expectile/weight_temp/tau as given, observations standardised, actions
 min-max scaled to [-1, 1] (like LeRobot's normaliser in front of our tanh-Gaussian actor).
 """
@@ -8,6 +9,7 @@ min-max scaled to [-1, 1] (like LeRobot's normaliser in front of our tanh-Gaussi
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 
@@ -20,6 +22,7 @@ def main() -> None:
     p.add_argument("--data", required=True)
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--warmup", type=int, default=50)
+    p.add_argument("--window", type=int, default=200)
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--expectile", type=float, default=0.9)
     p.add_argument("--beta", type=float, default=5.0)
@@ -62,9 +65,15 @@ def main() -> None:
         "save_interval": 10**9,
     }
     algo.fit(dataset, n_steps=a.warmup, n_steps_per_epoch=a.warmup, **fit)
-    t0 = time.perf_counter()
-    algo.fit(dataset, n_steps=a.steps, n_steps_per_epoch=a.steps, **fit)
-    steps_per_s = a.steps / (time.perf_counter() - t0)
+    marks = [time.perf_counter()]
+
+    def mark(_algo: object, _epoch: int, step: int) -> None:
+        if step % a.window == 0:
+            marks.append(time.perf_counter())
+
+    algo.fit(dataset, n_steps=a.steps, n_steps_per_epoch=a.steps, callback=mark, **fit)
+    steps_per_s = a.steps / (time.perf_counter() - marks[0])
+    windows = [a.window / (t1 - t0) for t0, t1 in itertools.pairwise(marks)]
     ret = None
     if a.eval_episodes:
         import gymnasium as gym
@@ -80,7 +89,7 @@ def main() -> None:
                 total += float(r)
                 done = term or trunc
         ret = total / a.eval_episodes
-    print(json.dumps({"steps_per_s": steps_per_s, "return": ret}))
+    print(json.dumps({"steps_per_s": steps_per_s, "window_steps_per_s": windows, "return": ret}))
 
 
 if __name__ == "__main__":

@@ -6,10 +6,11 @@ actor, twin Q and V), batch 64, expectile 0.9, beta 5. Run side by side in one i
     bash benchmarks/setup_d3rlpy.sh            # once: d3rlpy in .venv-bench
     .venv/bin/python benchmarks/iql.py --steps 2000 [--compile] [--lerobot-train-steps 200] [--device cuda]
 
-Our fast path's rate is measured inside its loop (fast_train's ``steps_per_s``, after a warm-up log window);
-lerobot-train's as (T(2N) - T(N)) / N over two subprocess runs, so start-up cancels out; d3rlpy's around its
-``fit`` after a warm-up, once before and once after ours (the baseline is their mean). Prints a table with
-ratios against d3rlpy.
+Our fast path's rate is measured inside its loop (fast_train's ``steps_per_s`` per log window, after a
+warm-up window); d3rlpy's inside its ``fit`` over windows of the same length (a step callback), once before
+and once after ours; lerobot-train's as (T(2N) - T(N)) / N over two subprocess runs, so start-up cancels out.
+The table gives each trainer's median window rate (a shared machine's slow spells hit single windows; the
+median of d3rlpy's windows pools both of its runs) and, in brackets, the plain rate over all timed steps.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 import csv
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,7 +33,10 @@ sys.path.insert(0, str(HERE))
 from pendulum_data import REPO_ID, write_datasets  # noqa: E402
 
 
-def fast_path(ds_root: Path, out: Path, steps: int, device: str, batch: int, compile_: bool) -> float:
+def fast_path(
+    ds_root: Path, out: Path, steps: int, device: str, batch: int, compile_: bool
+) -> tuple[float, float]:
+    """-> (median window rate, rate over all timed steps)."""
     from lerobot_dough.policies.iql import IQLConfig
     from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
 
@@ -51,7 +56,7 @@ def fast_path(ds_root: Path, out: Path, steps: int, device: str, batch: int, com
     train(cfg)
     with open(out / "train_metrics.csv") as f:
         rates = [float(r["steps_per_s"]) for r in csv.DictReader(f)][1:]  # the first window includes warm-up
-    return len(rates) * warm / sum(warm / r for r in rates)
+    return statistics.median(rates), len(rates) * warm / sum(warm / r for r in rates)
 
 
 def lerobot_train(ds_root: Path, out: Path, steps: int, device: str, batch: int, env: dict) -> float:
@@ -86,6 +91,7 @@ def d3rlpy_iql(npz: Path, steps: int, device: str, batch: int, env: dict, eval_e
         raise SystemExit("d3rlpy venv missing: run `bash benchmarks/setup_d3rlpy.sh` first.")
     args = [str(python), str(HERE / "d3rlpy_iql_runner.py"), f"--data={npz}", f"--steps={steps}"]
     args += [f"--batch={batch}", f"--device={device}", f"--eval-episodes={eval_episodes}"]
+    args += [f"--window={max(steps // 10, 50)}"]  # the fast path's log window
     proc = subprocess.run(args, check=True, env=env, capture_output=True, text=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -116,8 +122,8 @@ def main() -> None:
     env = {**os.environ, "OMP_NUM_THREADS": str(a.threads), "HF_HUB_OFFLINE": "1"}
     work = a.workdir or Path(tempfile.mkdtemp(prefix="iql_bench_"))
     ds_root, npz = write_datasets(work / "data")
-    results: dict[str, float] = {}
-    d3rlpy_first = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)["steps_per_s"]
+    results: dict[str, tuple[float, float]] = {}  # name -> (median window rate, overall rate)
+    d3rlpy_first = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)
     results["ours: fast path (lerobot-dough train)"] = fast_path(
         ds_root, work / f"fast_{time.time_ns()}", a.steps, a.device, a.batch, False
     )
@@ -126,22 +132,30 @@ def main() -> None:
             ds_root, work / f"fastc_{time.time_ns()}", a.steps, a.device, a.batch, True
         )
     if not a.skip_lerobot_train:
-        results["ours: lerobot-train --policy.type=iql"] = lerobot_train(
+        rate = lerobot_train(
             ds_root, work / f"lr_{time.time_ns()}", a.lerobot_train_steps or a.steps, a.device, a.batch, env
         )
-    # d3rlpy runs again last: its mean brackets ours in time, so a load change during the run cancels out.
-    d3rlpy_last = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)["steps_per_s"]
-    base = results["d3rlpy IQL"] = (d3rlpy_first + d3rlpy_last) / 2
-    results = {"d3rlpy IQL": base, **{k: v for k, v in results.items() if k != "d3rlpy IQL"}}
+        results["ours: lerobot-train --policy.type=iql"] = (rate, rate)
+    # d3rlpy runs again last: its runs bracket ours in time, so a load change during the run cancels out.
+    d3rlpy_last = d3rlpy_iql(npz, a.steps, a.device, a.batch, env)
+    windows = d3rlpy_first["window_steps_per_s"] + d3rlpy_last["window_steps_per_s"]
+    overall = (d3rlpy_first["steps_per_s"] + d3rlpy_last["steps_per_s"]) / 2
+    results = {"d3rlpy IQL": (statistics.median(windows), overall), **results}
+    base, base_overall = results["d3rlpy IQL"]
     print(
         f"\nIQL gradient steps/s, Pendulum-v1 mixed data, batch {a.batch}, [256, 256] MLPs, device {a.device}, "
-        f"{a.threads} thread(s), {a.steps} timed steps"
+        f"{a.threads} thread(s), {a.steps} timed steps; median of the log windows (all timed steps)"
     )
-    print(f"{'trainer':<42} {'steps/s':>10} {'vs d3rlpy':>10}")
-    for name, value in results.items():
-        print(f"{name:<42} {value:>10.1f} {value / base:>9.2f}x")
-    print(f"(d3rlpy: {d3rlpy_first:.1f} steps/s before ours, {d3rlpy_last:.1f} after)")
-    fast = max(v for k, v in results.items() if k.startswith("ours: fast path"))
+    print(f"{'trainer':<42} {'steps/s':>18} {'vs d3rlpy':>18}")
+    for name, (median, total) in results.items():
+        print(
+            f"{name:<42} {median:>8.1f} ({total:>7.1f}) {median / base:>8.2f}x ({total / base_overall:>5.2f}x)"
+        )
+    print(
+        f"(d3rlpy: {d3rlpy_first['steps_per_s']:.1f} steps/s before ours, {d3rlpy_last['steps_per_s']:.1f} after; "
+        f"window rates {min(windows):.1f}-{max(windows):.1f})"
+    )
+    fast = max(v[0] for k, v in results.items() if k.startswith("ours: fast path"))
     print(f"\n1M steps at this rate: fast path {1e6 / fast / 60:.1f} min, d3rlpy {1e6 / base / 60:.1f} min")
 
 
