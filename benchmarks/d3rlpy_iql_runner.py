@@ -1,9 +1,11 @@
 """d3rlpy's IQL on an exported transition file; runs inside .venv-bench (see benchmarks/setup_d3rlpy.sh).
 
 Prints one JSON line: {"steps_per_s": ..., "window_steps_per_s": [...], "return": ...}; the window rates are
-timed every ``--window`` steps inside ``fit`` (a step callback), like our trainer's log windows. Same sizes as our IQL: [256, 256] MLPs for actor,
-twin Q and V, batch 64, Adam 3e-4, expectile/weight_temp/tau as given, observations standardised, actions
-min-max scaled to [-1, 1] (like LeRobot's normaliser in front of our tanh-Gaussian actor).
+timed every ``--window`` steps inside ``fit`` (a step callback), like our trainer's log windows.
+
+Same sizes as our IQL: [256, 256] MLPs for actor, twin Q and V, batch 64, Adam 3e-4, expectile/weight_temp/tau
+as given, observations standardised, actions min-max scaled to [-1, 1] (like LeRobot's normaliser in front of
+our tanh-Gaussian actor).
 """
 
 from __future__ import annotations

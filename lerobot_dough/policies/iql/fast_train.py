@@ -106,7 +106,7 @@ def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimi
     Same update rule and state-dict layout (so checkpoints resume in either trainer), but one kernel per
     parameter instead of a Python loop over element-wise ops: about 1.5x the whole eager IQL step on CPU.
     ``fused=False`` is for the compiled step, which writes Adam out in its graph on the optimiser's state
-    (``train_step.adam_update_``); on a GPU its step counters then live on the device (``capturable``), so
+    (``adam.adam_update_``); on a GPU its step counters then live on the device (``capturable``), so
     the graph reads no host memory.
     """
     optimizer = policy.config.get_optimizer_preset().build(policy.get_optim_params())

@@ -22,6 +22,13 @@ from collections.abc import Callable
 import torch
 from torch import Tensor, nn
 
+from lerobot_dough.policies.iql.adam import (
+    adam_bias_corrections,
+    adam_update_,
+    init_adam_state,
+    steps_in_lockstep,
+    supports_adam_update,
+)
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 
 
@@ -35,79 +42,6 @@ class _Loss(nn.Module):
     def forward(self, *batch: Tensor) -> tuple[Tensor, Tensor]:
         loss, metrics = self.policy.compute_loss(*batch, update_reward_bound=False)
         return loss, torch.stack(list(metrics.values()))
-
-
-def supports_adam_update(optimizer: torch.optim.Optimizer) -> bool:
-    """Whether ``adam_update_`` is this optimiser's update rule (plain Adam / AdamW, any lr, betas, eps and
-    weight decay; not amsgrad, maximize or differentiable)."""
-    if type(optimizer) not in (torch.optim.Adam, torch.optim.AdamW):
-        return False
-    return not any(
-        g.get("amsgrad") or g.get("maximize") or g.get("differentiable") for g in optimizer.param_groups
-    )
-
-
-def init_adam_state(optimizer: torch.optim.Optimizer) -> None:
-    """Create the state ``torch.optim.Adam`` creates on its first step, for parameters that have none yet."""
-    for group in optimizer.param_groups:
-        for p in group["params"]:
-            state = optimizer.state[p]
-            if not state:
-                step_device = p.device if group.get("fused") or group.get("capturable") else "cpu"
-                state["step"] = torch.zeros((), dtype=torch.float32, device=step_device)
-                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-
-
-def steps_in_lockstep(optimizer: torch.optim.Optimizer) -> bool:
-    """Whether the parameters of each group have taken the same number of steps (one host read, once)."""
-    for group in optimizer.param_groups:
-        steps = {float(optimizer.state[p]["step"]) for p in group["params"]}
-        if len(steps) > 1:
-            return False
-    return True
-
-
-def adam_bias_corrections(optimizer: torch.optim.Optimizer) -> Tensor:
-    """``[[lr / (1 - beta1^t), sqrt(1 - beta2^t)], ...]`` per parameter group for the coming step ``t``.
-
-    Computed before the compiled step and passed in: inside the graph, the compiler would recompute the two
-    powers for every vector of every parameter (a fifth of Adam's time on a CPU). Each group's parameters
-    share one step count (``adam_update_`` advances them together). Step counts on the CPU (torch's default)
-    are read there, in double precision as torch.optim does; device-side ones (``capturable``) stay there.
-    """
-    device = optimizer.param_groups[0]["params"][0].device
-    rows = []
-    for group in optimizer.param_groups:
-        step = optimizer.state[group["params"][0]]["step"]
-        beta1, beta2 = group["betas"]
-        if step.device.type == "cpu":
-            t = float(step) + 1
-            rows.append(torch.tensor([group["lr"] / (1 - beta1**t), (1 - beta2**t) ** 0.5]))
-        else:
-            t = step + 1
-            rows.append(torch.stack([group["lr"] / (1 - beta1**t), (1 - beta2**t).sqrt()]))
-    return torch.stack(rows).to(device, torch.float32)
-
-
-def adam_update_(optimizer: torch.optim.Optimizer, grads: list[Tensor], corrections: Tensor) -> None:
-    """One Adam / AdamW step of ``optimizer`` with ``grads`` (in ``param_groups`` order) and this step's
-    ``adam_bias_corrections``, in place on the parameters and the optimiser's own state (``step``,
-    ``exp_avg``, ``exp_avg_sq``): torch.optim's rule."""
-    grad_iter = iter(grads)
-    for group, (step_size, bias2_sqrt) in zip(optimizer.param_groups, corrections, strict=True):
-        lr, (beta1, beta2), eps, decay = group["lr"], group["betas"], group["eps"], group["weight_decay"]
-        decoupled = type(optimizer) is torch.optim.AdamW or group.get("decoupled_weight_decay", False)
-        for p in group["params"]:
-            state, g = optimizer.state[p], next(grad_iter)
-            if decay and decoupled:
-                p.mul_(1 - lr * decay)
-            elif decay:
-                g = g + decay * p
-            state["step"].add_(1)
-            state["exp_avg"].lerp_(g, 1 - beta1)
-            state["exp_avg_sq"].mul_(beta2).addcmul_(g, g, value=1 - beta2)
-            p.sub_(state["exp_avg"] / (state["exp_avg_sq"].sqrt() / bias2_sqrt + eps) * step_size)
 
 
 class TrainStep:
@@ -133,6 +67,7 @@ class TrainStep:
         if compile and not self.functional:
             raise ValueError("compile=True needs the functional step (functional=True).")
         self._step: Callable[..., Tensor] = self._eager_step
+        self.in_graph_adam = False
         if self.functional:
             self._loss = _Loss(policy)
             self.named = {n: p for n, p in self._loss.named_parameters() if p.requires_grad}
