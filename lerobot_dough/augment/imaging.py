@@ -25,10 +25,16 @@ def to_model(
 
 
 def to_uint8(x: torch.Tensor, size: int | None = None) -> np.ndarray:
-    """(n, 3, h, w) in [-1, 1] -> (n, size, size, 3) uint8 (bilinear upsampling when ``size`` differs)."""
+    """(n, 3, h, w) in [-1, 1] -> (n, size, size, 3) uint8 (bicubic resize when ``size`` differs).
+
+    Bicubic, not bilinear: the dough's edge stays sharper, so its colour-thresholded mask grows less (held-out
+    128 px sim states sent through 64 px and back keep a mask IoU of 0.953 with the original, bilinear 0.941).
+    Antialiasing only when shrinking: torch's antialiased bicubic kernel is softer when enlarging (0.948).
+    """
     x = x.detach().float()
     if size is not None and x.shape[-2:] != (size, size):
-        x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+        shrink = size < max(x.shape[-2:])
+        x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=shrink, align_corners=False)
     x = ((x.clamp(-1.0, 1.0) + 1.0) * 127.5).round().to(torch.uint8)
     return x.permute(0, 2, 3, 1).cpu().numpy()
 

@@ -81,6 +81,10 @@ class TrainWorldModelConfig:
     time_budget_s: float = 0.0
     test_fraction: float = 0.17
     test_episodes: list[int] | None = None
+    #: fine-tune: start U_theta / U_psi from these checkpoints (their architecture and crop settings replace the
+    #: size flags above; a fresh optimiser and learning-rate schedule run over the new steps or time budget)
+    init_dynamics: str | None = None
+    init_diffusion: str | None = None
     k: int = 20
     #: prediction.png: snap predicted states to the colours of s_0 between steps (as evaluate-model --snap)
     snap: bool = False
@@ -319,6 +323,17 @@ def _prediction_figure(
     plt.close(fig)
 
 
+def _load_init(path: str, image_size: int) -> dict:
+    """A checkpoint to fine-tune from; it must work at the run's ``--image_size`` (the data is resized to it)."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no checkpoint to fine-tune from at {path}")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    size = ckpt.get("config", {}).get("image_size") if isinstance(ckpt, dict) else None
+    if size != image_size:
+        raise ValueError(f"{path} works at {size} px but --image_size is {image_size}")
+    return ckpt
+
+
 def load_episodes(repo_id: str, root: str | None) -> list[Episode]:
     ds = load_dough_dataset(repo_id, root=root)
     return list(iter_episodes(ds))
@@ -351,16 +366,19 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     wm_path, dm_path = out / WORLD_MODEL_FILE, out / DIFFUSION_FILE
     if cfg.which in ("both", "dynamics"):
         crop = (cfg.dynamics_crop_min, 1.0) if cfg.dynamics_crop_min < 1.0 else None
-        world = WorldModel(
-            WorldModelConfig(
-                image_size=cfg.image_size,
-                base_channels=cfg.dynamics_channels,
-                channel_mults=tuple(cfg.channel_mults),
-                residual=cfg.residual,
-                crop_scale=crop,
-                dough_weight=cfg.dough_weight,
-            )
-        ).to(device)
+        if cfg.init_dynamics:
+            world = WorldModel.from_checkpoint(_load_init(cfg.init_dynamics, cfg.image_size)).to(device)
+        else:
+            world = WorldModel(
+                WorldModelConfig(
+                    image_size=cfg.image_size,
+                    base_channels=cfg.dynamics_channels,
+                    channel_mults=tuple(cfg.channel_mults),
+                    residual=cfg.residual,
+                    crop_scale=crop,
+                    dough_weight=cfg.dough_weight,
+                )
+            ).to(device)
 
         def dyn_loss(idx, split, gen, frac):
             data = train if split == "train" else test
@@ -384,14 +402,18 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         _write_curve(rows, out, "dynamics", "U_theta (dynamics)")
     if cfg.which in ("both", "diffusion"):
         crop = (cfg.diffusion_crop_min, 1.0) if cfg.diffusion_crop_min < 1.0 else None
-        diffusion = ReprojectionModel(
-            DiffusionConfig(
-                image_size=cfg.image_size,
-                base_channels=cfg.diffusion_channels,
-                channel_mults=tuple(cfg.channel_mults),
-                crop_scale=crop,
+        if cfg.init_diffusion:
+            diffusion = ReprojectionModel.from_checkpoint(_load_init(cfg.init_diffusion, cfg.image_size))
+        else:
+            diffusion = ReprojectionModel(
+                DiffusionConfig(
+                    image_size=cfg.image_size,
+                    base_channels=cfg.diffusion_channels,
+                    channel_mults=tuple(cfg.channel_mults),
+                    crop_scale=crop,
+                )
             )
-        ).to(device)
+        diffusion = diffusion.to(device)
 
         def diff_loss(idx, split, gen, frac):
             data = train if split == "train" else test

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from lerobot_dough.augment.episodes import read_episode
 from lerobot_dough.cli import main as cli_main
@@ -41,6 +42,19 @@ def test_train_then_evaluate(toy_root, tmp_path) -> None:
         assert [int(r["step"]) for r in rows] == [4, 8]
         assert all(float(r["test_loss"]) > 0 for r in rows)
         assert (out / f"losses_{model}.png").stat().st_size > 1000
+    # fine-tuning starts from the checkpoint's weights and architecture (lr 0: they must come back unchanged)
+    tuned = tmp_path / "tuned"
+    args = [*common, f"--output_dir={tuned}", "--which=dynamics", "--steps_dynamics=2", "--eval_every=2"]
+    args += ["--batch_size=4", "--dynamics_channels=4", "--lr=0", f"--init_dynamics={out / 'world_model.pt'}"]
+    cli_main(["train-world-model", *args])
+    before = torch.load(out / "world_model.pt", weights_only=False)
+    after = torch.load(tuned / "world_model.pt", weights_only=False)
+    assert after["config"] == before["config"] and after["config"]["base_channels"] == 8
+    assert all(torch.equal(v, after["state_dict"][k]) for k, v in before["state_dict"].items())
+    with pytest.raises(ValueError, match="works at 32 px but --image_size is 16"):
+        cli_main(["train-world-model", *args, "--image_size=16"])
+    with pytest.raises(FileNotFoundError, match="no checkpoint to fine-tune from"):
+        cli_main(["train-world-model", *args[:-1], f"--init_dynamics={tmp_path / 'missing.pt'}"])
     cli_main(
         [
             "evaluate-model",

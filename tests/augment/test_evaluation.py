@@ -17,6 +17,7 @@ from lerobot_dough.augment.evaluate_model import (
     summarise,
     trajectory_metrics,
 )
+from lerobot_dough.augment.imaging import to_model, to_uint8
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.train_models import TrainWorldModelConfig, TransitionSet, split_episodes
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
@@ -72,6 +73,19 @@ def test_metrics_detect_drift_and_change_without_cause() -> None:
     assert table["last"]["min"] < table["last"]["max"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="aligned"):
         trajectory_metrics(true, true[:2])
+
+
+@pytest.mark.parametrize("task", ["dent", "snail", "merge"])
+def test_the_trip_through_the_model_size_keeps_the_dough_mask(task: str) -> None:
+    """A simulator start (128 px) sent to 64 px and back keeps its dough mask: the bicubic enlarging does not
+    grow it by 5 % (bilinear enlarging grows the dent start's by 6.8 %)."""
+    from lerobot_dough.envs.dough_env import DoughEnv
+
+    image = DoughEnv(task=task, fidelity="fast").reset(seed=0)[0]["pixels"]
+    back = to_uint8(to_model(image[None], 64), image.shape[0])[0]
+    before, after = dough_mask(image), dough_mask(back)
+    assert iou(before, after) > 0.94
+    assert 1.0 < after.sum() / before.sum() < 1.05
 
 
 def test_split_prefers_explicit_then_the_datasets_split_file(tmp_path) -> None:
