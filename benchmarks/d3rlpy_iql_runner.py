@@ -5,7 +5,8 @@ timed every ``--window`` steps inside ``fit`` (a step callback), like our traine
 
 Same sizes as our IQL: [256, 256] MLPs for actor, twin Q and V, batch 64, Adam 3e-4, expectile/weight_temp/tau
 as given, observations standardised, actions min-max scaled to [-1, 1] (like LeRobot's normaliser in front of
-our tanh-Gaussian actor).
+our tanh-Gaussian actor). ``--critic-layer-norm`` puts a LayerNorm after every hidden layer of Q and V, as our
+``critic_layer_norm`` does (d3rlpy places it after the ReLU, ours before: the same operations).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--eval-episodes", type=int, default=0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--critic-layer-norm", action="store_true", help="LayerNorm in Q and V (not the actor)")
     a = p.parse_args()
     d3rlpy.seed(a.seed)
     data = np.load(a.data)
@@ -44,6 +46,7 @@ def main() -> None:
         timeouts=data["timeouts"],
     )
     enc = d3rlpy.models.VectorEncoderFactory([256, 256])
+    critic_enc = d3rlpy.models.VectorEncoderFactory([256, 256], use_layer_norm=a.critic_layer_norm)
     algo = d3rlpy.algos.IQLConfig(
         batch_size=a.batch,
         gamma=a.gamma,
@@ -54,8 +57,8 @@ def main() -> None:
         actor_learning_rate=3e-4,
         critic_learning_rate=3e-4,
         actor_encoder_factory=enc,
-        critic_encoder_factory=enc,
-        value_encoder_factory=enc,
+        critic_encoder_factory=critic_enc,
+        value_encoder_factory=critic_enc,
         observation_scaler=d3rlpy.preprocessing.StandardObservationScaler(),
         action_scaler=d3rlpy.preprocessing.MinMaxActionScaler(
             minimum=data["action_low"], maximum=data["action_high"]

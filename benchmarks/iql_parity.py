@@ -1,8 +1,8 @@
 """Quality parity: Pendulum-v1 return of our IQL vs d3rlpy's IQL after the same number of gradient steps.
 
 Same mixed-quality offline data (benchmarks/pendulum_data.py), sizes and hyper-parameters (expectile 0.9,
-beta 5, batch 64, [256, 256] MLPs, target rate 0.005). Both policies act deterministically on the same
-evaluation seeds.
+beta 5, batch 64, [256, 256] MLPs, target rate 0.005; LayerNorm in Q and V on both sides, our default, or on
+neither with ``--critic-layer-norm off``). Both policies act deterministically on the same evaluation seeds.
 
     bash benchmarks/setup_d3rlpy.sh
     .venv/bin/python benchmarks/iql_parity.py --steps 20000 [--device cuda]
@@ -30,6 +30,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=10, help="evaluation episodes per policy")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--critic-layer-norm", choices=["on", "off"], default="on", help="for both policies")
     p.add_argument("--workdir", type=Path, default=None)
     a = p.parse_args()
     import torch
@@ -41,10 +42,11 @@ def main() -> None:
     env = {**os.environ, "OMP_NUM_THREADS": str(a.threads), "HF_HUB_OFFLINE": "1"}
     work = a.workdir or Path(tempfile.mkdtemp(prefix="iql_parity_"))
     ds_root, npz = write_datasets(work / "data")
+    ln = a.critic_layer_norm == "on"
     ckpt = train(
         FastTrainConfig(
             dataset=FastDatasetConfig(repo_id=REPO_ID, root=str(ds_root)),
-            policy=IQLConfig(device=a.device, expectile=0.9, beta=5.0),
+            policy=IQLConfig(device=a.device, expectile=0.9, beta=5.0, critic_layer_norm=ln),
             output_dir=str(work / f"ours_{time.time_ns()}"),
             steps=a.steps,
             batch_size=64,
@@ -54,8 +56,11 @@ def main() -> None:
         )
     )
     ours = evaluate_checkpoint(ckpt / "pretrained_model", a.episodes)
-    theirs = d3rlpy_iql(npz, a.steps, a.device, 64, env, eval_episodes=a.episodes)["return"]
-    print(f"\nPendulum-v1 return after {a.steps} IQL steps ({a.episodes} episodes, higher is better)")
+    theirs = d3rlpy_iql(npz, a.steps, a.device, 64, env, eval_episodes=a.episodes, layer_norm=ln)["return"]
+    print(
+        f"\nPendulum-v1 return after {a.steps} IQL steps ({a.episodes} episodes, higher is better; "
+        f"critic LayerNorm {a.critic_layer_norm})"
+    )
     print(f"{'policy':<12} {'return':>10}")
     print(f"{'ours':<12} {ours:>10.1f}")
     print(f"{'d3rlpy':<12} {theirs:>10.1f}")
