@@ -348,6 +348,9 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         raise ValueError(
             f"need --unroll_steps >= 1 and --unroll_from in [0, 1], got {cfg.unroll_steps} and {cfg.unroll_from}"
         )
+    missing = [p for p in (cfg.init_dynamics, cfg.init_diffusion) if p and not Path(p).is_file()]
+    if missing:  # before the data is read
+        raise FileNotFoundError(f"no checkpoint to fine-tune from at {', '.join(missing)}")
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
