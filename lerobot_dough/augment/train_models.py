@@ -368,10 +368,10 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     world = diffusion = None
     wm_path, dm_path = out / WORLD_MODEL_FILE, out / DIFFUSION_FILE
     if cfg.which in ("both", "dynamics"):
-        crop = (cfg.dynamics_crop_min, 1.0) if cfg.dynamics_crop_min < 1.0 else None
         if cfg.init_dynamics:
-            world = WorldModel.from_checkpoint(_load_init(cfg.init_dynamics, cfg.image_size)).to(device)
+            world = WorldModel.from_checkpoint(_load_init(cfg.init_dynamics, cfg.image_size))
         else:
+            crop = (cfg.dynamics_crop_min, 1.0) if cfg.dynamics_crop_min < 1.0 else None
             world = WorldModel(
                 WorldModelConfig(
                     image_size=cfg.image_size,
@@ -381,7 +381,8 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
                     crop_scale=crop,
                     dough_weight=cfg.dough_weight,
                 )
-            ).to(device)
+            )
+        world = world.to(device)
 
         def dyn_loss(idx, split, gen, frac):
             data = train if split == "train" else test
@@ -404,10 +405,10 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         )
         _write_curve(rows, out, "dynamics", "U_theta (dynamics)")
     if cfg.which in ("both", "diffusion"):
-        crop = (cfg.diffusion_crop_min, 1.0) if cfg.diffusion_crop_min < 1.0 else None
         if cfg.init_diffusion:
             diffusion = ReprojectionModel.from_checkpoint(_load_init(cfg.init_diffusion, cfg.image_size))
         else:
+            crop = (cfg.diffusion_crop_min, 1.0) if cfg.diffusion_crop_min < 1.0 else None
             diffusion = ReprojectionModel(
                 DiffusionConfig(
                     image_size=cfg.image_size,
