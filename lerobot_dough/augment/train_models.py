@@ -85,6 +85,9 @@ class TrainWorldModelConfig:
     #: size flags above; a fresh optimiser and learning-rate schedule run over the new steps or time budget)
     init_dynamics: str | None = None
     init_diffusion: str | None = None
+    #: grow the --init_* checkpoints this many times wider before training, computing the same function at the
+    #: start (Net2WiderNet, see unet.widen_unet): more capacity without losing what the narrow model learnt
+    widen: int = 1
     k: int = 20
     #: prediction.png: snap predicted states to the colours of s_0 between steps (as evaluate-model --snap)
     snap: bool = False
@@ -348,6 +351,12 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         raise ValueError(
             f"need --unroll_steps >= 1 and --unroll_from in [0, 1], got {cfg.unroll_steps} and {cfg.unroll_from}"
         )
+    if cfg.widen < 1 or (cfg.widen > 1 and not (cfg.init_dynamics or cfg.init_diffusion)):
+        raise ValueError(
+            f"--widen={cfg.widen} needs to be >= 1, and > 1 only with --init_dynamics or --init_diffusion "
+            "(it grows a trained checkpoint; a fresh model takes its width from --dynamics_channels / "
+            "--diffusion_channels)"
+        )
     missing = [p for p in (cfg.init_dynamics, cfg.init_diffusion) if p and not Path(p).is_file()]
     if missing:  # before the data is read
         raise FileNotFoundError(f"no checkpoint to fine-tune from at {', '.join(missing)}")
@@ -370,6 +379,8 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     if cfg.which in ("both", "dynamics"):
         if cfg.init_dynamics:
             world = WorldModel.from_checkpoint(_load_init(cfg.init_dynamics, cfg.image_size))
+            if cfg.widen > 1:
+                world = world.widened(cfg.widen, generator=torch.Generator().manual_seed(cfg.seed))
         else:
             crop = (cfg.dynamics_crop_min, 1.0) if cfg.dynamics_crop_min < 1.0 else None
             world = WorldModel(
@@ -407,6 +418,8 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     if cfg.which in ("both", "diffusion"):
         if cfg.init_diffusion:
             diffusion = ReprojectionModel.from_checkpoint(_load_init(cfg.init_diffusion, cfg.image_size))
+            if cfg.widen > 1:
+                diffusion = diffusion.widened(cfg.widen, generator=torch.Generator().manual_seed(cfg.seed))
         else:
             crop = (cfg.diffusion_crop_min, 1.0) if cfg.diffusion_crop_min < 1.0 else None
             diffusion = ReprojectionModel(

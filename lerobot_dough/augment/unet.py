@@ -10,7 +10,7 @@ U-Net and conditioning grows in smoothly (plain ``h * s`` with random ``s`` make
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
@@ -160,6 +160,47 @@ class ConditionalUNet(nn.Module):
                 h = blk(h, emb)
             h = up(h)
         return self.out(h)
+
+
+def widen_unet(
+    model: ConditionalUNet, factor: int, noise: float = 0.01, generator: torch.Generator | None = None
+) -> ConditionalUNet:
+    """A ``factor`` times wider copy of ``model`` that computes the same function (Net2WiderNet).
+
+    Every feature channel becomes ``factor`` adjacent copies; weights reading widened channels are split
+    between the copies, so each sum is unchanged, and interleaved copies keep every GroupNorm group's
+    statistics (the group count stays the same). Copies would stay identical under gradient descent, so the
+    split carries zero-sum noise of relative size ``noise``: the function is still the same, the copies' outgoing
+    weights differ and they learn apart. Lets a trained model grow instead of restarting at the larger width.
+    """
+    if factor < 1:
+        raise ValueError(f"the widening factor must be >= 1, got {factor}")
+    c = model.config
+    wide = ConditionalUNet(UNetConfig(**{**asdict(c), "base_channels": c.base_channels * factor}))
+    for (name, old_m), new_m in zip(model.named_modules(), wide.modules(), strict=True):
+        if isinstance(old_m, nn.GroupNorm) and old_m.num_groups != new_m.num_groups:
+            raise ValueError(
+                f"cannot widen {name} by {factor}: its GroupNorm would go from {old_m.num_groups} to "
+                f"{new_m.num_groups} groups; use a base width that is a multiple of {c.groups}"
+            )
+    old_sd, new_sd = model.state_dict(), wide.state_dict()
+    for name, target in new_sd.items():
+        w = old_sd[name].detach().clone()
+        for dim in range(w.ndim):
+            if target.shape[dim] == w.shape[dim]:
+                continue
+            if target.shape[dim] != factor * w.shape[dim]:
+                raise ValueError(f"{name}: cannot map shape {tuple(w.shape)} onto {tuple(target.shape)}")
+            w = w.repeat_interleave(factor, dim)
+            if dim == 1:  # a weight reading widened input channels: split it between the copies
+                w = w / factor
+                if noise > 0 and factor > 1:
+                    groups = w.unflatten(1, (-1, factor))
+                    eps = noise * groups * torch.randn(groups.shape, generator=generator).to(w.device)
+                    w = (groups + eps - eps.mean(dim=2, keepdim=True)).flatten(1, 2)
+        new_sd[name] = w
+    wide.load_state_dict(new_sd)
+    return wide
 
 
 def count_parameters(module: nn.Module) -> int:

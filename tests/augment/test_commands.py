@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from lerobot_dough.augment.episodes import read_episode
+from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.cli import main as cli_main
 from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.reward import dough_mask, iou
@@ -51,6 +52,18 @@ def test_train_then_evaluate(toy_root, tmp_path) -> None:
     after = torch.load(tuned / "world_model.pt", weights_only=False)
     assert after["config"] == before["config"] and after["config"]["base_channels"] == 8
     assert all(torch.equal(v, after["state_dict"][k]) for k, v in before["state_dict"].items())
+    # --widen grows the checkpoint: twice the channels, the same predictions
+    wide = tmp_path / "wide"
+    kept = [arg for arg in args if not arg.startswith("--output_dir")]
+    cli_main(["train-world-model", *kept, f"--output_dir={wide}", "--widen=2"])
+    grown = WorldModel.from_checkpoint(torch.load(wide / "world_model.pt", weights_only=False))
+    narrow = WorldModel.from_checkpoint(before)
+    assert grown.config.base_channels == 16
+    x, a = torch.rand(2, 3, 32, 32) * 2 - 1, torch.rand(2, 4)
+    with torch.no_grad():
+        torch.testing.assert_close(grown(x, a, a), narrow(x, a, a), atol=1e-5, rtol=1e-4)
+    with pytest.raises(ValueError, match="--widen=2 needs"):
+        cli_main(["train-world-model", *args[:-1], "--widen=2"])
     with pytest.raises(ValueError, match="works at 32 px but --image_size is 16"):
         cli_main(["train-world-model", *args, "--image_size=16"])
     with pytest.raises(FileNotFoundError, match="no checkpoint to fine-tune from"):

@@ -50,6 +50,32 @@ def test_world_model_is_identity_at_init_when_residual() -> None:
     torch.testing.assert_close(world(x, torch.rand(2, 4), torch.rand(2, 4)), x)
 
 
+def test_widening_keeps_the_function_and_lets_the_copies_learn_apart() -> None:
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(**TINY))
+    for p in world.parameters():  # every weight non-trivial, the zero-initialised conditioning included
+        torch.nn.init.normal_(p, std=0.1)
+    wide = world.widened(2, generator=torch.Generator().manual_seed(1))
+    assert wide.config.base_channels == 16 and wide.unet.config.base_channels == 16
+    assert wide.unet.stem.weight.shape == (16, 3, 3, 3) and count_parameters(wide) > count_parameters(world)
+    x, a, s = torch.rand(4, 3, 32, 32) * 2 - 1, torch.rand(4, 4), torch.rand(4, 4)
+    with torch.no_grad():
+        torch.testing.assert_close(wide(x, a, s), world(x, a, s), atol=1e-5, rtol=1e-4)
+    stem = wide.unet.stem.weight
+    assert torch.equal(stem[0], stem[1])  # channel 0's two copies start equal ...
+    loss = (wide(x, a, s) - x.flip(-1)).pow(2).mean()
+    loss.backward()
+    assert not torch.allclose(stem.grad[0], stem.grad[1])  # ... and get different gradients
+    diffusion = ReprojectionModel(DiffusionConfig(**TINY))
+    for p in diffusion.parameters():
+        torch.nn.init.normal_(p, std=0.1)
+    t = torch.tensor([0, 50, 100, 199])
+    with torch.no_grad():
+        torch.testing.assert_close(diffusion.widened(3)(x, t), diffusion(x, t), atol=1e-5, rtol=1e-4)
+    with pytest.raises(ValueError, match="GroupNorm would go from 4 to 8 groups"):
+        WorldModel(WorldModelConfig(**{**TINY, "base_channels": 4})).widened(2)
+
+
 @pytest.mark.parametrize("crop", [None, (0.7, 1.0)])
 def test_training_reduces_the_dynamics_loss(toy_root, crop) -> None:
     torch.manual_seed(0)
