@@ -20,7 +20,7 @@ here (``crop_scale=None``); the option exists to reproduce that failure.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn.functional as F
@@ -28,7 +28,7 @@ from diffusers import DDPMScheduler
 from torch import nn
 
 from lerobot_dough.augment.imaging import random_resized_crop_batch
-from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, config_from_checkpoint, widen_unet
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, config_from_checkpoint
 
 
 @dataclass
@@ -121,14 +121,6 @@ class ReprojectionModel(nn.Module):
                 known = source if i == len(steps) - 1 else noised(steps[i + 1])
                 x = keep_mask * known + (1.0 - keep_mask) * x
         return x.clamp(-1.0, 1.0)
-
-    def widened(
-        self, factor: int, noise: float = 0.01, generator: torch.Generator | None = None
-    ) -> ReprojectionModel:
-        """The same model ``factor`` times wider, computing the same function (see :func:`widen_unet`)."""
-        wide = ReprojectionModel(replace(self.config, base_channels=self.config.base_channels * factor))
-        wide.unet = widen_unet(self.unet, factor, noise, generator)
-        return wide
 
     def checkpoint(self) -> dict:
         return {"kind": "diffusion", "config": asdict(self.config), "state_dict": self.unet.state_dict()}

@@ -30,6 +30,7 @@ from lerobot_dough.augment.episodes import Episode, iter_episodes
 from lerobot_dough.augment.generate import DIFFUSION_FILE, WORLD_MODEL_FILE
 from lerobot_dough.augment.imaging import to_model
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
+from lerobot_dough.augment.unet import widen_model
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits
@@ -337,6 +338,16 @@ def _load_init(path: str, image_size: int) -> dict:
     return ckpt
 
 
+def _from_init(
+    cls: type[WorldModel] | type[ReprojectionModel], path: str, cfg: TrainWorldModelConfig
+) -> WorldModel | ReprojectionModel:
+    """``cls`` (WorldModel or ReprojectionModel) from the checkpoint at ``path``, grown ``--widen`` times."""
+    model = cls.from_checkpoint(_load_init(path, cfg.image_size))
+    if cfg.widen > 1:
+        model = widen_model(model, cfg.widen, generator=torch.Generator().manual_seed(cfg.seed))
+    return model
+
+
 def load_episodes(repo_id: str, root: str | None) -> list[Episode]:
     ds = load_dough_dataset(repo_id, root=root)
     return list(iter_episodes(ds))
@@ -378,9 +389,7 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     wm_path, dm_path = out / WORLD_MODEL_FILE, out / DIFFUSION_FILE
     if cfg.which in ("both", "dynamics"):
         if cfg.init_dynamics:
-            world = WorldModel.from_checkpoint(_load_init(cfg.init_dynamics, cfg.image_size))
-            if cfg.widen > 1:
-                world = world.widened(cfg.widen, generator=torch.Generator().manual_seed(cfg.seed))
+            world = _from_init(WorldModel, cfg.init_dynamics, cfg)
         else:
             crop = (cfg.dynamics_crop_min, 1.0) if cfg.dynamics_crop_min < 1.0 else None
             world = WorldModel(
@@ -417,9 +426,7 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         _write_curve(rows, out, "dynamics", "U_theta (dynamics)")
     if cfg.which in ("both", "diffusion"):
         if cfg.init_diffusion:
-            diffusion = ReprojectionModel.from_checkpoint(_load_init(cfg.init_diffusion, cfg.image_size))
-            if cfg.widen > 1:
-                diffusion = diffusion.widened(cfg.widen, generator=torch.Generator().manual_seed(cfg.seed))
+            diffusion = _from_init(ReprojectionModel, cfg.init_diffusion, cfg)
         else:
             crop = (cfg.diffusion_crop_min, 1.0) if cfg.diffusion_crop_min < 1.0 else None
             diffusion = ReprojectionModel(

@@ -10,7 +10,7 @@ U-Net and conditioning grows in smoothly (plain ``h * s`` with random ``s`` make
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import torch
 from torch import nn
@@ -200,6 +200,16 @@ def widen_unet(
                     w = (groups + eps - eps.mean(dim=2, keepdim=True)).flatten(1, 2)
         new_sd[name] = w
     wide.load_state_dict(new_sd)
+    return wide
+
+
+def widen_model[M: nn.Module](
+    model: M, factor: int, noise: float = 0.01, generator: torch.Generator | None = None
+) -> M:
+    """A world or re-projection model (anything with ``config.base_channels`` and a ``unet``) ``factor`` times
+    wider, computing the same function (see :func:`widen_unet`)."""
+    wide = type(model)(replace(model.config, base_channels=model.config.base_channels * factor))
+    wide.unet = widen_unet(model.unet, factor, noise, generator)
     return wide
 
 

@@ -13,7 +13,7 @@ from lerobot_dough.augment.episodes import iter_episodes
 from lerobot_dough.augment.imaging import to_model
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter, palettes, snap_to_palette
 from lerobot_dough.augment.train_models import TransitionSet
-from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, count_parameters
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, count_parameters, widen_model
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 
 from .conftest import TINY
@@ -55,7 +55,7 @@ def test_widening_keeps_the_function_and_lets_the_copies_learn_apart() -> None:
     world = WorldModel(WorldModelConfig(**TINY))
     for p in world.parameters():  # every weight non-trivial, the zero-initialised conditioning included
         torch.nn.init.normal_(p, std=0.1)
-    wide = world.widened(2, generator=torch.Generator().manual_seed(1))
+    wide = widen_model(world, 2, generator=torch.Generator().manual_seed(1))
     assert wide.config.base_channels == 16 and wide.unet.config.base_channels == 16
     assert wide.unet.stem.weight.shape == (16, 3, 3, 3) and count_parameters(wide) > count_parameters(world)
     x, a, s = torch.rand(4, 3, 32, 32) * 2 - 1, torch.rand(4, 4), torch.rand(4, 4)
@@ -71,9 +71,9 @@ def test_widening_keeps_the_function_and_lets_the_copies_learn_apart() -> None:
         torch.nn.init.normal_(p, std=0.1)
     t = torch.tensor([0, 50, 100, 199])
     with torch.no_grad():
-        torch.testing.assert_close(diffusion.widened(3)(x, t), diffusion(x, t), atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(widen_model(diffusion, 3)(x, t), diffusion(x, t), atol=1e-5, rtol=1e-4)
     with pytest.raises(ValueError, match="GroupNorm would go from 4 to 8 groups"):
-        WorldModel(WorldModelConfig(**{**TINY, "base_channels": 4})).widened(2)
+        widen_model(WorldModel(WorldModelConfig(**{**TINY, "base_channels": 4})), 2)
 
 
 @pytest.mark.parametrize("crop", [None, (0.7, 1.0)])
