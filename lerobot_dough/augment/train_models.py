@@ -280,6 +280,16 @@ def fit(
             )
             running = []
             bar.set_postfix(train=f"{rows[-1]['train_loss']:.4f}", test=f"{test_loss:.4f}")
+            if bar.disable:  # no terminal (e.g. output sent to a log file): progress as log lines instead
+                logger.info(
+                    "%s step %d/%s: train loss %.5f, test loss %.5f, %.0f s",
+                    name,
+                    step,
+                    steps,
+                    rows[-1]["train_loss"],
+                    test_loss,
+                    rows[-1]["seconds"],
+                )
             save()
         if out_of_time:
             logger.info("%s: time budget reached after %d steps", name, step)

@@ -17,7 +17,7 @@ from lerobot_dough.reward import dough_mask, iou
 from lerobot_dough.reward.iou import resize_for_reward
 
 
-def test_train_then_evaluate(toy_root, tmp_path) -> None:
+def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
     out = tmp_path / "wm"
     common = ["--repo_id=local/toy", f"--root={toy_root}", "--image_size=32", "--channel_mults=[1,2]"]
     cli_main(
@@ -36,6 +36,9 @@ def test_train_then_evaluate(toy_root, tmp_path) -> None:
             "--k=3",
         ]
     )
+    # without a terminal the progress bar is off, so every evaluation is logged instead
+    log = capfd.readouterr().err
+    assert "dynamics step 4/8: train loss" in log and "diffusion step 8/8: train loss" in log
     for name in ("world_model.pt", "diffusion.pt", "split.json", "prediction.png"):
         assert (out / name).is_file(), name
     for model in ("dynamics", "diffusion"):
