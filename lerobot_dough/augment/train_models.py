@@ -338,9 +338,8 @@ def _prediction_figure(
 
 
 def _load_init(path: str, image_size: int) -> dict:
-    """A checkpoint to fine-tune from; it must work at the run's ``--image_size`` (the data is resized to it)."""
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"no checkpoint to fine-tune from at {path}")
+    """A checkpoint to fine-tune from (its existence is checked before the data is read); it must work at the
+    run's ``--image_size`` (the data is resized to it)."""
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     size = ckpt.get("config", {}).get("image_size") if isinstance(ckpt, dict) else None
     if size != image_size:
