@@ -10,8 +10,9 @@ Reference rows put the numbers in context:
 
 * ``copy`` - the no-change baseline ``s_hat_t = s_0``: what a model that never moves the dough scores;
 * ``previous`` - the one-step no-change baseline ``s_hat_t = s_{t-1}`` (true), the reference for ``one_step``;
-* ``resize`` - the true states sent through the model resolution and back: the ceiling of a perfect model that
-  works below the policy image size;
+* ``resize`` - the true states sent through the model resolution and back: what a perfect model below the
+  policy image size would score if every image went through its resolution (``--keep_detail=false``; with the
+  default ``true`` only the pixels the model changes do, so a model can beat this row);
 * ``one_step`` - U_theta from the *true* s_t (teacher forcing): its one-step accuracy without compounding errors.
 
 Failure-mode indicators (thesis 5.2.2 / 7.2), per row: ``area_ratio`` - dough area predicted / true of the last
@@ -81,6 +82,9 @@ class EvaluateModelConfig:
     k: int = 20
     #: snap every predicted state to the colours of its trajectory's s_0 before feeding it back (model_aug.py)
     snap: bool = False
+    #: keep the images at the dataset's resolution between steps (ModelAugConfig.keep_detail); false: the
+    #: model's resolution, every step shrunk and enlarged
+    keep_detail: bool = True
     batch_size: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -162,14 +166,10 @@ def reference_predictions(mode: str, episode: Episode, size: int) -> np.ndarray:
     raise ValueError(f"not a reference mode: {mode!r}")
 
 
-@torch.inference_mode()
 def one_step_predictions(augmenter: ModelAugmenter, episode: Episode) -> np.ndarray:
     """U_theta applied to every *true* s_t of the episode (teacher forcing); the first image is s_0."""
-    x = to_model(episode.images[:-1], augmenter.size, augmenter.device)
-    a = torch.as_tensor(episode.actions[:-1], device=augmenter.device)
-    st = torch.as_tensor(episode.states[:-1], device=augmenter.device)
-    pred = augmenter.world.predict(x, a, st)
-    return np.concatenate([episode.images[:1], to_uint8(pred, episode.images.shape[1])])
+    pred = augmenter.one_step(episode.images[:-1], episode.actions[:-1], episode.states[:-1])
+    return np.concatenate([episode.images[:1], pred])
 
 
 def evaluate_rollouts(augmenter: ModelAugmenter, episodes: list[Episode], seed: int = 0) -> dict[str, object]:
@@ -268,6 +268,7 @@ def evaluate_model(cfg: EvaluateModelConfig) -> dict[str, dict]:
                     reproject="none" if mode == "one_step" else mode,  # type: ignore[arg-type]
                     batch_size=cfg.batch_size,
                     snap=cfg.snap,
+                    keep_detail=cfg.keep_detail,
                 ),
                 device=cfg.device,
             )

@@ -81,6 +81,8 @@ class AugmentConfig:
     k: int = 20
     reproject: str = "outside_dough"
     blend: float = 1.0
+    #: keep the generated images at the source's resolution between steps (ModelAugConfig.keep_detail)
+    keep_detail: bool = True
     batch_size: int = 16
     device: str = "cpu"
     bf16: bool = False
@@ -174,6 +176,7 @@ def load_augmenter(cfg: AugmentConfig) -> ModelAugmenter:
         k=cfg.k,
         reproject=cfg.reproject,  # type: ignore[arg-type]
         blend=cfg.blend,
+        keep_detail=cfg.keep_detail,
         batch_size=cfg.batch_size,
         bf16=cfg.bf16,
     )

@@ -1,4 +1,5 @@
-"""Conversions between dataset images (uint8 HWC) and model tensors (float CHW in [-1, 1]) and back."""
+"""Conversions between dataset images (uint8 HWC) and model tensors (float CHW in [-1, 1]) and back, and the
+batch image operations around the models: resizing, kept detail, mirroring, paired crops, dough masks."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from lerobot_dough.constants import GAMMA_INDEX
 from lerobot_dough.reward import dough_mask
 
 
@@ -20,8 +22,35 @@ def to_model(
         raise ValueError(f"expected (n, H, W, 3) images, got shape {tuple(arr.shape)}")
     x = arr.to(device).permute(0, 3, 1, 2).float() / 127.5 - 1.0
     if x.shape[-2:] != (size, size):
-        x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+        x = resize_input(x, size)
     return x.contiguous()
+
+
+def resize_input(x: torch.Tensor, size: int) -> torch.Tensor:
+    """(n, 3, h, w) -> (n, 3, size, size) the way dataset images reach the models (antialiased bilinear)."""
+    return F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+
+
+def resize_output(x: torch.Tensor, size: int) -> torch.Tensor:
+    """(n, 3, h, w) -> (n, 3, size, size) the way predictions reach the dataset (see :func:`to_uint8`)."""
+    shrink = size < max(x.shape[-2:])
+    return F.interpolate(x, size=(size, size), mode="bicubic", antialias=shrink, align_corners=False)
+
+
+def carry_detail(full: torch.Tensor, small: torch.Tensor, pred: torch.Tensor, tol: float) -> torch.Tensor:
+    """A model-resolution prediction ``pred`` of ``small`` (= ``full`` shrunk by :func:`resize_input`) at
+    ``full``'s resolution, keeping ``full``'s fine detail wherever the prediction leaves the pixel unchanged.
+
+    Enlarging alone blurs every edge of the scene at every step; here a pixel that ``pred`` changes by less
+    than ``tol`` (on each channel, in [-1, 1] units) is ``full`` plus that small change, and only the pixels
+    the model does change (moved dough, the gripper) come from the enlarged prediction.
+    """
+    size = full.shape[-1]
+    if small.shape[-1] == size:
+        return pred
+    up_pred, up_small = resize_output(pred, size), resize_output(small, size)
+    still = (up_pred - up_small).abs().amax(dim=1, keepdim=True) < tol
+    return torch.where(still, full + (up_pred - up_small), up_pred).clamp(-1.0, 1.0)
 
 
 def to_uint8(x: torch.Tensor, size: int | None = None) -> np.ndarray:
@@ -33,8 +62,7 @@ def to_uint8(x: torch.Tensor, size: int | None = None) -> np.ndarray:
     """
     x = x.detach().float()
     if size is not None and x.shape[-2:] != (size, size):
-        shrink = size < max(x.shape[-2:])
-        x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=shrink, align_corners=False)
+        x = resize_output(x, size)
     x = ((x.clamp(-1.0, 1.0) + 1.0) * 127.5).round().to(torch.uint8)
     return x.permute(0, 2, 3, 1).cpu().numpy()
 
@@ -64,6 +92,28 @@ def random_resized_crop_batch(
         grid = F.affine_grid(theta.to(img.dtype), list(img.shape), align_corners=False)
         out.append(F.grid_sample(img, grid, mode="bilinear", padding_mode="border", align_corners=False))
     return out, torch.stack([x0, y0, u], dim=1)
+
+
+def mirror_batch(
+    frames: torch.Tensor, vectors: list[torch.Tensor], flip: torch.Tensor
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Left-right mirror of the samples where ``flip`` (B,) is true: images (B, ..., 3, h, w) flipped along
+    their width, and each ``<x, y, gamma, d>`` vector (B, ..., 4) mapped with ``x -> 1 - x`` (x is the
+    normalised image column) and ``gamma -> -gamma`` (a turn about the vertical tool axis mirrors to the
+    opposite turn). A symmetry of a mirror-symmetric cell such as the simulator's, whose gravity, table and
+    tools prefer no side (tests/sim); only a one-sided key light is mirrored with the scene.
+    """
+    if not bool(flip.any()):
+        return frames, vectors
+    sel = flip.view(-1, *([1] * (frames.ndim - 1)))
+    frames = torch.where(sel, frames.flip(-1), frames)
+    out = []
+    for vec in vectors:
+        mirrored = vec.clone()
+        mirrored[..., 0] = 1.0 - vec[..., 0]
+        mirrored[..., GAMMA_INDEX] = -vec[..., GAMMA_INDEX]
+        out.append(torch.where(flip.view(-1, *([1] * (vec.ndim - 1))), mirrored, vec))
+    return frames, out
 
 
 def dough_masks(images: torch.Tensor, dilate: int = 0) -> torch.Tensor:

@@ -14,6 +14,11 @@ Re-projection modes (``reproject``): ``"none"`` (U_theta alone), ``"all"`` (the 
 ``"outside_dough"`` (mask-preserving guidance: the dough pixels of U_theta's prediction are kept, see
 diffusion.py). ``blend`` mixes the re-projected image with U_theta's, a second knob against lighting drift.
 
+``keep_detail`` (on by default) keeps each trajectory's image at the dataset's resolution, not the model's:
+every step shrinks it for U_theta and adds the predicted change back at full resolution, so the parts of the
+scene the model leaves alone keep their sharp edges instead of being blurred by a shrink-and-enlarge round trip
+per step (:func:`~lerobot_dough.augment.imaging.carry_detail`).
+
 ``snap`` replaces every predicted pixel by the nearest colour of the trajectory's own s_0 (at model resolution)
 before it becomes the next input: a rendered scene only ever shows the colours of its curtain, table, dough and
 gripper, so the blur a regression model adds at each step (a green-blue haze that spreads and is read as dough)
@@ -34,7 +39,7 @@ import torch
 from lerobot_dough.augment.crop import augment_params_vector
 from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, check_episode
-from lerobot_dough.augment.imaging import dough_masks, to_model, to_uint8
+from lerobot_dough.augment.imaging import carry_detail, dough_masks, resize_input, to_model, to_uint8
 from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
@@ -76,6 +81,10 @@ class ModelAugConfig:
     snap: bool = False
     #: colours are grouped into bins of this many grey levels per channel to build the s_0 palette
     snap_bin: int = 4
+    #: keep the images at the dataset's resolution between steps (see the module docstring)
+    keep_detail: bool = True
+    #: a pixel the model changes by less than this (in [-1, 1] units, 0.1 = 13 grey levels) keeps its detail
+    detail_tol: float = 0.1
 
     def validate(self) -> None:
         if self.sigma_xy < 0 or self.sigma_d < 0:
@@ -90,6 +99,8 @@ class ModelAugConfig:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if not 1 <= self.snap_bin <= 128:
             raise ValueError(f"snap_bin must be in [1, 128] grey levels, got {self.snap_bin}")
+        if not 0.0 <= self.detail_tol <= 2.0:
+            raise ValueError(f"detail_tol must be in [0, 2] (model units), got {self.detail_tol}")
 
 
 def perturb_actions(
@@ -182,6 +193,36 @@ class ModelAugmenter:
             rep = self.diffusion.reproject(pred, cfg.k, generator=generator, keep_mask=keep).float()
         return (cfg.blend * rep + (1.0 - cfg.blend) * pred).clamp(-1.0, 1.0)
 
+    def _keeps_detail(self, out_size: int) -> bool:
+        return self.config.keep_detail and out_size > self.size
+
+    @torch.inference_mode()
+    def advance(
+        self,
+        images: torch.Tensor,
+        actions: torch.Tensor,
+        states: torch.Tensor,
+        generator: torch.Generator | None = None,
+        palette: list[torch.Tensor] | None = None,
+    ) -> torch.Tensor:
+        """One step of a batch of images (B, 3, h, w) at the model's or (``keep_detail``) the dataset's
+        resolution: shrunk to the model's if needed, :meth:`step`, snapped to ``palette`` if given, and brought
+        back to the input's resolution with its unchanged detail kept."""
+        x = images if images.shape[-1] == self.size else resize_input(images, self.size)
+        pred = self.step(x, actions, states, generator)
+        if palette is not None:
+            pred = snap_to_palette(pred, palette)
+        return pred if x is images else carry_detail(images, x, pred, self.config.detail_tol)
+
+    @torch.inference_mode()
+    def one_step(self, images: np.ndarray, actions: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """U_theta from each *true* image (n, H, W, 3) uint8 with its action and state: (n, H, W, 3) uint8."""
+        out_size = images.shape[1]
+        x = to_model(images, out_size if self._keeps_detail(out_size) else self.size, self.device)
+        a = torch.as_tensor(actions, device=self.device)
+        s = torch.as_tensor(states, device=self.device)
+        return to_uint8(self.advance(x, a, s), out_size)
+
     @torch.inference_mode()
     def rollout(
         self,
@@ -196,19 +237,19 @@ class ModelAugmenter:
         out_size = s0.shape[1]
         lengths = [len(a) - 1 for a in actions]
         horizon = max(lengths)
-        x = to_model(s0, self.size, self.device)
-        palette = palettes(x, self.config.snap_bin) if self.config.snap else None
+        x = to_model(s0, out_size if self._keeps_detail(out_size) else self.size, self.device)
+        palette = (
+            palettes(to_model(s0, self.size, self.device), self.config.snap_bin) if self.config.snap else None
+        )
         frames: list[list[np.ndarray]] = [[s0[b]] for b in range(len(lengths))]
-        active = np.arange(len(lengths))
         for t in range(horizon):
             active = np.array([b for b in range(len(lengths)) if lengths[b] > t])
+            rows = torch.as_tensor(active, device=self.device)
             a = torch.as_tensor(np.stack([actions[b][t] for b in active]), device=self.device)
             s = torch.as_tensor(np.stack([states[b][t] for b in active]), device=self.device)
-            nxt = self.step(x[torch.as_tensor(active, device=self.device)], a, s, generator)
-            if palette is not None:
-                nxt = snap_to_palette(nxt, [palette[b] for b in active])
+            nxt = self.advance(x[rows], a, s, generator, [palette[b] for b in active] if palette else None)
             x = x.clone()
-            x[torch.as_tensor(active, device=self.device)] = nxt
+            x[rows] = nxt
             imgs = to_uint8(nxt, out_size)
             for j, b in enumerate(active):
                 frames[b].append(imgs[j])

@@ -28,7 +28,7 @@ import torch
 from lerobot_dough.augment.diffusion import DiffusionConfig, ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, iter_episodes
 from lerobot_dough.augment.generate import DIFFUSION_FILE, WORLD_MODEL_FILE
-from lerobot_dough.augment.imaging import to_model
+from lerobot_dough.augment.imaging import mirror_batch, to_model
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.unet import widen_model
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
@@ -57,6 +57,9 @@ class TrainWorldModelConfig:
     dough_weight: float = 0.0
     #: paired random-resize-crop regularisation of U_theta (lower scale bound; 1 disables)
     dynamics_crop_min: float = 1.0
+    #: mirror each U_theta training window left-right with probability 0.5 (x -> 1 - x, gamma -> -gamma): twice
+    #: the data for a mirror-symmetric cell such as the simulator's; off for a real cell with one-sided light
+    dynamics_flip: bool = False
     #: random-resize-crop of U_psi's training images (the thesis's setting; causes magnification, 1 disables)
     diffusion_crop_min: float = 1.0
     steps_dynamics: int = 2000
@@ -417,6 +420,9 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
             data = train if split == "train" else test
             k = cfg.unroll_steps if frac >= cfg.unroll_from else 1
             frames, a, st, valid = data.windows(idx, k, device)
+            if split == "train" and cfg.dynamics_flip:
+                flip = torch.rand(len(idx), generator=gen) < 0.5
+                frames, (a, st) = mirror_batch(frames, [a, st], flip.to(device))
             return world.unrolled_loss(
                 frames, a, st, valid, generator=gen if split == "train" else None, detach=cfg.unroll_detach
             )

@@ -33,6 +33,7 @@ def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
             "--diffusion_batch_size=4",
             "--eval_every=4",
             "--dynamics_crop_min=0.8",
+            "--dynamics_flip=true",
             "--k=3",
         ]
     )

@@ -10,7 +10,7 @@ from lerobot.datasets import LeRobotDataset
 
 from lerobot_dough.augment.diffusion import DiffusionConfig, ReprojectionModel
 from lerobot_dough.augment.episodes import iter_episodes
-from lerobot_dough.augment.imaging import to_model
+from lerobot_dough.augment.imaging import carry_detail, mirror_batch, resize_input, resize_output, to_model
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter, palettes, snap_to_palette
 from lerobot_dough.augment.train_models import TransitionSet
 from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, count_parameters, widen_model
@@ -239,3 +239,53 @@ def test_snapping_keeps_a_rollout_in_the_colours_of_s0(toy_root) -> None:
     assert len(pred) == eps[0].length
     rolled = to_model(pred[1:], 32)
     assert {tuple(c) for c in rolled.permute(0, 2, 3, 1).reshape(-1, 3).tolist()} <= colours
+
+
+def test_mirroring_flips_the_chosen_samples_and_maps_their_actions() -> None:
+    frames = torch.rand(3, 2, 3, 8, 8) * 2 - 1  # (B, k + 1, 3, h, w)
+    actions = torch.tensor([[[0.2, 0.3, 1.0, 0.5]], [[0.7, 0.4, -1.0, 0.1]], [[0.9, 0.6, 0.0, 1.0]]])
+    flip = torch.tensor([True, False, True])
+    out, (acts,) = mirror_batch(frames, [actions], flip)
+    torch.testing.assert_close(out[0], frames[0].flip(-1))
+    torch.testing.assert_close(out[1], frames[1])
+    torch.testing.assert_close(out[2, :, :, :, 0], frames[2, :, :, :, -1])
+    expected = torch.tensor([[[0.8, 0.3, -1.0, 0.5]], [[0.7, 0.4, -1.0, 0.1]], [[0.1, 0.6, 0.0, 1.0]]])
+    torch.testing.assert_close(acts, expected)
+    again, (back,) = mirror_batch(out, [acts], flip)
+    torch.testing.assert_close(again, frames)
+    torch.testing.assert_close(back, actions)
+
+
+def test_kept_detail_changes_only_what_the_model_changes() -> None:
+    torch.manual_seed(0)
+    full = (torch.rand(1, 3, 32, 32) > 0.5).float() * 2 - 1  # sharp everywhere: a shrink-enlarge blurs it all
+    small = resize_input(full, 16)
+    pred = small.clone()
+    pred[..., 2:6, 2:6] = 0.9  # the model changes one corner block
+    out = carry_detail(full, small, pred, tol=0.1)
+    changed = (resize_output(pred, 32) - resize_output(small, 32)).abs().amax(1, keepdim=True) >= 0.1
+    assert 0 < changed.float().mean() < 0.2
+    moved, kept = changed.expand_as(out), ~changed.expand_as(out)
+    torch.testing.assert_close(out[moved], resize_output(pred, 32).clamp(-1, 1)[moved])
+    assert (out - full)[kept].abs().max() < 0.1  # s_0's own pixels, plus the model's small changes
+    torch.testing.assert_close(out[..., 16:, 16:], full[..., 16:, 16:])  # far from the block: exactly s_0
+    assert (resize_output(small, 32) - full).abs().mean() > 0.3  # what enlarging alone would have given
+
+
+@pytest.mark.parametrize("keep_detail", [True, False])
+def test_a_still_rollout_keeps_s0_only_with_kept_detail(toy_root, keep_detail) -> None:
+    eps = list(iter_episodes(LeRobotDataset("local/toy", root=toy_root)))
+    world = WorldModel(WorldModelConfig(**{**TINY, "image_size": 16}))  # half the toy's 32 px
+    torch.nn.init.zeros_(world.unet.out[-1].weight)  # residual and zero output: predicts "nothing moves"
+    torch.nn.init.zeros_(world.unet.out[-1].bias)
+    aug = ModelAugmenter(world, None, ModelAugConfig(reproject="none", keep_detail=keep_detail))
+    ep = eps[0]
+    (pred,) = aug.rollout(ep.images[:1], [ep.actions], [ep.states])
+    one = aug.one_step(ep.images[:-1], ep.actions[:-1], ep.states[:-1])
+    assert pred.shape == ep.images.shape and one.shape == ep.images[1:].shape
+    still = np.repeat(ep.images[:1], ep.length, axis=0)
+    if keep_detail:  # every image is s_0 to the grey level, at full resolution
+        np.testing.assert_array_equal(pred, still)
+        np.testing.assert_array_equal(one, ep.images[:-1])
+    else:  # each step goes through 16 px: s_0's edges blur
+        assert np.abs(pred[1:].astype(int) - still[1:]).mean() > 1.0

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lerobot_dough.constants import MIN_REGION_AREA_FRACTION, TABLE_ROW_FRACTION
+from lerobot_dough.reward import iou
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout, DoughPiece
 
 
@@ -142,3 +143,30 @@ def test_rendered_area_follows_the_dough_area_over_wide_presses() -> None:
         ratios.append(renderer.dough_mask(cell.particles()).sum() / (cell.dough_area() * px_area))
     assert np.median(cell.particles()[:, 1]) < 0.7 * median_height0  # flattened
     assert all(0.93 < r < 1.04 for r in ratios), np.round(ratios, 3)
+
+
+def test_the_mirrored_scene_evolves_as_the_mirror_image() -> None:
+    """The symmetry behind U_theta's mirror augmentation (x -> 1 - x, gamma -> -gamma): gravity, the table and
+    the tools prefer no side."""
+    poly = np.array([[0.25, 0.75], [0.45, 0.75], [0.42, 0.62], [0.3, 0.58]])  # a lopsided block, left
+    actions = [[0.2, 0.72, 0, 0.0], [0.38, 0.72, 0, 0.0], [0.38, 0.45, 1, 0.0], [0.33, 0.66, 1, 0.0]]
+
+    def masks(mirror: bool) -> list[np.ndarray]:
+        pts, acts, start = poly.copy(), [list(a) for a in actions], [0.2, 0.4, 0, 0.0]
+        if mirror:
+            pts = pts[::-1].copy()  # keeps the vertex order's orientation
+            pts[:, 0] = 1.0 - pts[:, 0]
+            acts = [[1.0 - x, y, -g, d] for x, y, g, d in acts]
+            start[0] = 1.0 - start[0]
+        cell = DoughCell(CellConfig(), seed=0)
+        cell.reset(DoughLayout.of(DoughPiece.from_points(pts)), np.array(start))
+        out = [cell.dough_mask_truth(128, 128)]
+        for a in acts:
+            cell.step(np.array(a, dtype=float))
+            out.append(cell.dough_mask_truth(128, 128))
+        return out
+
+    left, right = masks(False), masks(True)
+    for a, b in zip(left, right, strict=True):
+        assert iou(a, b[:, ::-1]) > 0.93  # mirror images of each other, up to the particle grid
+    assert iou(left[-1], right[-1]) < 0.9  # and the scene is lopsided enough for that to mean something
