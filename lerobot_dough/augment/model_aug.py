@@ -193,8 +193,13 @@ class ModelAugmenter:
             rep = self.diffusion.reproject(pred, cfg.k, generator=generator, keep_mask=keep).float()
         return (cfg.blend * rep + (1.0 - cfg.blend) * pred).clamp(-1.0, 1.0)
 
-    def _keeps_detail(self, out_size: int) -> bool:
-        return self.config.keep_detail and out_size > self.size
+    def _working(self, images: np.ndarray) -> torch.Tensor:
+        """Dataset images (n, H, W, 3) as the tensors a rollout carries between steps: at their own resolution
+        with ``keep_detail`` (when above the model's), else at the model's."""
+        size = images.shape[1]
+        return to_model(
+            images, size if self.config.keep_detail and size > self.size else self.size, self.device
+        )
 
     @torch.inference_mode()
     def advance(
@@ -217,11 +222,9 @@ class ModelAugmenter:
     @torch.inference_mode()
     def one_step(self, images: np.ndarray, actions: np.ndarray, states: np.ndarray) -> np.ndarray:
         """U_theta from each *true* image (n, H, W, 3) uint8 with its action and state: (n, H, W, 3) uint8."""
-        out_size = images.shape[1]
-        x = to_model(images, out_size if self._keeps_detail(out_size) else self.size, self.device)
         a = torch.as_tensor(actions, device=self.device)
         s = torch.as_tensor(states, device=self.device)
-        return to_uint8(self.advance(x, a, s), out_size)
+        return to_uint8(self.advance(self._working(images), a, s), images.shape[1])
 
     @torch.inference_mode()
     def rollout(
@@ -237,7 +240,7 @@ class ModelAugmenter:
         out_size = s0.shape[1]
         lengths = [len(a) - 1 for a in actions]
         horizon = max(lengths)
-        x = to_model(s0, out_size if self._keeps_detail(out_size) else self.size, self.device)
+        x = self._working(s0)
         palette = (
             palettes(to_model(s0, self.size, self.device), self.config.snap_bin) if self.config.snap else None
         )
