@@ -221,7 +221,8 @@ class ModelAugmenter:
 
     @torch.inference_mode()
     def one_step(self, images: np.ndarray, actions: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """U_theta from each *true* image (n, H, W, 3) uint8 with its action and state: (n, H, W, 3) uint8."""
+        """One :meth:`advance` (U_theta, then U_psi per ``config.reproject``) from each *true* image
+        (n, H, W, 3) uint8 with its action and state: the predicted next images, (n, H, W, 3) uint8."""
         a = torch.as_tensor(actions, device=self.device)
         s = torch.as_tensor(states, device=self.device)
         return to_uint8(self.advance(self._working(images), a, s), images.shape[1])
