@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_dough.constants import OBS_GOAL, OBS_IOU, REWARD
+from lerobot_dough.constants import OBS_GOAL, OBS_IMAGE, OBS_IOU, REWARD
 from lerobot_dough.dataset.schema import load_dough_dataset
 
 BIN = Path(sys.executable).parent
@@ -66,6 +66,37 @@ def test_edit_dataset_split_merge_delete(small_dataset: tuple[Path, list[dict]],
     merged = _columns(load_dough_dataset("local/merged", root=tmp_path / "merged"))
     for key in (OBS_GOAL, REWARD, OBS_IOU):
         np.testing.assert_array_equal(merged[key], src[key])
+
+    # Without packing (the fast way for one-file-per-episode recordings): same rows, same images, one data file
+    # per source file, and the first source's episodes keep their indices.
+    _run(
+        edit,
+        "--new_repo_id",
+        "local/merged_unpacked",
+        "--new_root",
+        tmp_path / "unpacked",
+        "--operation.type",
+        "merge",
+        "--operation.repo_ids",
+        "['local/dough_test_train', 'local/dough_test_test']",
+        "--operation.roots",
+        f"['{tmp_path / 'split' / 'train'}', '{tmp_path / 'split' / 'test'}']",
+        "--operation.concatenate_data=false",
+        "--operation.concatenate_videos=false",
+    )
+    unpacked_ds = load_dough_dataset("local/merged_unpacked", root=tmp_path / "unpacked")
+    unpacked = _columns(unpacked_ds)
+    for key in (OBS_GOAL, REWARD, OBS_IOU, "episode_index"):
+        np.testing.assert_array_equal(unpacked[key], src[key])
+    data_files = list((tmp_path / "unpacked" / "data").rglob("*.parquet"))
+    assert len(data_files) == len(list((tmp_path / "split").rglob("data/**/*.parquet"))) > 1
+    packed_files = list((tmp_path / "merged" / "data").rglob("*.parquet"))
+    assert len(packed_files) == 1  # the packing merge, for contrast
+    original = LeRobotDataset("local/dough_test", root=root)
+    for i in (0, len(original) - 1):
+        np.testing.assert_array_equal(
+            np.asarray(unpacked_ds[i][OBS_IMAGE]), np.asarray(original[i][OBS_IMAGE])
+        )
 
     _run(
         edit,
