@@ -50,18 +50,23 @@ def test_edit_dataset_split_merge_delete(small_dataset: tuple[Path, list[dict]],
     np.testing.assert_array_equal(_columns(test)[OBS_GOAL], src[OBS_GOAL][src["episode_index"] >= 7])
     np.testing.assert_array_equal(_columns(test)[REWARD], src[REWARD][src["episode_index"] >= 7])
 
-    _run(
+    parts = str(["local/dough_test_train", "local/dough_test_test"])
+    part_roots = str([str(tmp_path / "split" / "train"), str(tmp_path / "split" / "test")])
+    merge = (
         edit,
+        "--operation.type",
+        "merge",
+        "--operation.repo_ids",
+        parts,
+        "--operation.roots",
+        part_roots,
+    )
+    _run(
+        *merge,
         "--new_repo_id",
         "local/merged",
         "--new_root",
         tmp_path / "merged",
-        "--operation.type",
-        "merge",
-        "--operation.repo_ids",
-        "['local/dough_test_train', 'local/dough_test_test']",
-        "--operation.roots",
-        f"['{tmp_path / 'split' / 'train'}', '{tmp_path / 'split' / 'test'}']",
     )
     merged = _columns(load_dough_dataset("local/merged", root=tmp_path / "merged"))
     for key in (OBS_GOAL, REWARD, OBS_IOU):
@@ -70,17 +75,11 @@ def test_edit_dataset_split_merge_delete(small_dataset: tuple[Path, list[dict]],
     # Without packing (the fast way for one-file-per-episode recordings): same rows, same images, one data file
     # per source file, and the first source's episodes keep their indices.
     _run(
-        edit,
+        *merge,
         "--new_repo_id",
         "local/merged_unpacked",
         "--new_root",
         tmp_path / "unpacked",
-        "--operation.type",
-        "merge",
-        "--operation.repo_ids",
-        "['local/dough_test_train', 'local/dough_test_test']",
-        "--operation.roots",
-        f"['{tmp_path / 'split' / 'train'}', '{tmp_path / 'split' / 'test'}']",
         "--operation.concatenate_data=false",
         "--operation.concatenate_videos=false",
     )
