@@ -29,7 +29,8 @@ def _columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:
 
 def test_edit_dataset_split_merge_delete(small_dataset: tuple[Path, list[dict]], tmp_path: Path) -> None:
     root, _ = small_dataset
-    src = _columns(LeRobotDataset("local/dough_test", root=root))
+    original = LeRobotDataset("local/dough_test", root=root)
+    src = _columns(original)
     edit = BIN / "lerobot-edit-dataset"
     _run(
         edit,
@@ -91,7 +92,6 @@ def test_edit_dataset_split_merge_delete(small_dataset: tuple[Path, list[dict]],
     assert len(data_files) == len(list((tmp_path / "split").rglob("data/**/*.parquet"))) > 1
     packed_files = list((tmp_path / "merged" / "data").rglob("*.parquet"))
     assert len(packed_files) == 1  # the packing merge, for contrast
-    original = LeRobotDataset("local/dough_test", root=root)
     for i in (0, len(original) - 1):
         np.testing.assert_array_equal(
             np.asarray(unpacked_ds[i][OBS_IMAGE]), np.asarray(original[i][OBS_IMAGE])
