@@ -2,10 +2,28 @@
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
+import importlib.metadata
 import logging
+import sys
+import types
+import typing
 from collections.abc import Callable
 
 import draccus
+
+logger = logging.getLogger(__name__)
+
+#: Choice base class (module, name) -> (our package that registers its types, plug-in distribution prefixes).
+#: draccus builds ``--robot.type``'s choices from the registry when it parses, so the types must be imported first.
+_CHOICE_REGISTRIES: dict[tuple[str, str], tuple[str, tuple[str, ...]]] = {
+    ("lerobot.robots.config", "RobotConfig"): ("lerobot_dough.robots", ("lerobot_robot_", "lerobot_camera_")),
+    ("lerobot.teleoperators.config", "TeleoperatorConfig"): (
+        "lerobot_dough.teleoperators",
+        ("lerobot_teleoperator_",),
+    ),
+}
 
 
 def init_logging(level: int = logging.INFO) -> None:
@@ -13,8 +31,58 @@ def init_logging(level: int = logging.INFO) -> None:
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
+def _field_classes(config_cls: type, seen: set[type] | None = None) -> set[type]:
+    """Every class named in the (nested) dataclass fields of ``config_cls``, unions and containers unpacked."""
+    seen = set() if seen is None else seen
+    if config_cls in seen or not dataclasses.is_dataclass(config_cls):
+        return seen
+    seen.add(config_cls)
+    try:
+        hints = typing.get_type_hints(config_cls)
+    except Exception:  # an unresolvable annotation: fall back to what the fields name
+        hints = {f.name: f.type for f in dataclasses.fields(config_cls) if isinstance(f.type, type)}
+    stack = list(hints.values())
+    while stack:
+        hint = stack.pop()
+        if isinstance(hint, type) and not isinstance(hint, types.GenericAlias):
+            if dataclasses.is_dataclass(hint):
+                _field_classes(hint, seen)
+            seen.add(hint)
+        stack.extend(typing.get_args(hint))
+    return seen
+
+
+def _import_plugins(prefixes: tuple[str, ...]) -> None:
+    """Import installed distributions named ``<prefix>*`` (LeRobot's plug-in convention), as its scripts do."""
+    for dist in importlib.metadata.distributions():
+        name = dist.metadata.get("Name") or ""
+        if name.startswith(prefixes) and name.replace("-", "_") not in sys.modules:
+            try:
+                importlib.import_module(name.replace("-", "_"))
+            except Exception as err:  # a broken third-party plug-in must not stop our command
+                logger.warning("could not import the LeRobot plug-in %s: %s", name, err)
+
+
+def register_choice_types(config_cls: type) -> None:
+    """Register the robot / teleoperator types that ``config_cls``'s ``--robot.type`` etc. choose from.
+
+    Only the registries the config actually uses are filled, so commands without a robot start fast.
+    """
+    classes = _field_classes(config_cls)
+    for (module, name), (ours, prefixes) in _CHOICE_REGISTRIES.items():
+        base = getattr(sys.modules.get(module), name, None)  # not imported: no field can name it
+        if base is None or not any(isinstance(c, type) and issubclass(c, base) for c in classes):
+            continue
+        try:
+            importlib.import_module(ours)
+        except ImportError as err:  # e.g. an optional dependency of one robot is missing
+            logger.warning("could not import %s: %s", ours, err)
+        _import_plugins(prefixes)
+
+
 def run_command[T](config_cls: type[T], main_fn: Callable[[T], object], argv: list[str] | None) -> None:
     """Parse ``argv`` into ``config_cls`` with draccus (``--key=value``, ``--config_path=x.yaml``) and run."""
     init_logging()
+    register_choice_types(config_cls)
     cfg = draccus.parse(config_class=config_cls, args=argv)
     main_fn(cfg)

@@ -1,0 +1,239 @@
+"""The command lines of README.md and docs/, run as a user runs them: the real console script, in a subprocess.
+
+Flags are the documented ones; only sizes (episodes, steps, attempts) are made small and output paths point
+into the test's folder, so that each command gets past parsing and does its work in seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+DOUGH = str(BIN / "lerobot-dough")
+#: Small sizes appended to the documented collect command (the quick preset takes minutes on 2 cores).
+SMALL_COLLECT = ["--num_episodes=2", "--max_steps=2", "--workers=1"]
+
+
+def _env(tmp_path: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1", OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    env["HF_LEROBOT_HOME"] = str(tmp_path / "lerobot_home")
+    env["HF_LEROBOT_CALIBRATION"] = str(tmp_path / "lerobot_home" / "calibration")
+    return env
+
+
+def run_dough(args: list[str], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """``lerobot-dough ARGS`` in ``cwd``; the output is attached to any assertion about it."""
+    return subprocess.run(
+        [DOUGH, *args], cwd=cwd, env=_env(cwd), capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+def _ok(proc: subprocess.CompletedProcess[str]) -> subprocess.CompletedProcess[str]:
+    assert proc.returncode == 0, (proc.stdout[-3000:], proc.stderr[-5000:])
+    return proc
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The README's collect command (small sizes): the dataset the other commands read."""
+    cwd = tmp_path_factory.mktemp("readme")
+    _ok(
+        run_dough(
+            [
+                "collect",
+                "--repo_id=local/dough_src",
+                "--root=outputs/data/dough_src",
+                "--preset=quick",
+                *SMALL_COLLECT,
+            ],
+            cwd,
+        )
+    )
+    return cwd / "outputs" / "data" / "dough_src"
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_readme_collect_writes_a_dough_dataset(collected: Path) -> None:
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    ds = load_dough_dataset("local/dough_src", root=collected)
+    assert ds.num_episodes == 2
+    assert json.loads((collected / "meta" / "dough_collect_summary.json").read_text())["episodes"] == 2
+
+
+def _read_until(proc: subprocess.Popen[str], needle: str, timeout: float) -> str:
+    """Lines of ``proc``'s merged output until one contains ``needle`` (fails with the output so far)."""
+    assert proc.stdout is not None
+    lines: queue.Queue[str] = queue.Queue()
+    # A thread reads: select() on a buffered text pipe misses lines already in Python's buffer.
+    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
+    seen: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=1.0)
+        except queue.Empty:
+            if proc.poll() is not None and lines.empty():
+                break
+            continue
+        seen.append(line)
+        if needle in line:
+            return line
+    raise AssertionError(f"{needle!r} never printed (exit {proc.poll()}):\n{''.join(seen)[-5000:]}")
+
+
+def _play_one_click(url: str) -> None:
+    """Start a game over the page's WebSocket, click once, wait for the result, stop (commits the episode)."""
+    from websockets.sync.client import connect
+
+    with connect(url.replace("http://", "ws://") + "ws", open_timeout=30) as ws:
+
+        def until(pred) -> dict:
+            for _ in range(2000):
+                message = ws.recv(timeout=60)
+                if isinstance(message, str) and pred(msg := json.loads(message)):
+                    return msg
+            raise AssertionError("no matching message")
+
+        ws.send(json.dumps({"type": "start", "name": "Ann", "mode": "game"}))
+        until(lambda m: m["type"] == "state" and m.get("session") is not None and not m["busy"])
+        ws.send(json.dumps({"type": "click", "x": 0.3, "y": 0.5, "gamma": 1, "d": 0.8}))
+        until(lambda m: m["type"] == "state" and (m.get("session") or {}).get("turn") == 1 and not m["busy"])
+        ws.send(json.dumps({"type": "stop"}))
+        until(lambda m: m["type"] == "state" and m.get("session") is None)
+
+
+@pytest.mark.slow
+def test_readme_play_command_with_the_simulated_robot_records_a_click(tmp_path: Path) -> None:
+    # The README's game command; --port=0 (a free port) and --db_path keep the test off shared resources.
+    args = [
+        "play",
+        "--robot.type=dough_sim",
+        "--repo_id=local/dough_game",
+        "--root=outputs/dough_game/dataset",
+    ]
+    proc = subprocess.Popen(
+        [DOUGH, *args, "--port=0", "--db_path=game.sqlite", "--robot.fidelity=fast"],
+        cwd=tmp_path,
+        env=_env(tmp_path),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        line = _read_until(proc, "The dough game is running: open ", timeout=240)
+        url = line.split("open ", 1)[1].split()[0]
+        _play_one_click(url)
+        proc.send_signal(signal.SIGINT)  # Ctrl+C, as the start-up line says
+        assert proc.wait(timeout=120) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    ds = load_dough_dataset("local/dough_game", root=tmp_path / "outputs" / "dough_game" / "dataset")
+    assert ds.num_episodes == 1 and ds.meta.total_frames >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_documented_evaluate_on_a_robot_runs_the_attempts(collected: Path, tmp_path: Path) -> None:
+    # docs/experiment.md's robot evaluation, on the simulated robot, pi_random only, one short task.
+    proc = _ok(
+        run_dough(
+            [
+                "evaluate",
+                "--robot.type=dough_sim",
+                "--robot.fidelity=fast",
+                "--policies=[random=random]",
+                "--random_repo_id=local/dough_src",
+                f"--random_root={collected}",
+                "--tasks=[dent]",
+                "--n_attempts=2",
+                "--confirm_start=false",
+                "--save_gifs=false",
+                "--output_dir=eval",
+            ],
+            tmp_path,
+        )
+    )
+    out = tmp_path / "eval"
+    assert (out / "table_6_3_last_state.md").is_file(), proc.stderr[-3000:]
+    assert (out / "references" / "dent.png").is_file() and (out / "start_state_errors.csv").is_file()
+    assert len(json.loads((out / "results.json").read_text())) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_readme_augment_crop_command(collected: Path, tmp_path: Path) -> None:
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    _ok(
+        run_dough(
+            [
+                "augment",
+                "--method=crop",
+                "--factor=3",
+                "--source_repo_id=local/dough_src",
+                f"--source_root={collected}",
+                "--output_repo_id=local/dough_crop3",
+                "--output_root=outputs/data/dough_crop3",
+            ],
+            tmp_path,
+        )
+    )
+    ds = load_dough_dataset("local/dough_crop3", root=tmp_path / "outputs" / "data" / "dough_crop3")
+    assert ds.num_episodes >= 2
+
+
+@pytest.mark.slow
+def test_documented_record_commands_on_the_simulated_robot(tmp_path: Path) -> None:
+    # docs/hardware.md: lerobot-dough record --robot.type=dough_sim --source=scripted ... --num_episodes=5
+    _ok(
+        run_dough(
+            [
+                "record",
+                "--robot.type=dough_sim",
+                "--robot.fidelity=fast",
+                "--source=scripted",
+                "--repo_id=me/dough",
+                "--num_episodes=1",
+                "--root=rec",
+                "--max_steps=2",
+            ],
+            tmp_path,
+        )
+    )
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    assert load_dough_dataset("me/dough", root=tmp_path / "rec").num_episodes == 1
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--help"],
+        ["record", "--help"],
+        ["play", "--robot.type=ur5_robotiq", "--robot.robot_ip=192.0.2.10", "--help"],
+        ["evaluate", "--robot.type=ur5_robotiq", "--robot.robot_ip=192.0.2.10", "--help"],
+        ["record", "--robot.type=dough_sim", "--source=teleop", "--teleop.type=dough_game", "--help"],
+    ],
+    ids=lambda a: " ".join(a),
+)
+def test_documented_robot_flags_parse(args: list[str], tmp_path: Path) -> None:
+    # Real hardware is not here: these must at least get through draccus with the documented robot types.
+    proc = _ok(run_dough(args, tmp_path))
+    assert "invalid choice" not in proc.stderr
