@@ -30,9 +30,13 @@ from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
 from lerobot_dough.utils.cli import run_command
+from lerobot_dough.utils.errors import CollectSettingsError
+from lerobot_dough.utils.files import write_json_atomic
 
 logger = logging.getLogger(__name__)
 
+#: Simulator fidelity presets of ``CellConfig.preset``.
+FIDELITIES: tuple[str, ...] = ("fast", "default", "high")
 #: preset -> (sessions, step limit per goal, simulator fidelity)
 PRESETS: dict[str, tuple[int, int, str]] = {
     "quick": (1, 4, "fast"),
@@ -64,16 +68,20 @@ class CollectConfig:
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
-            raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
+            raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
         if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+            raise ValueError(f"--workers must be >= 1, got {self.workers}")
         for name in self.goals:
             if name not in GOAL_NAMES:
                 raise ValueError(f"unknown goal {name!r}; expected some of {GOAL_NAMES}")
         for key in ("num_sessions", "num_episodes", "max_steps"):
             value = getattr(self, key)
             if value is not None and value < 1:
-                raise ValueError(f"{key} must be >= 1, got {value}")
+                raise ValueError(f"--{key} must be >= 1, got {value}")
+        if not 0 <= self.seed < 2**32:  # numpy's seed range; a negative seed fails deep inside the workers
+            raise ValueError(f"--seed must be in [0, 2**32), got {self.seed}")
+        if self.fidelity is not None and self.fidelity not in FIDELITIES:
+            raise ValueError(f"--fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
 
     @property
     def sessions(self) -> int:
@@ -86,6 +94,17 @@ class CollectConfig:
     @property
     def step_limit(self) -> int:
         return self.max_steps if self.max_steps is not None else PRESETS[self.preset][1]
+
+    def recording_settings(self) -> dict[str, Any]:
+        """What decides the recorded episodes, so a resume must match it (the number of sessions may grow)."""
+        return {
+            "seed": self.seed,
+            "workers": self.workers,  # session s is played by worker s % workers, into that worker's shard
+            "goals": list(self.goals),
+            "max_steps": self.step_limit,
+            "fidelity": self.fidelity or PRESETS[self.preset][2],
+            "use_videos": self.use_videos,
+        }
 
     def dataset_root(self) -> Path:
         if self.root is not None:
@@ -115,7 +134,7 @@ def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: P
     from lerobot_dough.sim import DoughCell
     from lerobot_dough.sim.config import CellConfig
 
-    fidelity = cfg.fidelity or PRESETS[cfg.preset][2]
+    fidelity = cfg.recording_settings()["fidelity"]
     wanted = set(_episodes_to_play(cfg))
     done = _recorded(shard)
     recorded = 0
@@ -181,9 +200,97 @@ def collection_goal(name: str, rng: np.random.Generator) -> tuple[np.ndarray, fl
     return make_goal(name, x_offset=x_offset), x_offset
 
 
+def _shards_base(root: Path) -> Path:
+    return root.parent / f"{root.name}.shards"
+
+
 def _shard_dirs(root: Path, workers: int) -> list[Path]:
-    base = root.parent / f"{root.name}.shards"
-    return [base / f"worker-{k}" for k in range(workers)]
+    return [_shards_base(root) / f"worker-{k}" for k in range(workers)]
+
+
+#: The settings a collection was recorded with, next to its shards; a copy in the merged dataset marks it as
+#: rebuilt from those shards (so that a rerun may replace it, and only then).
+SETTINGS_FILE: str = "collect_settings.json"
+MERGED_MARKER: str = "meta/dough_collect_settings.json"
+
+
+def _flags(settings: dict[str, Any]) -> str:
+    def flag(key: str, value: Any) -> str:
+        if isinstance(value, list):
+            value = "[" + ",".join(map(str, value)) + "]"
+        return f"--{key}={str(value).lower() if isinstance(value, bool) else value}"
+
+    return " ".join(flag(k, v) for k, v in settings.items())
+
+
+def check_resume(cfg: CollectConfig, root: Path) -> None:
+    """Refuse to replace a dataset that this collection did not write, or to resume with other settings.
+
+    The merged dataset at ``root`` is rebuilt from the shards at every run, so it may only be replaced when it
+    was built from these shards; a dataset recorded otherwise (the game, ``record``, a merge, a collection
+    whose shards are gone) is never touched. Resuming into shards recorded with another seed, worker count,
+    step limit, goal list, fidelity or video setting would mix two collections (or repeat sessions), so the
+    difference is named with the flags that resume.
+    """
+    base = _shards_base(root)
+    settings = cfg.recording_settings()
+    held = root.exists() and any(root.iterdir())
+    if held and not ((root / MERGED_MARKER).is_file() or (root / SUMMARY_FILE).is_file()):
+        raise CollectSettingsError(
+            f"{root} already holds a dataset that collect did not write ({_describe(root)}); collect never "
+            f"replaces a dataset. Choose another --root, or move {root} away first."
+        )
+    if held and not base.is_dir():
+        raise CollectSettingsError(
+            f"{root} holds a collection ({_describe(root)}) whose shards ({base}) are gone, so it can be neither "
+            "resumed nor rebuilt; collect never replaces a dataset. Choose another --root."
+        )
+    recorded = _read_settings(base / SETTINGS_FILE) or _read_settings(root / MERGED_MARKER)
+    if recorded is not None:
+        diff = {k: (recorded.get(k), v) for k, v in settings.items() if recorded.get(k) != v}
+        if diff:
+            named = ", ".join(f"{k}: recorded {old!r}, now {new!r}" for k, (old, new) in diff.items())
+            raise CollectSettingsError(
+                f"{base} holds a collection recorded with other settings ({named}). To resume it, rerun with "
+                f"{_flags(recorded)}; for a new collection, choose another --root."
+            )
+    elif base.is_dir() and any(_recorded(s) for s in base.glob("worker-*")):
+        logger.warning(
+            "%s was recorded before collect kept its settings: resuming it with %s, unchecked",
+            base,
+            _flags(settings),
+        )
+
+
+def _read_settings(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise CollectSettingsError(
+            f"{path} is not valid JSON ({err}); restore it, or collect into another --root"
+        ) from None
+    if not isinstance(data, dict):
+        raise CollectSettingsError(
+            f"{path} should hold a JSON object; restore it, or collect into another --root"
+        )
+    return data
+
+
+def _describe(root: Path) -> str:
+    info = root / "meta" / "info.json"
+    try:
+        return f"{json.loads(info.read_text())['total_episodes']} episodes"
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"{sum(1 for _ in root.rglob('*'))} files"
+
+
+def _write_settings(cfg: CollectConfig, root: Path) -> None:
+    base = _shards_base(root)
+    base.mkdir(parents=True, exist_ok=True)
+    if not (base / SETTINGS_FILE).is_file():
+        write_json_atomic(base / SETTINGS_FILE, cfg.recording_settings())
 
 
 def merge_shards(cfg: CollectConfig, shards: list[Path], root: Path) -> None:
@@ -193,15 +300,19 @@ def merge_shards(cfg: CollectConfig, shards: list[Path], root: Path) -> None:
     nonempty = [s for s in shards if (s / "meta" / "info.json").exists() and _recorded(s)]
     if not nonempty:
         raise RuntimeError("no episodes were recorded")
-    if root.exists():
-        shutil.rmtree(root)  # the shards are the source of truth; the merged folder is rebuilt from them
+    # The shards are the source of truth; the merged folder is rebuilt from them next to ``root`` and then
+    # swapped in, so a kill leaves either the old or the new merge (check_resume guards what ``root`` held).
+    building = root.parent / f".{root.name}.merging"
+    if building.exists():
+        shutil.rmtree(building)
     aggregate_dough_datasets(
         repo_ids=[f"{cfg.repo_id}_shard{s.name.split('-')[-1]}" for s in nonempty],
         aggr_repo_id=cfg.repo_id,
         roots=nonempty,
-        aggr_root=root,
+        aggr_root=building,
         concatenate=False,  # keep the recorder's one file per episode: packing is quadratic in the size
     )
+    write_json_atomic(building / MERGED_MARKER, cfg.recording_settings())
     lines, offset = [], 0
     for shard in nonempty:
         records = [json.loads(line) for line in (shard / EPISODES_SIDECAR).read_text().splitlines()]
@@ -209,7 +320,15 @@ def merge_shards(cfg: CollectConfig, shards: list[Path], root: Path) -> None:
             r["episode_index"] += offset
             lines.append(json.dumps(r))
         offset += len(records)
-    (root / EPISODES_SIDECAR).write_text("\n".join(lines) + "\n")
+    (building / EPISODES_SIDECAR).write_text("\n".join(lines) + "\n")
+    old = root.parent / f".{root.name}.replaced"
+    if root.exists():
+        if old.exists():
+            shutil.rmtree(old)
+        root.rename(old)
+    building.rename(root)
+    if old.exists():
+        shutil.rmtree(old)
 
 
 #: Rewards below this count as "near 0" (thesis Fig. 5.2: about 10 % of the human rewards).
@@ -293,6 +412,8 @@ def collect(cfg: CollectConfig) -> Path:
     from lerobot_dough.dataset.splits import make_splits
 
     root = cfg.dataset_root()
+    check_resume(cfg, root)
+    _write_settings(cfg, root)
     shards = _shard_dirs(root, cfg.workers)
     sessions = sorted({s for s, _ in _episodes_to_play(cfg)})
     assignment = [sessions[k :: cfg.workers] for k in range(cfg.workers)]

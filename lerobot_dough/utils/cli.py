@@ -10,8 +10,12 @@ import sys
 import types
 import typing
 from collections.abc import Callable
+from pathlib import Path
 
 import draccus
+import draccus.utils
+
+from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
@@ -80,9 +84,33 @@ def register_choice_types(config_cls: type) -> None:
         _import_plugins(prefixes)
 
 
+def _user_error(err: BaseException) -> BaseException | None:
+    """The user-fixable error behind ``err``: a :class:`DoughUserError`, or a config's ``ValueError``."""
+    if isinstance(err, DoughUserError):
+        return err
+    if isinstance(err, draccus.utils.ParsingError):  # draccus wraps what a config's __post_init__ raised
+        cause = err.__cause__
+        while cause is not None and not isinstance(cause, ValueError):
+            cause = cause.__cause__
+        return cause
+    return None
+
+
 def run_command[T](config_cls: type[T], main_fn: Callable[[T], object], argv: list[str] | None) -> None:
-    """Parse ``argv`` into ``config_cls`` with draccus (``--key=value``, ``--config_path=x.yaml``) and run."""
+    """Parse ``argv`` into ``config_cls`` with draccus (``--key=value``, ``--config_path=x.yaml``) and run.
+
+    A bad flag or file (see :func:`_user_error`) ends the command with its message and exit code 2, the way
+    argparse reports a bad option; anything else keeps its traceback.
+    """
     init_logging()
     register_choice_types(config_cls)
-    cfg = draccus.parse(config_class=config_cls, args=argv)
-    main_fn(cfg)
+    try:
+        cfg = draccus.parse(config_class=config_cls, args=argv)
+        main_fn(cfg)
+    except (DoughUserError, draccus.utils.ParsingError) as err:
+        cause = _user_error(err)
+        if cause is None:
+            raise
+        prog = sys.argv[0] if sys.argv[0].startswith("lerobot-dough") else Path(sys.argv[0]).name
+        print(f"{prog}: error: {cause}", file=sys.stderr)
+        raise SystemExit(2) from None
