@@ -35,7 +35,13 @@ def test_collect_into_an_existing_dataset_refuses_and_keeps_it(tmp_path: Path) -
     before = _tree_digest(root)
     env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
     proc = subprocess.run(
-        [str(BIN / "lerobot-dough"), "collect", "--repo_id=local/recorded", f"--root={root}", "--max_steps=1"],
+        [
+            str(BIN / "lerobot-dough"),
+            "collect",
+            "--repo_id=local/recorded",
+            f"--root={root}",
+            "--max_steps=1",
+        ],
         capture_output=True,
         text=True,
         env=env,
@@ -81,7 +87,7 @@ def test_a_collection_whose_shards_are_gone_is_kept(tmp_path: Path) -> None:
     collect(_cfg(root, num_sessions=1))
     shutil.rmtree(tmp_path / "ds.shards")
     before = _tree_digest(root)
-    with pytest.raises(CollectSettingsError, match="shards .* are gone"):
+    with pytest.raises(CollectSettingsError, match=r"shards .* are gone"):
         collect(_cfg(root, num_sessions=1))
     assert _tree_digest(root) == before
 
