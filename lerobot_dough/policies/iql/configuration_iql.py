@@ -87,6 +87,8 @@ class IQLConfig(PreTrainedConfig):
     encoder_channels: tuple[int, ...] = (32, 32, 64, 64)
     #: Hidden width of the goal MLP that produces the FiLM scales/shifts.
     goal_hidden_dim: int = 128
+    #: The encoder reads images at 1/N of their side (area average): 2 = 64 px from 128 px, about 4x cheaper.
+    encoder_downsample: int = 1
     #: Hidden layers of the actor / Q / V heads (on the encoder features + low-dim inputs).
     hidden_dims: tuple[int, ...] = (256, 256)
     #: LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away.
@@ -142,6 +144,8 @@ class IQLConfig(PreTrainedConfig):
             )
         if self.encoder_feature_dim < 1 or not self.encoder_channels:
             raise ValueError("encoder_feature_dim must be >= 1 and encoder_channels non-empty.")
+        if self.encoder_downsample < 1:
+            raise ValueError(f"encoder_downsample must be >= 1, got {self.encoder_downsample}.")
         if self.random_shift_pad < 0:
             raise ValueError(f"random_shift_pad must be >= 0, got {self.random_shift_pad}.")
         if self.n_obs_steps != 1:

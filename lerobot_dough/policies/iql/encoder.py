@@ -23,6 +23,8 @@ class GoalConditionedEncoder(nn.Module):
         feature_dim: number of output features.
         channels: output channels of the stride-2 conv blocks.
         goal_hidden_dim: hidden width of the goal MLP.
+        downsample: read the image at 1/``downsample`` of its side (area average) before the convolutions;
+            2 makes a 128 px encoder about 4x cheaper, which is what CPU training affords.
     """
 
     def __init__(
@@ -32,11 +34,15 @@ class GoalConditionedEncoder(nn.Module):
         feature_dim: int = 16,
         channels: Sequence[int] = (32, 32, 64, 64),
         goal_hidden_dim: int = 128,
+        downsample: int = 1,
     ) -> None:
         super().__init__()
         c, h, w = image_shape
         if h != w:
             raise ValueError(f"GoalConditionedEncoder takes square images, got {tuple(image_shape)}.")
+        if downsample < 1 or h % downsample:
+            raise ValueError(f"downsample must be >= 1 and divide the image side {h}, got {downsample}.")
+        self.downsample = int(downsample)
         self.image_shape = (int(c), int(h), int(w))
         self.goal_dim = int(goal_dim)
         self.feature_dim = int(feature_dim)
@@ -58,13 +64,15 @@ class GoalConditionedEncoder(nn.Module):
             nn.init.zeros_(self.film[-1].bias)
         else:
             self.film = None
-        side = h
+        side = h // self.downsample
         for _ in self.channels:
             side = (side + 1) // 2  # 3x3, stride 2, padding 1
         flat = self.channels[-1] * side * side
         self.trunk = nn.Sequential(nn.Linear(flat, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
 
     def _conv_trunk(self, image: Tensor, goal: Tensor | None) -> Tensor:
+        if self.downsample > 1:
+            image = F.avg_pool2d(image, self.downsample)
         x = image - 0.5
         films = None
         if self.film is not None:
@@ -100,10 +108,11 @@ def mlp(in_dim: int, hidden_dims: Sequence[int], out_dim: int, layer_norm: bool 
     return nn.Sequential(*layers)
 
 
-def random_shift(images: Tensor, pad: int) -> Tensor:
+def random_shift(images: Tensor, pad: int, generator: torch.Generator | None = None) -> Tensor:
     """DrQ random shift: replicate-pad by ``pad`` px and crop back at a random offset per sample.
 
-    Implemented with one ``grid_sample`` (DrQ-v2) so it runs batched on any device without host syncs.
+    Implemented with one ``grid_sample`` (DrQ-v2) so it runs batched on any device without host syncs;
+    ``generator`` draws the offsets (default: the global generator).
     """
     if pad <= 0:
         return images
@@ -115,6 +124,8 @@ def random_shift(images: Tensor, pad: int) -> Tensor:
     arange = torch.linspace(-1.0 + eps, 1.0 - eps, h + 2 * pad, device=images.device, dtype=images.dtype)[:h]
     arange = arange.unsqueeze(0).repeat(h, 1).unsqueeze(2)
     base_grid = torch.cat([arange, arange.transpose(1, 0)], dim=2).unsqueeze(0).repeat(n, 1, 1, 1)
-    shift = torch.randint(0, 2 * pad + 1, size=(n, 1, 1, 2), device=images.device).to(images.dtype)
+    shift = torch.randint(0, 2 * pad + 1, size=(n, 1, 1, 2), device=images.device, generator=generator).to(
+        images.dtype
+    )
     shift *= 2.0 / (h + 2 * pad)
     return F.grid_sample(padded, base_grid + shift, padding_mode="zeros", align_corners=False)

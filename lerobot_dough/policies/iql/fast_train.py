@@ -10,6 +10,12 @@ tensors). ``--compile=true`` compiles the whole gradient step (see ``train_step.
     <output_dir>/checkpoints/<step>/pretrained_model/   config.json, model.safetensors, processors
     <output_dir>/checkpoints/<step>/training_state/     optimizer, rng, step (for --resume=true)
 
+Frozen pre-trained encoder (``--policy.pretrained_encoder_path=... --policy.freeze_encoder=true``): the encoder's
+features are computed once per frame and per random-shift view (``--feature_views``) and IQL trains its heads on
+them, at the speed of a state-only MLP policy (``features.py``); ``--feature_cache=<file>`` keeps them for the next
+run. The checkpoint is the same image policy (the encoder is inside it). ``--cache_features=false`` trains on
+the images instead, as ``lerobot-train`` does.
+
 Held-out evaluation (thesis Fig. 5.11): every ``eval_freq`` steps the per-dimension mean absolute error of the
 deterministic actions on the test episodes (and on the ``keyframes``) is logged and appended to
 ``<output_dir>/eval_mae.csv``; the training metrics go to ``<output_dir>/train_metrics.csv``.
@@ -18,6 +24,7 @@ deterministic actions on the test episodes (and on the ``keyframes``) is logged 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 import time
@@ -38,7 +45,15 @@ from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK, PRETR
 from lerobot.utils.random_utils import set_seed
 from tqdm import tqdm
 
+from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
+from lerobot_dough.policies.iql.features import (
+    FeatureEncoder,
+    FeatureViewConfig,
+    encoder_digest,
+    load_cache,
+    save_cache,
+)
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
 from lerobot_dough.policies.iql.train_step import TrainStep
@@ -49,9 +64,12 @@ logger = logging.getLogger(__name__)
 
 @dataclass
 class FastDatasetConfig:
+    #: Dataset repo id (``user/name``), as in ``lerobot-train --dataset.repo_id``.
     repo_id: str = "local/dough"
     #: Local dataset folder (LeRobot v3 layout); None = the LeRobot home / Hub cache.
     root: str | None = None
+    #: Train on these episodes only (default: all of them).
+    episodes: list[int] | None = None
 
 
 @dataclass
@@ -67,7 +85,8 @@ class FastTrainConfig:
     save_freq: int = 0
     #: Held-out action MAE every N steps (0 = only at the end).
     eval_freq: int = 5000
-    #: Episodes held out for the action MAE; empty = the last ``test_fraction`` of the episodes.
+    #: Episodes held out for the action MAE; empty = the dataset's split (meta/dough_splits.json), else the last
+    #: ``test_fraction`` of the episodes.
     test_episodes: list[int] = field(default_factory=list)
     test_fraction: float = 0.1
     #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
@@ -80,24 +99,169 @@ class FastTrainConfig:
     compile_mode: str = "default"
     resume: bool = False
     num_workers: int = 0
+    #: Train IQL's heads on cached features of the frozen pre-trained encoder instead of on images (the same
+    #: policy; see the module docstring). None = whenever the encoder is pre-trained and frozen.
+    cache_features: bool | None = None
+    #: Cached views per frame: the image itself and ``feature_views - 1`` random shifts of
+    #: ``policy.random_shift_pad`` px.
+    feature_views: int = 4
+    #: Seed of the cached views' shifts (apart from ``seed``, so that training seeds can share one cache).
+    feature_seed: int = 0
+    #: Folder keeping each dataset's cached features for later runs (reused when the dataset, the encoder and the
+    #: views match, refused when they don't); "" = compute them in memory each run.
+    feature_cache_dir: str = ""
+    #: More datasets trained on together with ``dataset`` (its statistics normalise them all; their episodes are
+    #: numbered after its own, so ``test_episodes`` refer to ``dataset``'s).
+    extra_datasets: list[FastDatasetConfig] = field(default_factory=list)
 
-
-def _split_episodes(buffer: ReplayBuffer, cfg: FastTrainConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    episodes = sorted(int(e) for e in torch.unique(buffer.episode_index).tolist())
-    if cfg.test_episodes:
-        unknown = sorted(set(cfg.test_episodes) - set(episodes))
-        if unknown:
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1:
             raise ValueError(
-                f"test_episodes {unknown} are not in the dataset (episodes {episodes[0]}..{episodes[-1]})."
+                f"--steps and --batch_size must be >= 1, got steps={self.steps}, batch_size={self.batch_size}."
             )
-        test = sorted(cfg.test_episodes)
+        if not 0.0 <= self.test_fraction < 1.0:
+            raise ValueError(f"--test_fraction must lie in [0, 1), got {self.test_fraction}.")
+        if self.log_freq < 1:
+            raise ValueError(f"--log_freq must be >= 1, got {self.log_freq}.")
+        if self.save_freq < 0 or self.eval_freq < 0:
+            raise ValueError("--save_freq and --eval_freq must be >= 0 (0 = only at the end).")
+        if self.feature_views < 1:
+            raise ValueError(f"--feature_views must be >= 1 (the unshifted image), got {self.feature_views}.")
+
+
+def _split_episodes(
+    buffer: ReplayBuffer, cfg: FastTrainConfig
+) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+    """(train frames, test frames, test episodes): ``--test_episodes``, else the dataset's split file, else the
+    last ``--test_fraction`` of the episodes."""
+    episodes = sorted(int(e) for e in torch.unique(buffer.episode_index).tolist())
+    split_file = Path(cfg.dataset.root) / SPLITS_FILE if cfg.dataset.root else None
+    if cfg.test_episodes:
+        test, source = sorted(cfg.test_episodes), "--test_episodes"
+    elif split_file is not None and split_file.is_file():
+        test, source = sorted(int(e) for e in load_splits(cfg.dataset.root)["test"]), str(split_file)
     else:
         n_test = int(len(episodes) * cfg.test_fraction)
         test = episodes[len(episodes) - n_test :] if n_test > 0 else []
+        source = f"the last {cfg.test_fraction:.0%} of the episodes"
+    unknown = sorted(set(test) - set(episodes))
+    if unknown:
+        raise ValueError(
+            f"test episodes {unknown} (from {source}) are not in the dataset (episodes "
+            f"{episodes[0]}..{episodes[-1]})."
+        )
     train = [e for e in episodes if e not in set(test)]
     if not train:
         raise ValueError("no training episodes left after holding out the test episodes.")
-    return buffer.episode_frames(train), buffer.episode_frames(test)
+    if test:
+        logger.info("Held out %d of %d episodes for the action MAE (%s)", len(test), len(episodes), source)
+    else:
+        logger.warning(
+            "No held-out episode (%s gives none of %d): the held-out action MAE is not computed; pass "
+            "--test_episodes to choose some.",
+            source,
+            len(episodes),
+        )
+    return buffer.episode_frames(train), buffer.episode_frames(test), test
+
+
+def _use_features(cfg: FastTrainConfig, policy: IQLPolicy) -> bool:
+    frozen = bool(policy.config.pretrained_encoder_path and policy.config.freeze_encoder)
+    if cfg.cache_features is None:
+        return frozen and policy.config.image_key is not None
+    return cfg.cache_features
+
+
+def _feature_settings(
+    data: FastDatasetConfig, dataset: LeRobotDataset, policy: IQLPolicy, cfg: FastTrainConfig, digest: str
+) -> dict:
+    """What the cached features depend on: a cache made with anything else is refused."""
+    pc = policy.config
+    return {
+        "dataset": data.repo_id,
+        "root": str(Path(data.root).resolve()) if data.root else None,
+        "frames": int(dataset.meta.total_frames),
+        "encoder_sha256": digest,
+        "views": cfg.feature_views,
+        "shift_pad": pc.random_shift_pad,
+        "view_seed": cfg.feature_seed,
+        "preprocessing": {
+            "dough_actions": bool(pc.dough_actions),
+            "relative_actions": pc.relative_actions,
+            "relative_rewards": pc.relative_rewards,
+            "normalization": {str(k): str(v) for k, v in pc.normalization_mapping.items()},
+        },
+    }
+
+
+def _cache_path(cfg: FastTrainConfig, data: FastDatasetConfig) -> Path | None:
+    if not cfg.feature_cache_dir:
+        return None
+    where = str(Path(data.root).resolve()) if data.root else data.repo_id
+    tag = hashlib.sha256(where.encode()).hexdigest()[:10]
+    return Path(cfg.feature_cache_dir) / f"{data.repo_id.replace('/', '__')}-{tag}.safetensors"
+
+
+def _feature_buffer(
+    cfg: FastTrainConfig,
+    data: FastDatasetConfig,
+    dataset: LeRobotDataset,
+    policy: IQLPolicy,
+    preprocessor,
+    device: torch.device,
+) -> ReplayBuffer:
+    """All frames of ``dataset`` with their images replaced by the frozen encoder's features (cached)."""
+    encoder = policy.shared_frozen_encoder()
+    settings = _feature_settings(data, dataset, policy, cfg, encoder_digest(encoder))
+    cache = _cache_path(cfg, data)
+    if cache is not None and (tensors := load_cache(cache, settings)) is not None:
+        return ReplayBuffer.from_tensors(tensors, device)
+    views = FeatureViewConfig(cfg.feature_views, policy.config.random_shift_pad, cfg.feature_seed)
+    t0 = time.perf_counter()
+    buffer = ReplayBuffer.from_dataset(
+        dataset,
+        policy._input_keys(),
+        preprocessor,
+        device,
+        num_workers=cfg.num_workers,
+        feature_encoder=FeatureEncoder(encoder, views),
+        image_key=policy.config.image_key,
+        goal_key=policy.config.goal_key,
+    )
+    logger.info(
+        "Encoded %d frames x %d views of %s with the frozen encoder in %.1f s",
+        len(buffer),
+        views.n_views,
+        data.repo_id,
+        time.perf_counter() - t0,
+    )
+    if cache is not None:
+        save_cache(cache, buffer.tensors(), settings)
+    return buffer
+
+
+def build_buffer(
+    cfg: FastTrainConfig, dataset: LeRobotDataset, policy: IQLPolicy, preprocessor, device: torch.device
+) -> ReplayBuffer:
+    """The replay buffer of ``cfg.dataset`` (already opened as ``dataset``) and ``cfg.extra_datasets``:
+    pre-processed frames, with the images replaced by cached features when enabled."""
+    use_features = _use_features(cfg, policy)
+    buffers = []
+    for i, data in enumerate([cfg.dataset, *cfg.extra_datasets]):
+        if use_features:
+            ds = dataset if i == 0 else LeRobotDataset(data.repo_id, root=data.root)
+            buffer = _feature_buffer(cfg, data, ds, policy, preprocessor, device)
+            if data.episodes is not None:
+                buffer = buffer.select_episodes(data.episodes)
+        else:
+            # Images as float tensors: load only the chosen episodes.
+            ds = dataset if i == 0 and data.episodes is None else None
+            ds = ds or LeRobotDataset(data.repo_id, root=data.root, episodes=data.episodes)
+            buffer = ReplayBuffer.from_dataset(
+                ds, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
+            )
+        buffers.append(buffer)
+    return ReplayBuffer.concat(buffers)
 
 
 def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimizer:
@@ -170,10 +334,6 @@ def _evaluate(
 
 def train(cfg: FastTrainConfig) -> Path:
     """Train IQL on ``cfg.dataset`` and return the last checkpoint folder."""
-    if cfg.batch_size < 1 or cfg.steps < 1:
-        raise ValueError(
-            f"steps and batch_size must be >= 1, got steps={cfg.steps}, batch_size={cfg.batch_size}."
-        )
     output_dir = Path(cfg.output_dir)
     last = output_dir / CHECKPOINTS_DIR / LAST_CHECKPOINT_LINK
     if cfg.resume and not last.exists():
@@ -198,10 +358,8 @@ def train(cfg: FastTrainConfig) -> Path:
         pretrained_path=str(last / PRETRAINED_MODEL_DIR) if cfg.resume else None,
         dataset_stats=None if cfg.resume else dataset.meta.stats,
     )
-    buffer = ReplayBuffer.from_dataset(
-        dataset, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
-    )
-    train_idx, test_idx = _split_episodes(buffer, cfg)
+    buffer = build_buffer(cfg, dataset, policy, preprocessor, device)
+    train_idx, test_idx, _ = _split_episodes(buffer, cfg)
     eval_sets = {"test": test_idx}
     if cfg.keyframes:
         if max(cfg.keyframes) >= len(buffer) or min(cfg.keyframes) < 0:

@@ -36,6 +36,9 @@ from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, rand
 logger = logging.getLogger(__name__)
 
 N_GAMMA_CLASSES = len(GAMMA_VALUES)
+#: Observation key of precomputed image-encoder features (a frozen encoder's output, see ``features.py``):
+#: when a batch carries it, the networks use it instead of running their image encoder.
+IMAGE_FEATURES = "observation.image_features"
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -57,6 +60,7 @@ class ObservationEncoder(nn.Module):
                 feature_dim=config.encoder_feature_dim,
                 channels=config.encoder_channels,
                 goal_hidden_dim=config.goal_hidden_dim,
+                downsample=config.encoder_downsample,
             )
             out += config.encoder_feature_dim
         for key in self.low_dim_keys:
@@ -66,8 +70,11 @@ class ObservationEncoder(nn.Module):
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
         parts = []
         if self.image_encoder is not None:
-            goal = obs[self.goal_key] if self.goal_key else None
-            parts.append(self.image_encoder(obs[self.image_key], goal))
+            features = obs.get(IMAGE_FEATURES)
+            if features is None:
+                goal = obs[self.goal_key] if self.goal_key else None
+                features = self.image_encoder(obs[self.image_key], goal)
+            parts.append(features)
         parts += [obs[key].flatten(1) for key in self.low_dim_keys]
         return torch.cat(parts, dim=-1) if len(parts) > 1 else parts[0]
 
@@ -118,7 +125,7 @@ class Actor(nn.Module):
     def log_prob(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor]:
         """Log-likelihood of dataset actions, and the deterministic action for the same observations."""
         mean, std, logits = self(obs)
-        cont = action[:, self.continuous_idx]
+        cont = self._continuous(action)
         # Normal log-density written out: torch.distributions' argument checks cost more than the maths here.
         logp = (-0.5 * ((cont - mean) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
         if logits is not None:
@@ -131,13 +138,18 @@ class Actor(nn.Module):
         mean, _, logits = self(obs)
         return self._assemble(mean, logits)
 
+    # Slices and a concatenation rather than a list index and an indexed write: the same values, and a
+    # graph Inductor's CPU code generator compiles (it fails on the gather with a constant index list).
+    def _continuous(self, action: Tensor) -> Tensor:
+        g = self.gamma_index
+        return action if g is None else torch.cat([action[:, :g], action[:, g + 1 :]], dim=1)
+
     def _assemble(self, mean: Tensor, logits: Tensor | None) -> Tensor:
         if logits is None:
             return mean
-        out = mean.new_zeros(mean.shape[0], self.action_dim)
-        out[:, self.continuous_idx] = mean
-        out[:, self.gamma_index] = logits.argmax(-1).to(mean.dtype) - 1.0
-        return out
+        g = self.gamma_index
+        gamma = logits.argmax(-1, keepdim=True).to(mean.dtype) - 1.0
+        return torch.cat([mean[:, :g], gamma, mean[:, g:]], dim=1)
 
 
 def gamma_to_class(gamma: Tensor) -> Tensor:
@@ -229,6 +241,26 @@ class IQLPolicy(PreTrainedPolicy):
             if net.encoder.image_encoder is not None:
                 net.encoder.image_encoder.requires_grad_(False)
 
+    def shared_frozen_encoder(self) -> GoalConditionedEncoder:
+        """The one image encoder all networks share, frozen: what makes cached features exact.
+
+        Raises if an encoder is trainable or the networks' encoders differ (features computed once would then
+        not be what each network computes).
+        """
+        encoders = [net.encoder.image_encoder for net in self._networks()]
+        if encoders[0] is None:
+            raise ValueError("this policy has no image input: there are no image features to cache.")
+        if any(p.requires_grad for enc in encoders for p in enc.parameters()):
+            raise ValueError(
+                "cached image features need a frozen encoder: set --policy.pretrained_encoder_path and "
+                "--policy.freeze_encoder=true (or train end to end on images with --cache_features=false)."
+            )
+        reference = encoders[0].state_dict()
+        for enc in encoders[1:]:
+            if any(not torch.equal(reference[k], v) for k, v in enc.state_dict().items()):
+                raise ValueError("the networks' frozen image encoders differ: features cannot be shared.")
+        return encoders[0]
+
     # --- LeRobot API ---------------------------------------------------------------------------------------
     def get_optim_params(self) -> list[nn.Parameter]:
         online = [self.actor, self.q1, self.q2, self.value]
@@ -319,8 +351,8 @@ class IQLPolicy(PreTrainedPolicy):
 
     def _augment(self, obs: dict[str, Tensor]) -> dict[str, Tensor]:
         key = self.actor.encoder.image_key
-        if key is None or not self.training or self.config.random_shift_pad <= 0:
-            return obs
+        if key is None or key not in obs or not self.training or self.config.random_shift_pad <= 0:
+            return obs  # no image (cached features were shifted when they were computed)
         return {**obs, key: random_shift(obs[key], self.config.random_shift_pad)}
 
     def compute_loss(

@@ -59,6 +59,7 @@ class PretrainConfig:
     feature_dim: int = IQLConfig.encoder_feature_dim
     channels: tuple[int, ...] = IQLConfig.encoder_channels
     goal_hidden_dim: int = IQLConfig.goal_hidden_dim
+    downsample: int = IQLConfig.encoder_downsample
     device: str = "cuda" if torch.cuda.is_available() else "cpu"
     seed: int = 1000
 
@@ -132,6 +133,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
         feature_dim=cfg.feature_dim,
         channels=cfg.channels,
         goal_hidden_dim=cfg.goal_hidden_dim,
+        downsample=cfg.downsample,
     )
     model = ContrastiveModel(encoder, cfg.projection_hidden_dim, cfg.projection_dim).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)

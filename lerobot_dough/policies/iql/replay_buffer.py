@@ -4,6 +4,10 @@ The dataset is decoded once, passed through the policy's pre-processor once (rel
 normalisation; all per-frame, so doing it up front equals doing it per batch) and kept as contiguous tensors. Next-frame
 indices are precomputed per episode; the last frame of an episode points at itself and is marked done, so it
 never bootstraps on itself (like LeRobot's padding + ``next.done``).
+
+With a frozen image encoder (``feature_encoder``), images are encoded chunk by chunk as they are decoded and only
+their features are kept (``features``: views x frames x feature_dim; see ``features.py``), so a dataset far
+larger than memory as float images fits as a few megabytes.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ from torch import Tensor
 from tqdm import tqdm
 
 from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, REWARD
+from lerobot_dough.policies.iql.features import FeatureEncoder
+from lerobot_dough.policies.iql.modeling_iql import IMAGE_FEATURES
 
 logger = logging.getLogger(__name__)
 
@@ -40,6 +46,8 @@ class ReplayBuffer:
     episode_index: Tensor
     #: Frames flagged in the dataset's ``keyframe`` column (thesis appendix Fig. 5), if it has one.
     keyframes: Tensor | None = None
+    #: Frozen-encoder features (n_views, frames, feature_dim) standing in for the images; view 0 is unshifted.
+    features: Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.action.shape[0])
@@ -53,11 +61,103 @@ class ReplayBuffer:
         nxt = self.next_index[idx]
         obs = {k: v[idx] for k, v in self.obs.items()}
         next_obs = {k: v[nxt] for k, v in self.obs.items()}
+        if self.features is not None:
+            # One random view per sample for s and, independently, for s' (as per-batch shifts would be).
+            n_views = self.features.shape[0]
+            views = torch.randint(n_views, (2, idx.numel()), device=idx.device)
+            obs[IMAGE_FEATURES] = self.features[views[0], idx]
+            next_obs[IMAGE_FEATURES] = self.features[views[1], nxt]
         return obs, next_obs, self.action[idx], self.reward[idx], self.done[idx]
 
     def frames(self, idx: Tensor) -> tuple[dict[str, Tensor], Tensor]:
-        """Observations and actions of frames ``idx`` (for evaluation)."""
-        return {k: v[idx] for k, v in self.obs.items()}, self.action[idx]
+        """Observations and actions of frames ``idx`` (for evaluation: the unshifted view of the features)."""
+        obs = {k: v[idx] for k, v in self.obs.items()}
+        if self.features is not None:
+            obs[IMAGE_FEATURES] = self.features[0, idx]
+        return obs, self.action[idx]
+
+    def tensors(self) -> dict[str, Tensor]:
+        """Every tensor of the buffer by name (what a feature cache file stores)."""
+        out = {f"obs.{k}": v for k, v in self.obs.items()}
+        out.update(
+            action=self.action,
+            reward=self.reward,
+            done=self.done,
+            next_index=self.next_index,
+            episode_index=self.episode_index,
+        )
+        if self.keyframes is not None:
+            out["keyframes"] = self.keyframes
+        if self.features is not None:
+            out["features"] = self.features
+        return out
+
+    def select_episodes(self, episodes: Sequence[int]) -> ReplayBuffer:
+        """The buffer restricted to whole ``episodes`` (next-frame links stay inside each episode)."""
+        keep = self.episode_frames(episodes)
+        if keep.numel() == 0:
+            raise ValueError(f"none of the episodes {list(episodes)[:10]}... is in the buffer.")
+        position = torch.full((len(self),), -1, dtype=torch.long, device=self.device)
+        position[keep] = torch.arange(keep.numel(), device=self.device)
+        keyframes = None
+        if self.keyframes is not None:
+            kept = position[self.keyframes]
+            keyframes = kept[kept >= 0]
+        return ReplayBuffer(
+            obs={k: v[keep] for k, v in self.obs.items()},
+            action=self.action[keep],
+            reward=self.reward[keep],
+            done=self.done[keep],
+            next_index=position[self.next_index[keep]],
+            episode_index=self.episode_index[keep],
+            keyframes=keyframes,
+            features=self.features[:, keep] if self.features is not None else None,
+        )
+
+    @classmethod
+    def concat(cls, buffers: Sequence[ReplayBuffer]) -> ReplayBuffer:
+        """One buffer of several datasets' buffers; later datasets' episodes are renumbered after the first's."""
+        if len(buffers) == 1:
+            return buffers[0]
+        keys = set(buffers[0].obs)
+        if any(set(b.obs) != keys or (b.features is None) != (buffers[0].features is None) for b in buffers):
+            raise ValueError("the datasets must provide the same observations to be trained on together.")
+        offsets, ep_offsets, frames, episodes = [], [], 0, 0
+        for b in buffers:
+            offsets.append(frames)
+            ep_offsets.append(episodes)
+            frames += len(b)
+            episodes = max(episodes, int(b.episode_index.max()) + 1 + ep_offsets[-1])
+        keyframes = [
+            b.keyframes + o for b, o in zip(buffers, offsets, strict=True) if b.keyframes is not None
+        ]
+        return cls(
+            obs={k: torch.cat([b.obs[k] for b in buffers]) for k in keys},
+            action=torch.cat([b.action for b in buffers]),
+            reward=torch.cat([b.reward for b in buffers]),
+            done=torch.cat([b.done for b in buffers]),
+            next_index=torch.cat([b.next_index + o for b, o in zip(buffers, offsets, strict=True)]),
+            episode_index=torch.cat([b.episode_index + o for b, o in zip(buffers, ep_offsets, strict=True)]),
+            keyframes=torch.cat(keyframes) if keyframes else None,
+            features=(
+                torch.cat([b.features for b in buffers], dim=1) if buffers[0].features is not None else None
+            ),
+        )
+
+    @classmethod
+    def from_tensors(cls, tensors: dict[str, Tensor], device: torch.device | str) -> ReplayBuffer:
+        """The inverse of ``tensors()``, moved to ``device``."""
+        t = {k: v.to(device) for k, v in tensors.items()}
+        return cls(
+            obs={k[len("obs.") :]: v for k, v in t.items() if k.startswith("obs.")},
+            action=t["action"],
+            reward=t["reward"],
+            done=t["done"],
+            next_index=t["next_index"],
+            episode_index=t["episode_index"],
+            keyframes=t.get("keyframes"),
+            features=t.get("features"),
+        )
 
     def episode_frames(self, episodes: Sequence[int]) -> Tensor:
         """Indices of all frames of the given episodes."""
@@ -73,8 +173,21 @@ class ReplayBuffer:
         device: torch.device | str,
         chunk: int = 256,
         num_workers: int = 0,
+        feature_encoder: FeatureEncoder | None = None,
+        image_key: str | None = None,
+        goal_key: str | None = None,
     ) -> ReplayBuffer:
-        """Decode every frame once (images included) and pre-process it in chunks."""
+        """Decode every frame once (images included) and pre-process it in chunks.
+
+        With ``feature_encoder``, ``image_key`` (and the goal ``goal_key`` that conditions it) are encoded per
+        chunk and replaced by the features.
+        """
+        if feature_encoder is not None and image_key not in obs_keys:
+            raise ValueError(
+                f"feature_encoder needs the image key among the observations, got {image_key!r}."
+            )
+        encoded = {image_key, goal_key} if feature_encoder is not None else set()
+        kept_keys = [k for k in obs_keys if k not in encoded]
         if dataset.delta_timestamps:
             raise ValueError(
                 "build the replay buffer from a dataset without delta_timestamps (one frame per item)."
@@ -88,7 +201,8 @@ class ReplayBuffer:
             dataset, batch_size=chunk, shuffle=False, num_workers=num_workers
         )
         parts: dict[str, list[Tensor]] = {}
-        for raw in tqdm(loader, desc="decoding dataset", unit="chunk", leave=False):
+        desc = "decoding + encoding dataset" if feature_encoder is not None else "decoding dataset"
+        for raw in tqdm(loader, desc=desc, unit="chunk", leave=False):
             n = raw[ACTION].shape[0]
             # LeRobot collates (1,)-shaped features to (n,): restore (n, *shape) before the processors.
             batch = {k: _frame_shaped(raw[k], dataset.features[k], n) for k in obs_keys}
@@ -97,7 +211,11 @@ class ReplayBuffer:
             if OBS_IOU in raw:  # IoU(s_t), for the relative-reward step of the pre-processor
                 batch[OBS_IOU] = raw[OBS_IOU].reshape(n).float()
             processed = preprocessor(batch)
-            for k in obs_keys:
+            if feature_encoder is not None:
+                image = processed[image_key].reshape(batch[image_key].shape)
+                goal = processed[goal_key].reshape(batch[goal_key].shape) if goal_key else None
+                parts.setdefault("features", []).append(feature_encoder(image, goal).to(device))
+            for k in kept_keys:
                 parts.setdefault(k, []).append(processed[k].reshape(batch[k].shape).to(device))
             parts.setdefault(ACTION, []).append(processed[ACTION].reshape(batch[ACTION].shape).to(device))
             parts.setdefault(REWARD, []).append(processed[REWARD].reshape(n).float().to(device))
@@ -106,7 +224,7 @@ class ReplayBuffer:
             parts.setdefault("episode_index", []).append(raw["episode_index"].reshape(n).to(device))
             if KEYFRAME in raw:
                 parts.setdefault(KEYFRAME, []).append(raw[KEYFRAME].reshape(n).bool().to(device))
-        data = {k: torch.cat(v) for k, v in parts.items()}
+        data = {k: torch.cat(v, dim=1 if k == "features" else 0) for k, v in parts.items()}
         ep = data["episode_index"]
         n = ep.shape[0]
         idx = torch.arange(n, device=ep.device)
@@ -116,11 +234,12 @@ class ReplayBuffer:
         done = data[DONE] | ~same_next
         logger.info("Replay buffer: %d frames, %d episodes on %s", n, int(torch.unique(ep).numel()), device)
         return cls(
-            obs={k: data[k] for k in obs_keys},
+            obs={k: data[k] for k in kept_keys},
             action=data[ACTION],
             reward=data[REWARD],
             done=done.float(),
             next_index=next_index,
             episode_index=ep,
             keyframes=torch.nonzero(data[KEYFRAME]).squeeze(1) if KEYFRAME in data else None,
+            features=data.get("features"),
         )
