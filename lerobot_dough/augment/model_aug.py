@@ -140,7 +140,10 @@ def snap_to_palette(images: torch.Tensor, palette: list[torch.Tensor]) -> torch.
     out = torch.empty_like(images)
     for b, (img, pal) in enumerate(zip(images, palette, strict=True)):
         pix = img.flatten(1).T  # (h * w, 3)
-        nearest = torch.cdist(pix, pal.to(pix)).argmin(dim=1)
+        # Exact differences, not cdist's matrix-product route: that one's rounding (up to ~5e-4 near a distance
+        # of 0) depends on the CPU's BLAS kernels, so near ties would snap differently on another machine.
+        dist = torch.cdist(pix, pal.to(pix), compute_mode="donot_use_mm_for_euclid_dist")
+        nearest = dist.argmin(dim=1)
         out[b] = pal.to(pix)[nearest].T.reshape(img.shape)
     return out
 

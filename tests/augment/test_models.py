@@ -208,13 +208,17 @@ def test_unrolled_loss_feeds_the_model_its_own_predictions(toy_root, monkeypatch
     expected = torch.cat(
         [(pred1 - frames[:, 1]).pow(2).flatten(), (pred2[0] - frames[0, 2]).pow(2).flatten()]
     ).mean()
-    torch.testing.assert_close(loss, expected)
+    # Means of thousands of float32 squares, summed in an order that depends on the vector width and the
+    # thread count: equal to a few ulp, not bit for bit.
+    torch.testing.assert_close(loss, expected, rtol=1e-5, atol=1e-7)
     monkeypatch.setattr(WorldModel, "forward", real_forward)
     one = torch.ones(2, 1, dtype=torch.bool)
     with torch.no_grad():  # k = 1 is the one-step loss
         torch.testing.assert_close(
             world.unrolled_loss(frames[:, :2], actions[:, :1], states[:, :1], one),
             world.loss(frames[:, 0], actions[:, 0], states[:, 0], frames[:, 1]),
+            rtol=1e-5,
+            atol=1e-7,
         )
 
 
@@ -227,9 +231,15 @@ def test_snapping_keeps_a_rollout_in_the_colours_of_s0(toy_root) -> None:
     snapped = snap_to_palette(hazy, [pal])
     colours = {tuple(c) for c in pal.tolist()}
     assert {tuple(c) for c in snapped[0].flatten(1).T.tolist()} <= colours
-    far = torch.cdist(hazy[0].flatten(1).T, pal).min(dim=1).values
+    # The reference distances are exact (cdist's default matrix-product route is off by up to ~5e-4 near 0,
+    # differently on every CPU's BLAS); both sides then differ only in float rounding of a 3-term sum.
+    far = (
+        torch.cdist(hazy[0].flatten(1).T, pal, compute_mode="donot_use_mm_for_euclid_dist").min(dim=1).values
+    )
     near = (snapped - hazy)[0].flatten(1).norm(dim=0)
-    torch.testing.assert_close(near, far)  # each pixel moved to its nearest palette colour
+    torch.testing.assert_close(
+        near, far, rtol=1e-5, atol=1e-6
+    )  # each pixel moved to its nearest palette colour
     torch.manual_seed(0)
     world = WorldModel(WorldModelConfig(**TINY))
     for p in world.parameters():
@@ -239,6 +249,20 @@ def test_snapping_keeps_a_rollout_in_the_colours_of_s0(toy_root) -> None:
     assert len(pred) == eps[0].length
     rolled = to_model(pred[1:], 32)
     assert {tuple(c) for c in rolled.permute(0, 2, 3, 1).reshape(-1, 3).tolist()} <= colours
+
+
+def test_snapping_picks_the_exact_nearest_colour_of_near_ties() -> None:
+    # Pairs of palette colours 1e-3 apart, each pixel 0.4e-3 from the first and 0.6e-3 from the second: a
+    # distance computed through a matrix product (|x|^2 + |y|^2 - 2 x.y) is off by more than the gap, by an
+    # amount that depends on the CPU's BLAS kernels, and sends some pixels to the wrong colour.
+    g = torch.Generator().manual_seed(0)
+    n = 4096
+    first = torch.randint(0, 256, (n, 3), generator=g).float() / 127.5 - 1
+    step = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=1) * 1e-3
+    pal = torch.cat([first, first + step])
+    pixels = (first + 0.4 * step).T.reshape(1, 3, 64, 64)
+    snapped = snap_to_palette(pixels, [pal])
+    torch.testing.assert_close(snapped, first.T.reshape(1, 3, 64, 64), rtol=0, atol=0)
 
 
 def test_mirroring_flips_the_chosen_samples_and_maps_their_actions() -> None:
