@@ -3,14 +3,20 @@
 Stages, each skipped when its record in ``<output_dir>/stages/`` exists (delete the record, or pass
 ``--force=true``, to redo it):
 
-1. ``collect``       D_src: scripted demonstrations in the simulated cell, with the train/test split
-2. ``world_models``  U_theta (dynamics) and U_psi (re-projection) on D_src's training episodes
-3. ``augment_<v>``   the dataset variants of Table 5.1 (D_crop*, D_model*, D_all)
-4. ``pretrain_<v>``  contrastive encoder pre-training on each variant
-5. ``iql_<v>``       one IQL policy per variant (fast trainer, LeRobot checkpoint format)
-6. ``bc``            a behaviour-cloning baseline with a stock LeRobot policy (ACT) via ``lerobot-train``
-7. ``evaluate``      every policy plus pi_random on the 8 tasks; Tables 6.3 / 6.4, Fig. 6.8, GIFs
-8. ``report``        ``<output_dir>/report.md``
+1. ``collect``         D_src: scripted demonstrations in the simulated cell, with the train/test split
+2. ``world_models``    U_theta (dynamics) and U_psi (re-projection) on D_src's training episodes
+3. ``augment_<m>``     f_crop / f_model at the largest factor any variant needs; the variants of Table 5.1 are
+                       episode selections of these (copy c of every training episode is the same draw at any
+                       factor, so D_crop1 is the first copy of D_crop9), and D_all is D_crop_F + D_model_F
+4. ``pretrain[_<v>]``  contrastive encoder pre-training: once on D_src's training episodes (``pretrain_on="src"``)
+                       or per variant
+5. ``features``        with a frozen encoder: its features of every frame and view, cached once for all runs
+6. ``iql_<v>_s<k>``    one IQL policy per variant and training seed (fast trainer, LeRobot checkpoint format)
+7. ``bc_s<k>``         the goal-conditioned behaviour-cloning baseline: IQL's actor with beta = 0 (plain
+                       likelihood) on the same encoder and data as iql_src; ``act``: stock ACT via lerobot-train
+8. ``evaluate``        every policy, pi_random and the tasks' reference scripts on the 8 tasks, from start-state
+                       seeds no training run used; Tables 6.3 / 6.4, Fig. 6.8, GIFs
+9. ``report``          ``<output_dir>/report.md`` with mean and 95 % confidence intervals over seeds
 """
 
 from __future__ import annotations
@@ -21,7 +27,9 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +52,7 @@ VARIANTS: dict[str, tuple[str | None, int]] = {
 class Preset:
     collect_preset: str
     variants: tuple[str, ...]
+    #: D_all = D_crop_F + D_model_F with this F.
     all_factor: int
     world_model_steps: int
     diffusion_steps: int
@@ -52,7 +61,6 @@ class Preset:
     pretrain_epochs: int
     iql_steps: int
     iql_eval_freq: int
-    bc_steps: int
     n_attempts: int
     device: str
     expected_time: str
@@ -67,10 +75,34 @@ class Preset:
     collect_max_steps: int | None = None
     #: Evaluate on these task ids only (empty: all 8).
     tasks: tuple[str, ...] = ()
+    #: Training seeds of every IQL variant and of the BC baseline: the report gives mean and 95 % CI over them.
+    seeds: tuple[int, ...] = (0,)
+    #: IQL on the cached features of the frozen pre-trained encoder (the CPU route) instead of on images.
+    frozen_encoder: bool = False
+    #: "src": one encoder, pre-trained on D_src's training episodes, for every variant; "each": one per variant.
+    pretrain_on: str = "each"
+    encoder_downsample: int = 1
+    feature_views: int = 4
+    #: Further IQLConfig settings (rewards, discount, network sizes).
+    iql_options: dict[str, Any] = field(default_factory=dict)
+    #: torch.compile the IQL step (pays off from a few thousand steps).
+    iql_compile: bool = False
+    #: Steps of the goal-conditioned BC baseline (0 = none) and of stock ACT via lerobot-train (0 = none).
+    bc_steps: int = 0
+    act_steps: int = 0
+    #: f_model's re-projection: DDPM steps K and mode (K = 0 / "none": U_theta alone).
+    model_k: int = 20
+    model_reproject: str = "outside_dough"
+    #: Start-state seeds of the evaluation begin here: far from every seed collection and training use.
+    eval_seed: int = 1_000_000
 
+
+#: IQL settings of the CPU presets: relative rewards (IoU changes, thesis 5.1.3) scaled so that advantages of a
+#: few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount (episodes are 4-10 steps).
+_CPU_IQL = {"relative_rewards": True, "reward_scale": 30.0, "discount": 0.9}
 
 PRESETS: dict[str, Preset] = {
-    # Every stage runs, at sizes that fit about 15 minutes on a 2-core CPU machine.
+    # Every stage runs and the policies learn, at sizes that fit 15 minutes on a 2-core CPU machine.
     "quick": Preset(
         collect_preset="quick",
         variants=("src", "crop1", "model1", "all"),
@@ -81,17 +113,56 @@ PRESETS: dict[str, Preset] = {
         world_model_batch=8,
         world_model_channels=8,
         diffusion_channels=8,
-        pretrain_epochs=1,
-        iql_steps=60,
-        iql_batch=16,
-        iql_eval_freq=0,
-        bc_steps=30,
+        pretrain_epochs=3,
+        iql_steps=3000,
+        iql_batch=64,
+        iql_eval_freq=1000,
         n_attempts=1,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 15-25 min on 2 CPU cores",
-        collect_episodes=20,
+        expected_time="about 15 min on 2 CPU cores",
+        collect_episodes=150,
         collect_max_steps=8,
+        seeds=(0,),
+        frozen_encoder=True,
+        pretrain_on="src",
+        encoder_downsample=2,
+        feature_views=2,
+        iql_options=_CPU_IQL,
+        bc_steps=3000,
+        model_k=0,
+        model_reproject="none",
+    ),
+    # The thesis's question on a CPU: about 7000 source transitions, the variants of Table 5.1 that fit
+    # (D_model9 does not: f_model makes ~25 transitions/s here), 3 seeds each, 3 attempts per task.
+    "study": Preset(
+        collect_preset="thesis",
+        variants=("src", "crop1", "crop3", "crop9", "model1", "model3", "all"),
+        all_factor=3,
+        world_model_steps=3000,
+        diffusion_steps=600,
+        world_model_image_size=64,
+        world_model_batch=16,
+        world_model_channels=16,
+        diffusion_channels=16,
+        pretrain_epochs=10,
+        iql_steps=15000,
+        iql_batch=64,
+        iql_eval_freq=2500,
+        n_attempts=3,
+        device="cpu",
+        eval_fidelity="fast",
+        expected_time="at most 2 h on 2 CPU cores (not yet measured end to end)",
+        seeds=(0, 1, 2),
+        frozen_encoder=True,
+        pretrain_on="src",
+        encoder_downsample=2,
+        feature_views=2,
+        iql_options=_CPU_IQL,
+        iql_compile=True,
+        bc_steps=15000,
+        model_k=0,
+        model_reproject="none",
     ),
     # The thesis's sizes: 7250 source transitions, factors 1/3/9, 1M IQL steps. Meant for a GPU machine.
     "thesis": Preset(
@@ -105,7 +176,7 @@ PRESETS: dict[str, Preset] = {
         pretrain_epochs=250,
         iql_steps=1_000_000,
         iql_eval_freq=5000,
-        bc_steps=100_000,
+        act_steps=100_000,
         n_attempts=3,
         device="cuda",
         expected_time="unmeasured; for a GPU machine (eight 1M-step IQL runs dominate)",
@@ -115,15 +186,19 @@ PRESETS: dict[str, Preset] = {
 
 @dataclass
 class ExperimentConfig:
+    #: Experiment preset: quick (make demo, ~15 min on a CPU), study (the CPU study, <= 2 h) or thesis (GPU).
     preset: str = "quick"
+    #: Where datasets, models, checkpoints, the evaluation and report.md go.
     output_dir: Path = Path("outputs/experiment")
     #: Redo every stage even if its record exists.
     force: bool = False
     #: Override the preset's device ("cpu" / "cuda").
     device: str | None = None
+    #: Processes for collection, IQL training runs and evaluation.
     workers: int = 2
+    #: Seed of the collection, the split and the augmentations.
     seed: int = 0
-    #: Skip the behaviour-cloning baseline.
+    #: Skip the behaviour-cloning baselines.
     skip_bc: bool = False
 
 
@@ -137,9 +212,11 @@ class _Stages:
         self.timings: dict[str, float] = {}
 
     def run(self, name: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        from lerobot_dough.utils.files import write_json_atomic
+
         record = self.dir / f"{name}.json"
         if record.is_file() and not self.force:
-            data = json.loads(record.read_text())
+            data = self._read(record, name)
             self.timings[name] = data.get("_seconds", 0.0)
             log.info("stage %s: done earlier, skipped", name)
             return data
@@ -148,8 +225,27 @@ class _Stages:
         data = fn()
         data["_seconds"] = time.perf_counter() - start
         self.timings[name] = data["_seconds"]
-        record.write_text(json.dumps(data, indent=1, default=str))
+        # Through a temporary file and a rename: a kill while writing leaves no half record behind.
+        write_json_atomic(record, data, indent=1, default=str)
         log.info("stage %s: finished in %.0f s", name, data["_seconds"])
+        return data
+
+    @staticmethod
+    def _read(record: Path, name: str) -> dict[str, Any]:
+        """A finished stage's record; a damaged one (e.g. written by an older version when killed) is named."""
+        from lerobot_dough.utils.errors import DoughUserError
+
+        try:
+            data = json.loads(record.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise DoughUserError(
+                f"the record of stage {name!r}, {record}, is cut short or damaged ({err}): delete it to run "
+                "that stage again (or pass --force to rerun every stage)"
+            ) from None
+        if not isinstance(data, dict):
+            raise DoughUserError(
+                f"the record of stage {name!r}, {record}, holds no JSON object: delete it to run that stage again"
+            )
         return data
 
 
@@ -206,50 +302,102 @@ def _stage_world_models(cfg: ExperimentConfig, preset: Preset, src: dict, out: P
     return {"models_dir": str(models)}
 
 
-def _stage_augment(
-    variant: str, preset: Preset, src: dict, models_dir: str, out: Path, device: str, seed: int
-) -> dict:
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+def augment_factors(preset: Preset) -> dict[str, int]:
+    """Method -> the largest factor a variant needs: the one dataset generated per method."""
+    factors: dict[str, int] = {}
+    for v in preset.variants:
+        method, factor = VARIANTS[v]
+        methods = ("crop", "model") if method == "all" else (method,) if method else ()
+        for m in methods:
+            f = preset.all_factor if method == "all" else factor
+            factors[m] = max(factors.get(m, 0), f)
+    return factors
 
+
+def variant_datasets(variant: str, preset: Preset, src: dict, augmented: dict[str, dict]) -> list[dict]:
+    """The datasets (repo id, root, episodes) a variant trains on: episode selections of the generated ones.
+
+    An augmented dataset holds the source's episodes first (same indices), then copy 1 of every training
+    episode, copy 2, ...: copy c is the same random draw at any factor, so factor F is a prefix.
+    """
+    method, factor = VARIANTS[variant]
+    if method is None:
+        return [{"repo_id": src["repo_id"], "root": src["root"], "episodes": None}]
+    n_src, n_train = src["episodes"], src["episodes"] - len(src["test_episodes"])
+    if method == "all":
+        f = preset.all_factor
+        crop, model = augmented["crop"], augmented["model"]
+        return [
+            {"repo_id": crop["repo_id"], "root": crop["root"], "episodes": list(range(n_src + f * n_train))},
+            {
+                "repo_id": model["repo_id"],
+                "root": model["root"],
+                "episodes": list(range(n_src, n_src + f * n_train)),
+            },
+        ]
+    data = augmented[method]
+    return [
+        {"repo_id": data["repo_id"], "root": data["root"], "episodes": list(range(n_src + factor * n_train))}
+    ]
+
+
+def _size(datasets: list[dict]) -> tuple[int, int]:
+    """(episodes, frames) of a variant's selection."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    episodes = frames = 0
+    for d in datasets:
+        lengths = LeRobotDatasetMetadata(d["repo_id"], root=d["root"]).episodes["length"]
+        chosen = range(len(lengths)) if d["episodes"] is None else d["episodes"]
+        episodes += len(chosen)
+        frames += sum(int(lengths[e]) for e in chosen)
+    return episodes, frames
+
+
+def _stage_augment(
+    method: str, factor: int, preset: Preset, src: dict, models_dir: str, out: Path, device: str, seed: int
+) -> dict:
     from lerobot_dough.augment.generate import AugmentConfig, augment
 
-    method, factor = VARIANTS[variant]
-    if variant == "all":
-        factor = preset.all_factor
-    root = out / "data" / variant
+    root = out / "data" / f"{method}{factor}"
+    repo_id = f"local/dough_{method}{factor}"
     train_eps = [e for e in range(src["episodes"]) if e not in set(src["test_episodes"])]
     path = augment(
         AugmentConfig(
             source_repo_id=src["repo_id"],
             source_root=src["root"],
-            output_repo_id=f"local/dough_{variant}",
+            output_repo_id=repo_id,
             output_root=str(root),
-            method=str(method),
+            method=method,
             factor=factor,
             episodes=train_eps,  # test episodes stay unaugmented, so they remain a fair held-out set
             models_dir=models_dir,
+            k=preset.model_k,
+            reproject=preset.model_reproject,
             device=device,
             seed=seed,
         )
     )
-    ds = LeRobotDataset(f"local/dough_{variant}", root=path)
-    return {
-        "repo_id": f"local/dough_{variant}",
-        "root": str(path),
-        "episodes": ds.meta.total_episodes,
-        "frames": ds.meta.total_frames,
-    }
+    return {"repo_id": repo_id, "root": str(path)}
 
 
-def _stage_pretrain(variant: str, data: dict, preset: Preset, out: Path, device: str, seed: int) -> dict:
+def _dataset_cfgs(datasets: list[dict]):
     from lerobot_dough.policies.iql.fast_train import FastDatasetConfig
+
+    return [FastDatasetConfig(repo_id=d["repo_id"], root=d["root"], episodes=d["episodes"]) for d in datasets]
+
+
+def _stage_pretrain(
+    name: str, datasets: list[dict], preset: Preset, out: Path, device: str, seed: int
+) -> dict:
     from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
 
     path = pretrain(
         PretrainConfig(
-            dataset=FastDatasetConfig(repo_id=data["repo_id"], root=data["root"]),
-            output_dir=str(out / "pretrain" / variant),
+            dataset=_dataset_cfgs(datasets)[0],
+            output_dir=str(out / "pretrain" / name),
             epochs=preset.pretrain_epochs,
+            downsample=preset.encoder_downsample,
             device=device,
             seed=seed,
         )
@@ -257,31 +405,92 @@ def _stage_pretrain(variant: str, data: dict, preset: Preset, out: Path, device:
     return {"encoder": str(path)}
 
 
-def _stage_iql(
-    variant: str, data: dict, encoder: str, src: dict, preset: Preset, out: Path, device: str, seed: int
-) -> dict:
+@dataclass(frozen=True)
+class IQLRun:
+    """One fast-trainer run of the experiment (a variant and seed, or the BC baseline)."""
+
+    name: str
+    datasets: tuple[dict, ...]
+    encoder: str
+    test_episodes: tuple[int, ...]
+    seed: int
+    bc: bool = False
+
+
+def _train_cfg(run: IQLRun, preset: Preset, out: Path, device: str):
     from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+    from lerobot_dough.policies.iql.fast_train import FastTrainConfig
 
-    policy_cfg = IQLConfig(pretrained_encoder_path=encoder, device=device)
-    ckpt = train(
-        FastTrainConfig(
-            dataset=FastDatasetConfig(repo_id=data["repo_id"], root=data["root"]),
-            policy=policy_cfg,
-            output_dir=str(out / "train" / f"iql_{variant}"),
-            steps=preset.iql_steps,
-            batch_size=preset.iql_batch,
-            eval_freq=preset.iql_eval_freq,
-            log_freq=max(1, preset.iql_steps // 10),
-            seed=seed,
-        )
+    options = dict(preset.iql_options)
+    if run.bc:
+        options["beta"] = 0.0  # exp(0 * advantage) = 1: the actor's loss is the plain log-likelihood (BC)
+    data = _dataset_cfgs(list(run.datasets))
+    steps = preset.bc_steps if run.bc else preset.iql_steps
+    return FastTrainConfig(
+        dataset=data[0],
+        extra_datasets=data[1:],
+        policy=IQLConfig(
+            pretrained_encoder_path=run.encoder,
+            freeze_encoder=preset.frozen_encoder,
+            encoder_downsample=preset.encoder_downsample,
+            device=device,
+            **options,
+        ),
+        output_dir=str(out / "train" / run.name),
+        steps=steps,
+        batch_size=preset.iql_batch,
+        eval_freq=preset.iql_eval_freq,
+        log_freq=max(1, steps // 50),
+        test_episodes=list(run.test_episodes),
+        seed=run.seed,
+        compile=preset.iql_compile,
+        feature_views=preset.feature_views,
+        feature_cache_dir=str(out / "features") if preset.frozen_encoder else "",
     )
-    return {"checkpoint": str(Path(ckpt) / "pretrained_model")}
 
 
-def _stage_bc(src: dict, preset: Preset, out: Path, device: str, seed: int) -> dict:
+def _run_iql(args: tuple[IQLRun, Preset, Path, str, bool]) -> dict:
+    """One IQL run as a stage (in a worker process: one torch thread each)."""
+    import torch
+
+    from lerobot_dough.policies.iql.fast_train import train
+    from lerobot_dough.utils.cli import init_logging
+
+    run, preset, out, device, force = args
+    if device == "cpu":
+        torch.set_num_threads(1)
+    init_logging(logging.WARNING)
+
+    def fn() -> dict:
+        train_dir = out / "train" / run.name
+        if train_dir.exists():  # an interrupted run of this stage: its own output, started over
+            import shutil
+
+            shutil.rmtree(train_dir)
+        ckpt = train(_train_cfg(run, preset, out, device))
+        return {"checkpoint": str(Path(ckpt) / "pretrained_model"), "train_dir": str(train_dir)}
+
+    return _Stages(out, force).run(run.name, fn)
+
+
+def _stage_features(runs: list[IQLRun], preset: Preset, out: Path, device: str) -> dict:
+    """Encode every dataset the runs use once (both threads), so the parallel runs only read the caches."""
+    from lerobot_dough.policies.iql.fast_train import cache_features
+
+    seen: set[tuple[str, str]] = set()
+    for run in runs:
+        keys = {(d["root"], run.encoder) for d in run.datasets}
+        if keys <= seen:
+            continue
+        seen |= keys
+        cache_features(_train_cfg(run, preset, out, device))
+    return {"cache_dir": str(out / "features")}
+
+
+def _stage_act(src: dict, preset: Preset, out: Path, device: str, seed: int) -> dict:
     """ACT trained with the stock ``lerobot-train`` on D_src (absolute actions, no goal input)."""
-    run_dir = out / "train" / "bc_act"
+    run_dir = out / "train" / "act"
+    steps = preset.act_steps
     cmd = [
         str(Path(sys.executable).parent / "lerobot-train"),
         "--policy.type=act",
@@ -297,64 +506,20 @@ def _stage_bc(src: dict, preset: Preset, out: Path, device: str, seed: int) -> d
         f"--dataset.repo_id={src['repo_id']}",
         f"--dataset.root={src['root']}",
         f"--output_dir={run_dir}",
-        f"--steps={preset.bc_steps}",
+        f"--steps={steps}",
         "--batch_size=16",
-        f"--save_freq={preset.bc_steps}",
-        f"--log_freq={max(1, preset.bc_steps // 5)}",
+        f"--save_freq={steps}",
+        f"--log_freq={max(1, steps // 5)}",
         "--num_workers=0",
         "--wandb.enable=false",
         f"--seed={seed}",
     ]
-    if run_dir.exists():  # an interrupted run: lerobot-train refuses an existing output dir
+    if run_dir.exists():  # an interrupted run of this stage: lerobot-train refuses an existing output dir
         import shutil
 
         shutil.rmtree(run_dir)
     subprocess.run(cmd, check=True)
     return {"checkpoint": str(run_dir / "checkpoints" / "last" / "pretrained_model")}
-
-
-def _write_report(
-    cfg: ExperimentConfig, preset: Preset, out: Path, stages: _Stages, records: dict[str, Any]
-) -> Path:
-    eval_dir = out / "evaluate"
-    lines = [
-        f"# lerobot-dough experiment ({cfg.preset} preset)",
-        "",
-        "Every number below comes from the runs recorded in `stages/`; rerunning the command reuses finished stages.",
-        "",
-        "## Datasets (Table 5.1)",
-        "",
-        "| dataset | episodes | transitions (frames) |",
-        "|---|---|---|",
-    ]
-    for v in preset.variants:
-        d = records["src"] if v == "src" else records[f"augment_{v}"]
-        lines.append(f"| D_{v} | {d['episodes']} | {d['frames']} |")
-    lines += ["", "## Policy evaluation on the 8 tasks", ""]
-    lines.append((eval_dir / "table_6_3_last_state.md").read_text())
-    lines.append((eval_dir / "table_6_4_best_state.md").read_text())
-    lines += [
-        "![IoU improvement over time](evaluate/fig_6_8_improvement_over_time.png)",
-        "",
-        "Per-attempt numbers: `evaluate/attempts.csv`; one GIF per attempt in `evaluate/gifs/`.",
-        "",
-        "## Stage timings",
-        "",
-        "| stage | seconds |",
-        "|---|---|",
-    ]
-    lines += [f"| {name} | {sec:.0f} |" for name, sec in stages.timings.items()]
-    if "world_models" in records:
-        models = Path(records["world_models"]["models_dir"])
-        lines += [
-            "",
-            "## World models",
-            "",
-            f"Checkpoints, loss curves and a predicted trajectory: `{models}`.",
-        ]
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 def run_experiment(cfg: ExperimentConfig) -> Path:
@@ -375,33 +540,64 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
     log.info("experiment preset %s (%s) -> %s", cfg.preset, preset.expected_time, out)
 
     src = records["src"] = stages.run("collect", lambda: _stage_collect(cfg, preset, out))
-    needs_models = any(VARIANTS[v][0] in ("model", "all") for v in preset.variants)
+    factors = augment_factors(preset)
     models_dir = ""
-    if needs_models:
+    if "model" in factors:
         records["world_models"] = stages.run(
             "world_models", lambda: _stage_world_models(cfg, preset, src, out, device)
         )
         models_dir = records["world_models"]["models_dir"]
-    policies = []
-    for v in preset.variants:
-        if v == "src":
-            data = src
-        else:
-            data = records[f"augment_{v}"] = stages.run(
-                f"augment_{v}", lambda v=v: _stage_augment(v, preset, src, models_dir, out, device, cfg.seed)
+    augmented = {
+        m: stages.run(
+            f"augment_{m}{f}",
+            lambda m=m, f=f: _stage_augment(m, f, preset, src, models_dir, out, device, cfg.seed),
+        )
+        for m, f in factors.items()
+    }
+    selections = {v: variant_datasets(v, preset, src, augmented) for v in preset.variants}
+    train_src = [e for e in range(src["episodes"]) if e not in set(src["test_episodes"])]
+    src_train = [{"repo_id": src["repo_id"], "root": src["root"], "episodes": train_src}]
+    encoders: dict[str, str] = {}
+    if preset.pretrain_on == "src":
+        enc = stages.run("pretrain", lambda: _stage_pretrain("src", src_train, preset, out, device, cfg.seed))
+        encoders = {v: enc["encoder"] for v in preset.variants}
+    else:
+        for v in preset.variants:
+            enc = stages.run(
+                f"pretrain_{v}",
+                lambda v=v: _stage_pretrain(v, selections[v], preset, out, device, cfg.seed),
             )
-        enc = stages.run(
-            f"pretrain_{v}", lambda v=v, d=data: _stage_pretrain(v, d, preset, out, device, cfg.seed)
-        )
-        ckpt = stages.run(
-            f"iql_{v}",
-            lambda v=v, d=data, e=enc: _stage_iql(v, d, e["encoder"], src, preset, out, device, cfg.seed),
-        )
-        policies.append(f"iql_{v}={ckpt['checkpoint']}")
-    if not cfg.skip_bc:
-        bc = stages.run("bc", lambda: _stage_bc(src, preset, out, device, cfg.seed))
-        policies.append(f"bc_act={bc['checkpoint']}")
-    policies.append("random=random")
+            encoders[v] = enc["encoder"]
+
+    test = tuple(src["test_episodes"])
+    runs = [
+        IQLRun(f"iql_{v}_s{k}", tuple(selections[v]), encoders[v], test, seed=cfg.seed + 1000 + k)
+        for v in preset.variants
+        for k in preset.seeds
+    ]
+    if preset.bc_steps > 0 and not cfg.skip_bc:
+        bc_data = tuple(selections.get("src", src_train))
+        bc_encoder = encoders.get("src", next(iter(encoders.values())))
+        runs += [
+            IQLRun(f"bc_s{k}", bc_data, bc_encoder, test, seed=cfg.seed + 1000 + k, bc=True)
+            for k in preset.seeds
+        ]
+    if preset.frozen_encoder:
+        stages.run("features", lambda: _stage_features(runs, preset, out, device))
+    jobs = [(r, preset, out, device, cfg.force) for r in runs]
+    if cfg.workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
+            done = list(pool.map(_run_iql, jobs))
+    else:
+        done = [_run_iql(j) for j in jobs]
+    for run, rec in zip(runs, done, strict=True):
+        records[run.name] = rec
+        stages.timings[run.name] = rec.get("_seconds", 0.0)
+    policies = [f"{r.name}={records[r.name]['checkpoint']}" for r in runs]
+    if preset.act_steps > 0 and not cfg.skip_bc:
+        act = stages.run("act", lambda: _stage_act(src, preset, out, device, cfg.seed))
+        policies.append(f"act={act['checkpoint']}")
+    policies += [f"random_s{k}=random" for k in preset.seeds] + ["scripted=scripted"]
 
     def _evaluate() -> dict:
         from lerobot_dough.experiment.evaluate import EvaluateConfig, evaluate
@@ -416,15 +612,43 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
                 random_root=src["root"],
                 output_dir=out / "evaluate",
                 workers=cfg.workers,
-                seed=cfg.seed,
+                seed=preset.eval_seed + cfg.seed,
             )
         )
         return {"attempts": len(results)}
 
     stages.run("evaluate", _evaluate)
-    report = _write_report(cfg, preset, out, stages, records)
+    from lerobot_dough.experiment.summary import write_report
+
+    sizes = {v: _size(selections[v]) for v in preset.variants}
+    report = write_report(
+        out,
+        title=f"lerobot-dough experiment ({cfg.preset} preset)",
+        sizes=sizes,
+        runs={r.name: str(out / "train" / r.name) for r in runs},
+        timings=stages.timings,
+        notes=_preset_notes(preset),
+    )
     print(f"Report: {report.resolve()}")
     return report
+
+
+def _preset_notes(preset: Preset) -> list[str]:
+    route = (
+        f"frozen contrastive encoder (pre-trained on {'D_src' if preset.pretrain_on == 'src' else 'each variant'}, "
+        f"{preset.pretrain_epochs} epochs, images read at 1/{preset.encoder_downsample} side), IQL heads on its "
+        f"cached features ({preset.feature_views} views)"
+        if preset.frozen_encoder
+        else "end-to-end image IQL"
+    )
+    return [
+        f"- Policy route: {route}; {preset.iql_steps} IQL steps at batch {preset.iql_batch}, seeds "
+        f"{list(preset.seeds)}; IQL settings {preset.iql_options or 'defaults'}.",
+        f"- BC: IQL's actor with beta = 0 on the same encoder and D_src, {preset.bc_steps} steps.",
+        f"- f_model: K = {preset.model_k}, re-projection {preset.model_reproject!r}.",
+        f"- Evaluation: {preset.n_attempts} attempt(s) per task, fidelity {preset.eval_fidelity!r}, start-state "
+        f"seeds from {preset.eval_seed}. `scripted` plays each task's reference script (a ceiling, not learned).",
+    ]
 
 
 def main(argv: list[str] | None = None) -> None:

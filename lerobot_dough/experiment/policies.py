@@ -1,4 +1,5 @@
-"""Policies the evaluation can run: any LeRobot checkpoint, and pi_random (thesis 6.3).
+"""Policies the evaluation can run: any LeRobot checkpoint, pi_random (thesis 6.3) and each task's reference
+script (``scripted``, a ceiling for the tables).
 
 Every policy here maps one raw env observation to one *absolute* action <x, y, gamma, d>, the interface the
 simulated cell and the real robot both take.
@@ -6,6 +7,7 @@ simulated cell and the real robot both take.
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -26,7 +28,8 @@ class EvalPolicy(Protocol):
 
 @dataclass
 class PolicySpec:
-    """``name=path`` on the command line; the path ``random`` selects pi_random."""
+    """``name=path`` on the command line; the path ``random`` selects pi_random, ``scripted`` the task's
+    reference script."""
 
     name: str
     path: str
@@ -36,7 +39,8 @@ class PolicySpec:
         name, sep, path = text.partition("=")
         if not sep or not name or not path:
             raise ValueError(
-                f"a policy is given as NAME=PATH (PATH = checkpoint dir or 'random'), got {text!r}"
+                "a policy is given as NAME=PATH (PATH = checkpoint dir, 'random' or 'scripted'), got "
+                f"{text!r}"
             )
         return cls(name=name.strip(), path=path.strip())
 
@@ -79,6 +83,34 @@ class RandomDatasetPolicy:
 
         rel = self._actions[self._rng.integers(len(self._actions))]
         return to_absolute_action(rel, np.asarray(observation["agent_pos"], dtype=np.float32))
+
+
+class ScriptedTaskPolicy:
+    """Plays the evaluation task's reference script (``EvalTask.script``), then holds the gripper still.
+
+    Not a learned policy: it knows the task. Its row in the tables says how much of an improvement a known
+    solution reaches within the horizon, the reference the learned policies are read against.
+    """
+
+    def __init__(self, name: str = "scripted") -> None:
+        self.name = name
+        self._step = 0
+
+    def reset(self) -> None:
+        self._step = 0
+
+    def act(self, observation: dict[str, np.ndarray], task: str) -> np.ndarray:
+        from lerobot_dough.envs.tasks import EVAL_TASKS
+
+        if task not in EVAL_TASKS:
+            raise ValueError(
+                f"the scripted policy knows the evaluation tasks {sorted(EVAL_TASKS)}, not {task!r}"
+            )
+        script = EVAL_TASKS[task].script
+        self._step += 1
+        if self._step <= len(script):
+            return np.asarray(script[self._step - 1], dtype=np.float32)
+        return np.asarray(observation["agent_pos"], dtype=np.float32)  # hold
 
 
 @dataclass
@@ -147,5 +179,9 @@ def load_policy(spec: PolicySpec, random_source: tuple[str, str] | None, seed: i
             raise ValueError(
                 "pi_random samples actions from a dataset: give --random_repo_id and --random_root"
             )
-        return RandomDatasetPolicy.from_dataset(*random_source, seed=seed, name=spec.name)
+        # The name takes part in the seed: two pi_random entries (seeds of the baseline) draw different actions.
+        salted = int(np.random.SeedSequence([seed, zlib.crc32(spec.name.encode())]).generate_state(1)[0])
+        return RandomDatasetPolicy.from_dataset(*random_source, seed=salted, name=spec.name)
+    if spec.path == "scripted":
+        return ScriptedTaskPolicy(name=spec.name)
     return LeRobotCheckpointPolicy(name=spec.name, path=Path(spec.path))

@@ -194,12 +194,13 @@ def _feature_settings(
     }
 
 
-def _cache_path(cfg: FastTrainConfig, data: FastDatasetConfig) -> Path | None:
+def _cache_path(cfg: FastTrainConfig, data: FastDatasetConfig, digest: str) -> Path | None:
+    """One file per dataset folder and encoder: ``<repo>-<folder hash>-<encoder hash>.safetensors``."""
     if not cfg.feature_cache_dir:
         return None
     where = str(Path(data.root).resolve()) if data.root else data.repo_id
     tag = hashlib.sha256(where.encode()).hexdigest()[:10]
-    return Path(cfg.feature_cache_dir) / f"{data.repo_id.replace('/', '__')}-{tag}.safetensors"
+    return Path(cfg.feature_cache_dir) / f"{data.repo_id.replace('/', '__')}-{tag}-{digest[:10]}.safetensors"
 
 
 def _feature_buffer(
@@ -212,8 +213,9 @@ def _feature_buffer(
 ) -> ReplayBuffer:
     """All frames of ``dataset`` with their images replaced by the frozen encoder's features (cached)."""
     encoder = policy.shared_frozen_encoder()
-    settings = _feature_settings(data, dataset, policy, cfg, encoder_digest(encoder))
-    cache = _cache_path(cfg, data)
+    digest = encoder_digest(encoder)
+    settings = _feature_settings(data, dataset, policy, cfg, digest)
+    cache = _cache_path(cfg, data, digest)
     if cache is not None and (tensors := load_cache(cache, settings)) is not None:
         return ReplayBuffer.from_tensors(tensors, device)
     views = FeatureViewConfig(cfg.feature_views, policy.config.random_shift_pad, cfg.feature_seed)
@@ -262,6 +264,19 @@ def build_buffer(
             )
         buffers.append(buffer)
     return ReplayBuffer.concat(buffers)
+
+
+def cache_features(cfg: FastTrainConfig) -> None:
+    """Compute and keep the frozen encoder's features of ``cfg``'s datasets in ``cfg.feature_cache_dir``
+    (no training), so that later runs, several in parallel, only read them."""
+    if not cfg.feature_cache_dir:
+        raise ValueError("cache_features needs --feature_cache_dir.")
+    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root)
+    policy: IQLPolicy = make_policy(cfg.policy, ds_meta=dataset.meta)
+    if not _use_features(cfg, policy):
+        raise ValueError("cache_features needs a frozen pre-trained encoder (--policy.freeze_encoder=true).")
+    preprocessor, _ = make_pre_post_processors(policy.config, dataset_stats=dataset.meta.stats)
+    build_buffer(cfg, dataset, policy, preprocessor, torch.device(policy.config.device))
 
 
 def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimizer:

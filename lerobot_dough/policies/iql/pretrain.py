@@ -95,7 +95,7 @@ class ContrastiveModel(nn.Module):
 
 
 def _load_frames(cfg: PretrainConfig) -> tuple[Tensor, Tensor | None]:
-    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root)
+    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root, episodes=cfg.dataset.episodes)
     if cfg.image_key not in dataset.features:
         raise KeyError(
             f"dataset {cfg.dataset.repo_id} has no image {cfg.image_key!r}: contrastive pre-training needs one."

@@ -19,7 +19,7 @@ from lerobot.processor import PolicyAction, PolicyProcessorPipeline
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 from torch import Tensor
 
-from lerobot_dough.constants import OBS_GOAL
+from lerobot_dough.constants import OBS_GOAL, OBS_STATE
 from lerobot_dough.dataset.relative import (
     AbsoluteActionProcessorStep,
     RelativeActionProcessorStep,
@@ -31,6 +31,10 @@ from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, IQLCon
 #: (gamma always 0, a goal column that is always empty) would otherwise be divided by LeRobot's eps (1e-8),
 #: and any new value at run time would become ~1e8: the policy would output NaN.
 STD_FLOOR = 1e-2
+#: The gripper state <x, y, gamma, d> gets a larger floor, 5 % of its [0, 1] range: demonstrations of a
+#: closed-tool task barely vary d, and with the general floor a drift of 0.05 in it read as five standard
+#: deviations, which a policy's own small errors then drove further over an episode (seen in the simulator).
+STATE_STD_FLOOR = 5e-2
 
 
 def safe_stats(dataset_stats: dict[str, dict[str, Tensor]] | None) -> dict[str, dict[str, Tensor]] | None:
@@ -49,7 +53,7 @@ def safe_stats(dataset_stats: dict[str, dict[str, Tensor]] | None) -> dict[str, 
             if key == OBS_GOAL:
                 stats["mean"] = torch.zeros_like(std)
                 std = torch.ones_like(std)
-            stats["std"] = torch.clamp(std, min=STD_FLOOR)
+            stats["std"] = torch.clamp(std, min=STATE_STD_FLOOR if key == OBS_STATE else STD_FLOOR)
         out[key] = stats
     return out
 
