@@ -45,8 +45,10 @@ from lerobot_dough.constants import (
 )
 from lerobot_dough.dataset.aggregate import aggregate_dough_datasets
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
-from lerobot_dough.dataset.schema import validate_dough_dataset
+from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.utils.cli import run_command
+from lerobot_dough.utils.errors import DoughUserError
+from lerobot_dough.utils.files import write_json_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -105,6 +107,16 @@ class AugmentConfig:
             raise ValueError(f"--factor must be >= 1, got {self.factor}")
         if self.part_size < 1:
             raise ValueError(f"--part_size must be >= 1, got {self.part_size}")
+        if not 0.0 < self.crop_scale_min <= self.crop_scale_max <= 1.0:
+            raise DoughUserError(
+                "--crop_scale_min and --crop_scale_max must satisfy 0 < min <= max <= 1, got "
+                f"{self.crop_scale_min} and {self.crop_scale_max}"
+            )
+        if self.k < 0 or self.batch_size < 1 or self.sigma_xy < 0 or self.sigma_d < 0:
+            raise DoughUserError(
+                f"need --k >= 0, --batch_size >= 1 and --sigma_xy, --sigma_d >= 0, got {self.k}, "
+                f"{self.batch_size}, {self.sigma_xy} and {self.sigma_d}"
+            )
         if self.crop_vertical not in ("table", "random"):
             raise ValueError(f"--crop_vertical must be 'table' or 'random', got {self.crop_vertical!r}")
         if "model" in METHODS[self.method] and not self.models_dir:
@@ -270,6 +282,34 @@ def generate_part(
     return records
 
 
+def _read_plan(plan_file: Path) -> dict | None:
+    try:
+        return json.loads(plan_file.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None  # written before plans were atomic and cut short: nothing can depend on it
+
+
+def _plan_replaceable(plan_file: Path, plan: dict, parts_root: Path) -> bool:
+    """A missing plan, or one no finished part was generated under (a start that failed at once, e.g. on a
+    bad flag), is (re)written; a plan with finished parts stays, so a resume cannot mix two settings."""
+    if not plan_file.exists():
+        return True
+    current = _read_plan(plan_file)
+    if current == plan:
+        return False
+    if current is None or not any(parts_root.glob("part-*.done.json")):
+        logger.info(
+            "%s: no part was finished under the earlier settings; starting with the new ones", parts_root
+        )
+        for stale in parts_root.glob("part-*"):
+            if stale.is_dir():
+                shutil.rmtree(stale)
+            else:
+                stale.unlink()
+        return True
+    return False
+
+
 def _part_name(i: int) -> str:
     return f"part-{i:05d}"
 
@@ -310,8 +350,7 @@ def augment(cfg: AugmentConfig) -> Path:
         raise FileExistsError(
             f"{out_root} exists and is not an augmentation in progress; choose another output"
         )
-    src = LeRobotDataset(cfg.source_repo_id, root=src_root)
-    validate_dough_dataset(src)
+    src = load_dough_dataset(cfg.source_repo_id, root=src_root)  # checks the files and the dough schema
     jobs = plan_jobs(src.meta.total_episodes, cfg)
     parts = [jobs[i : i + cfg.part_size] for i in range(0, len(jobs), cfg.part_size)]
     rank, world = shard_of(cfg)
@@ -322,10 +361,13 @@ def augment(cfg: AugmentConfig) -> Path:
         }
     }
     plan_file = parts_root / "plan.json"
-    if rank == 0 and not plan_file.exists():
-        plan_file.write_text(json.dumps(plan, indent=1))
-    elif plan_file.exists() and json.loads(plan_file.read_text()) != plan:
-        raise ValueError(f"{parts_root} was started with other settings ({plan_file}); remove it or use them")
+    if rank == 0 and _plan_replaceable(plan_file, plan, parts_root):
+        write_json_atomic(plan_file, plan, indent=1)
+    elif plan_file.exists() and _read_plan(plan_file) != plan:
+        raise DoughUserError(
+            f"{parts_root} holds parts generated with other settings ({plan_file}): rerun with those settings "
+            f"to resume, or delete {parts_root} to start over"
+        )
     if not cfg.merge_only:
         mine = [i for i in range(len(parts)) if i % world == rank]
         cache: dict = {}

@@ -35,6 +35,7 @@ from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits
 from lerobot_dough.utils.cli import run_command
+from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 SPLIT_FILE = "split.json"
@@ -365,7 +366,29 @@ def load_episodes(repo_id: str, root: str | None) -> list[Episode]:
     return list(iter_episodes(ds))
 
 
+def check_sizes(cfg: TrainWorldModelConfig) -> None:
+    """Sizes and counts that would otherwise fail deep inside the first training step, named by flag."""
+    positive = ("image_size", "batch_size", "diffusion_batch_size", "dynamics_channels", "diffusion_channels")
+    for name in positive:
+        if getattr(cfg, name) < 1:
+            raise DoughUserError(f"--{name} must be >= 1, got {getattr(cfg, name)}")
+    for name in ("steps_dynamics", "steps_diffusion", "warmup_steps", "time_budget_s"):
+        if getattr(cfg, name) < 0:
+            raise DoughUserError(f"--{name} must be >= 0, got {getattr(cfg, name)}")
+    if cfg.eval_every < 1 or cfg.k < 1:
+        raise DoughUserError(f"--eval_every and --k must be >= 1, got {cfg.eval_every} and {cfg.k}")
+    if not 0.0 <= cfg.test_fraction < 1.0:
+        raise DoughUserError(f"--test_fraction must be in [0, 1), got {cfg.test_fraction}")
+    factor = 2 ** (len(cfg.channel_mults) - 1)  # the U-Net halves the image once per extra level
+    if not (cfg.init_dynamics or cfg.init_diffusion) and cfg.image_size % factor:
+        raise DoughUserError(
+            f"--image_size={cfg.image_size} must be a multiple of {factor} for --channel_mults="
+            f"{list(cfg.channel_mults)} (the U-Net halves the image {factor.bit_length() - 1} times)"
+        )
+
+
 def train_world_models(cfg: TrainWorldModelConfig) -> Path:
+    check_sizes(cfg)
     if cfg.which not in ("both", "dynamics", "diffusion"):
         raise ValueError(f"--which must be both, dynamics or diffusion, got {cfg.which!r}")
     if not cfg.repo_id:

@@ -39,6 +39,13 @@ from lerobot_dough.constants import (
     STATE_NAMES,
     TURN,
 )
+from lerobot_dough.dataset.integrity import (
+    INFO_FILE,
+    DoughDatasetError,
+    check_dataset_folder,
+    raise_if_damaged,
+)
+from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
@@ -64,12 +71,18 @@ BOOKKEEPING_COLUMNS: tuple[str, ...] = (
 SOURCE_NAMES: dict[int, str] = {code: name for name, code in SOURCE_CODES.items()}
 
 
-class DoughSchemaError(ValueError):
-    """A dataset does not follow the dough schema; the message names the offending column."""
+class DoughSchemaError(DoughUserError):
+    """A dataset does not follow the dough schema; the message names the offending column (and file)."""
 
-    def __init__(self, column: str, problem: str):
-        self.column = column
-        super().__init__(f"dough dataset column {column!r}: {problem}")
+    def __init__(self, column: str, problem: str, where: Path | None = None):
+        self.column, self.problem, self.where = column, problem, where
+        text = f"dough dataset column {column!r}: {problem}"
+        if where is not None:
+            text += (
+                f" (in {where}): the dataset was changed since it was written; restore the original file, or"
+                " record the dataset again"
+            )
+        super().__init__(text)
 
 
 def source_code(source: int | str) -> int:
@@ -158,6 +171,15 @@ def validate_dough_dataset(
     ``image_size=None`` accepts any square image size.
     """
     features, root = _features_of(ds_or_meta)
+    try:
+        _validate_features(features, root, goal_width, image_size)
+    except DoughSchemaError as err:
+        if root is None or err.where is not None:
+            raise
+        raise DoughSchemaError(err.column, err.problem, root / INFO_FILE) from None
+
+
+def _validate_features(features: dict, root: Path | None, goal_width: int, image_size: int | None) -> None:
     expected = dough_features(image_size or POLICY_IMAGE_SIZE, goal_width)
     for key in REQUIRED_COLUMNS:
         _check(features, key, expected[key]["dtype"], tuple(expected[key]["shape"]))
@@ -182,22 +204,29 @@ def _check_parquet_types(root: Path, features: dict) -> None:
     files = sorted((root / "data").glob("*/*.parquet"))
     if not files:
         return
-    schema = pq.read_schema(files[0])
+    try:
+        schema = pq.read_schema(files[0])
+    except Exception as err:  # a truncated or overwritten file
+        raise DoughDatasetError(
+            f"{files[0]} is damaged ({str(err).splitlines()[0]}); restore it from a copy, or record the dataset again"
+        ) from err
     for key in (*REQUIRED_COLUMNS, OBS_IOU):
         if key not in features:
             continue
         if key not in schema.names:
-            raise DoughSchemaError(key, f"declared in meta/info.json but missing from {files[0].name}")
+            raise DoughSchemaError(key, "declared in meta/info.json but missing", files[0])
         arrow_type = schema.field(key).type
         # Vectors are (fixed-size) lists: compare their element type.
         value_type = getattr(arrow_type, "value_type", arrow_type)
         declared = features[key]["dtype"]
         if str(value_type) != {"float32": "float", "bool": "bool", "int64": "int64"}.get(declared, declared):
-            raise DoughSchemaError(key, f"stored as arrow {arrow_type} but declared {declared!r}")
+            raise DoughSchemaError(key, f"stored as arrow {arrow_type} but declared {declared!r}", files[0])
         size = getattr(arrow_type, "list_size", None)
         shape = tuple(features[key]["shape"])
         if size is not None and size > 0 and (size,) != shape:
-            raise DoughSchemaError(key, f"stored with length {size} but declared shape {shape}")
+            raise DoughSchemaError(
+                key, f"stored with length {size} but meta/info.json declares shape {shape}", files[0]
+            )
 
 
 def load_dough_dataset(
@@ -212,7 +241,15 @@ def load_dough_dataset(
         from lerobot_dough.dataset.recorder import recover_interrupted_write
 
         recover_interrupted_write(Path(root))
-    meta = LeRobotDatasetMetadata(repo_id, root=root)
+        check_dataset_folder(Path(root))  # before LeRobot, which would look a missing info.json up on the Hub
+    try:
+        meta = LeRobotDatasetMetadata(repo_id, root=root)
+    except Exception as err:
+        raise_if_damaged(root, "meta", err)
+        raise
     validate_dough_dataset(meta, goal_width=goal_width)
-    ds = LeRobotDataset(repo_id, root=root, **kwargs)
-    return ds
+    try:
+        return LeRobotDataset(repo_id, root=root, **kwargs)
+    except Exception as err:
+        raise_if_damaged(root, "data", err)
+        raise
