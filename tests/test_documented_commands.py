@@ -20,8 +20,9 @@ import pytest
 
 BIN = Path(sys.executable).parent
 DOUGH = str(BIN / "lerobot-dough")
-#: Small sizes appended to the documented collect command (the quick preset takes minutes on 2 cores).
-SMALL_COLLECT = ["--num_episodes=2", "--max_steps=2", "--workers=1"]
+#: Small sizes appended to the documented collect command (the quick preset takes minutes on 2 cores); two
+#: workers, so that the workers' console is checked too.
+SMALL_COLLECT = ["--num_sessions=2", "--goals=[block]", "--max_steps=2", "--workers=2"]
 
 
 def _env(tmp_path: Path) -> dict[str, str]:
@@ -33,9 +34,16 @@ def _env(tmp_path: Path) -> dict[str, str]:
 
 
 def run_dough(args: list[str], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    """``lerobot-dough ARGS`` in ``cwd``; the output is attached to any assertion about it."""
-    return subprocess.run(
-        [DOUGH, *args], cwd=cwd, env=_env(cwd), capture_output=True, text=True, timeout=timeout, check=False
+    """``lerobot-dough ARGS`` in ``cwd``; the output is attached to any assertion about it.
+
+    The output is decoded here rather than in text mode, which would turn a progress bar's carriage returns
+    into line breaks: lines are counted as a terminal or a log file shows them.
+    """
+    proc = subprocess.run(
+        [DOUGH, *args], cwd=cwd, env=_env(cwd), capture_output=True, timeout=timeout, check=False
+    )
+    return subprocess.CompletedProcess(
+        proc.args, proc.returncode, proc.stdout.decode(errors="replace"), proc.stderr.decode(errors="replace")
     )
 
 
@@ -45,10 +53,10 @@ def _ok(proc: subprocess.CompletedProcess[str]) -> subprocess.CompletedProcess[s
 
 
 @pytest.fixture(scope="module")
-def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The README's collect command (small sizes): the dataset the other commands read."""
+def collect_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    """The README's collect command (small sizes): the dataset the other commands read, and its output."""
     cwd = tmp_path_factory.mktemp("readme")
-    _ok(
+    proc = _ok(
         run_dough(
             [
                 "collect",
@@ -60,17 +68,32 @@ def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
             cwd,
         )
     )
-    return cwd / "outputs" / "data" / "dough_src"
+    return cwd / "outputs" / "data" / "dough_src", proc
+
+
+@pytest.fixture(scope="module")
+def collected(collect_run: tuple[Path, subprocess.CompletedProcess[str]]) -> Path:
+    return collect_run[0]
 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("readme_dataset")
-def test_readme_collect_writes_a_dough_dataset(collected: Path) -> None:
+def test_readme_collect_writes_a_dough_dataset_and_a_readable_console(
+    collect_run: tuple[Path, subprocess.CompletedProcess[str]],
+) -> None:
     from lerobot_dough.dataset.schema import load_dough_dataset
 
-    ds = load_dough_dataset("local/dough_src", root=collected)
+    root, proc = collect_run
+    ds = load_dough_dataset("local/dough_src", root=root)
     assert ds.num_episodes == 2
-    assert json.loads((collected / "meta" / "dough_collect_summary.json").read_text())["episodes"] == 2
+    assert json.loads((root / "meta" / "dough_collect_summary.json").read_text())["episodes"] == 2
+    # No library tracebacks or per-shard bars (from the command or its two workers), the video decoder chosen
+    # at most once, one bar and the summary.
+    out = proc.stdout + proc.stderr
+    assert "Traceback" not in out
+    assert "Map:" not in out and "Generating train split" not in out and "Copy data and videos" not in out
+    assert out.count("video decoding:") <= 1 and "libtorchcodec" not in out
+    assert "collection summary" in out and out.count("\n") < 40, out  # lines, as wc -l counts them
 
 
 def _read_until(proc: subprocess.Popen[str], needle: str, timeout: float) -> str:

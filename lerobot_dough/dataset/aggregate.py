@@ -9,11 +9,15 @@ to the file that really holds it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import functools
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from types import ModuleType, SimpleNamespace
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+import tqdm
 
 _CHUNK = "meta/episodes/chunk_index"
 _FILE = "meta/episodes/file_index"
@@ -54,14 +58,26 @@ def aggregate_dough_datasets(
     dataset size: for recorder output (one file per episode) at the thesis size that takes far longer than the
     recording itself.
     """
-    from lerobot.datasets.aggregate import aggregate_datasets
+    import lerobot.datasets.aggregate as lerobot_aggregate
 
-    aggregate_datasets(
-        list(repo_ids),
-        aggr_repo_id,
-        roots=[Path(r) for r in roots],
-        aggr_root=Path(aggr_root),
-        concatenate_data=concatenate,
-        concatenate_videos=concatenate,
-    )
+    with _without_bars(lerobot_aggregate):
+        lerobot_aggregate.aggregate_datasets(
+            list(repo_ids),
+            aggr_repo_id,
+            roots=[Path(r) for r in roots],
+            aggr_root=Path(aggr_root),
+            concatenate_data=concatenate,
+            concatenate_videos=concatenate,
+        )
     repair_episode_file_pointers(aggr_root)
+
+
+@contextlib.contextmanager
+def _without_bars(module: ModuleType) -> Iterator[None]:
+    """LeRobot's aggregation draws a bar per pass over the sources; the callers show their own progress."""
+    original = module.tqdm
+    module.tqdm = SimpleNamespace(tqdm=functools.partial(tqdm.tqdm, disable=True))  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        module.tqdm = original  # type: ignore[attr-defined]

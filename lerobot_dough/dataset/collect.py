@@ -14,11 +14,13 @@ printed and written to ``meta/dough_collect_summary.json``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import multiprocessing as mp
 import shutil
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,6 +122,18 @@ def _episodes_to_play(cfg: CollectConfig) -> list[tuple[int, int]]:
     return pairs[: cfg.num_episodes] if cfg.num_episodes is not None else pairs
 
 
+def _count_recorded(cfg: CollectConfig, shards: list[Path]) -> int:
+    """Episodes of this collection's plan that the shards hold."""
+    planned = {(s, cfg.goals[g]) for s, g in _episodes_to_play(cfg)}
+    count = 0
+    for shard in shards:
+        with contextlib.suppress(
+            ValueError
+        ):  # a worker is appending a line right now: the next poll counts it
+            count += len(_recorded(shard) & planned)
+    return count
+
+
 def _recorded(shard: Path) -> set[tuple[int, str]]:
     path = shard / EPISODES_SIDECAR
     if not path.exists():
@@ -127,8 +141,17 @@ def _recorded(shard: Path) -> set[tuple[int, str]]:
     return {(r["session"], r["task"]) for r in map(json.loads, path.read_text().splitlines())}
 
 
-def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: Path) -> int:
-    """Play ``sessions`` in one process into ``shard``; returns the number of episodes recorded now."""
+def play_sessions(
+    cfg: CollectConfig,
+    worker: int,
+    sessions: list[int],
+    shard: Path,
+    on_episode: Callable[[], object] | None = None,
+) -> int:
+    """Play ``sessions`` in one process into ``shard``; returns the number of episodes recorded now.
+
+    ``on_episode`` is called after each recorded episode (the progress bar of a one-worker collection).
+    """
     from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
     from lerobot_dough.reward import compute_reward
     from lerobot_dough.sim import DoughCell
@@ -181,6 +204,8 @@ def play_sessions(cfg: CollectConfig, worker: int, sessions: list[int], shard: P
                         break
                 rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
                 recorded += 1
+                if on_episode is not None:
+                    on_episode()
     return recorded
 
 
@@ -418,18 +443,26 @@ def collect(cfg: CollectConfig) -> Path:
     sessions = sorted({s for s, _ in _episodes_to_play(cfg)})
     assignment = [sessions[k :: cfg.workers] for k in range(cfg.workers)]
     total = 0
-    if cfg.workers == 1:
-        total = play_sessions(cfg, 0, assignment[0], shards[0])
-    else:
-        ctx = mp.get_context("spawn")  # fresh interpreters: no forked simulator / torch state
-        with ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
-            futures = [
-                pool.submit(play_sessions, cfg, k, assignment[k], shards[k])
-                for k in range(cfg.workers)
-                if assignment[k]
-            ]
-            for fut in tqdm(as_completed(futures), total=len(futures), desc="collect workers"):
-                total += fut.result()
+    wanted = set(_episodes_to_play(cfg))
+    # One bar over the episodes (the ones recorded by an earlier run count as done).
+    bar = tqdm(total=len(wanted), initial=_count_recorded(cfg, shards), desc="collect", unit="episode")
+    with bar:
+        if cfg.workers == 1:
+            total = play_sessions(cfg, 0, assignment[0], shards[0], on_episode=lambda: bar.update(1))
+        else:
+            ctx = mp.get_context("spawn")  # fresh interpreters: no forked simulator / torch state
+            with ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
+                futures = [
+                    pool.submit(play_sessions, cfg, k, assignment[k], shards[k])
+                    for k in range(cfg.workers)
+                    if assignment[k]
+                ]
+                pending = set(futures)
+                while pending:  # the workers' shards show how far they are
+                    _, pending = wait(pending, timeout=2.0, return_when=FIRST_EXCEPTION)
+                    if (done := _count_recorded(cfg, shards)) != bar.n:
+                        bar.update(done - bar.n)
+                total = sum(fut.result() for fut in futures)
     logger.info("recorded %d new episodes", total)
     merge_shards(cfg, shards, root)
     ds = LeRobotDataset(cfg.repo_id, root=root)

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import warp as wp
 
-wp.config.quiet = True
+# Warnings and errors only: no start-up greeting and no per-module load times (``log_level`` is what newer
+# Warp versions read instead of ``config.quiet``).
+wp.config.log_level = wp.LOG_WARNING
 # the simulator needs no gradients: skipping the adjoint code halves the kernels' compile time
 wp.set_module_options({"enable_backward": False})
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import draccus
 import draccus.utils
 
+from lerobot_dough.utils.console import quiet_libraries
 from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
@@ -103,6 +104,7 @@ def run_command[T](config_cls: type[T], main_fn: Callable[[T], object], argv: li
     argparse reports a bad option; anything else keeps its traceback.
     """
     init_logging()
+    quiet_libraries()
     register_choice_types(config_cls)
     try:
         cfg = draccus.parse(config_class=config_cls, args=argv)
