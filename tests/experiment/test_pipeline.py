@@ -1,4 +1,5 @@
-"""A tiny end-to-end experiment (collect -> crop variant -> pre-train -> IQL -> evaluate with pi_random)."""
+"""A tiny end-to-end experiment (collect -> crop variant -> pre-train -> cached features -> IQL and BC over two
+seeds -> evaluate with pi_random and the reference scripts -> report with intervals over seeds)."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ TINY = pipeline.Preset(
     pretrain_epochs=1,
     iql_steps=4,
     iql_eval_freq=0,
-    bc_steps=1,
+    bc_steps=2,
     n_attempts=1,
     device="cpu",
     expected_time="a minute",
@@ -31,6 +32,11 @@ TINY = pipeline.Preset(
     tasks=("dent",),
     iql_batch=8,
     eval_fidelity="fast",
+    seeds=(0, 1),
+    frozen_encoder=True,
+    pretrain_on="src",
+    encoder_downsample=2,
+    feature_views=2,
 )
 
 
@@ -38,9 +44,7 @@ TINY = pipeline.Preset(
 def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("experiment")
     pipeline.PRESETS["tiny-test"] = TINY
-    pipeline.run_experiment(
-        pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1, skip_bc=True)
-    )
+    pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
     return out
 
 
@@ -48,34 +52,62 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
     stages = sorted(p.stem for p in (experiment / "stages").glob("*.json"))
     assert stages == [
         "augment_crop1",
+        "bc_s0",
+        "bc_s1",
         "collect",
         "evaluate",
-        "iql_crop1",
-        "iql_src",
-        "pretrain_crop1",
-        "pretrain_src",
+        "features",
+        "iql_crop1_s0",
+        "iql_crop1_s1",
+        "iql_src_s0",
+        "iql_src_s1",
+        "pretrain",
     ]
-    src = json.loads((experiment / "stages" / "collect.json").read_text())
-    crop = json.loads((experiment / "stages" / "augment_crop1.json").read_text())
-    assert crop["episodes"] > src["episodes"]  # the source plus augmented copies of its training episodes
+    report = (experiment / "report.md").read_text()
+    sizes = {
+        line.split("|")[1].strip(): int(line.split("|")[2])
+        for line in report.splitlines()
+        if line.startswith("| D_")
+    }
+    assert sizes["D_crop1"] > sizes["D_src"]  # the source plus augmented copies of its training episodes
     results = json.loads((experiment / "evaluate" / "results.json").read_text())
-    assert {r["policy"] for r in results} == {"iql_src", "iql_crop1", "random"}
+    names = {"iql_src_s0", "iql_src_s1", "iql_crop1_s0", "iql_crop1_s1", "bc_s0", "bc_s1", "random_s0"}
+    assert {r["policy"] for r in results} == names | {"random_s1", "scripted"}
     for r in results:
         assert len(r["ious"]) == 11  # s_0 and the 10 steps of the Dent task
         assert all(0.0 <= v <= 1.0 for v in r["ious"])
-    report = (experiment / "report.md").read_text()
-    row = next(line for line in report.splitlines() if line.startswith("| random"))
-    last = next(r for r in results if r["policy"] == "random")
-    assert f"{last['ious'][-1] - last['ious'][0]:.3f}" in row.replace("**", "")
+    # Each group's cell is the mean over its seeds with the 95 % t-interval (t = 12.706 for two seeds).
+    gains = {r["policy"]: r["ious"][-1] - r["ious"][0] for r in results}
+    pair = [gains["random_s0"], gains["random_s1"]]
+    half = 12.706 * np.std(pair, ddof=1) / np.sqrt(2)
+    row = next(line for line in report.splitlines() if line.startswith("| random |"))
+    assert f"{np.mean(pair):+.3f} ± {half:.3f}" in row.replace("**", "")
+    scripted = next(line for line in report.splitlines() if line.startswith("| scripted |"))
+    assert f"{gains['scripted']:+.3f}" in scripted
+    assert gains["scripted"] > 0.02  # the ceiling: the reference script dents the block
+    assert (experiment / "critic_curves.png").stat().st_size > 0
+    assert "| iql_src_s0 | 4 |" in report  # the critics' table covers every run
     assert (experiment / "evaluate" / "fig_6_8_improvement_over_time.png").stat().st_size > 0
-    assert len(list((experiment / "evaluate" / "gifs").glob("*.gif"))) == 3
+    assert len(list((experiment / "evaluate" / "gifs").glob("*.gif"))) == len(results)
+
+
+def test_variants_are_prefixes_of_one_generated_dataset_per_method() -> None:
+    preset = pipeline.PRESETS["study"]
+    assert pipeline.augment_factors(preset) == {"crop": 9, "model": 3}
+    src = {"repo_id": "s", "root": "r", "episodes": 10, "test_episodes": [3, 7]}
+    aug = {"crop": {"repo_id": "c", "root": "rc"}, "model": {"repo_id": "m", "root": "rm"}}
+    (crop3,) = pipeline.variant_datasets("crop3", preset, src, aug)
+    assert crop3["episodes"] == list(
+        range(10 + 3 * 8)
+    )  # the source, then 3 copies of the 8 training episodes
+    crop, model = pipeline.variant_datasets("all", preset, src, aug)
+    assert crop["episodes"] == list(range(10 + 3 * 8))
+    assert model["episodes"] == list(range(10, 10 + 3 * 8))  # augmented episodes only: no second source
 
 
 def test_rerun_resumes_without_redoing_stages(experiment: Path) -> None:
     records = {p: p.stat().st_mtime_ns for p in (experiment / "stages").glob("*.json")}
-    pipeline.run_experiment(
-        pipeline.ExperimentConfig(preset="tiny-test", output_dir=experiment, workers=1, skip_bc=True)
-    )
+    pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=experiment, workers=1))
     assert {p: p.stat().st_mtime_ns for p in records} == records
 
 
