@@ -322,7 +322,9 @@ def merge(cfg: AugmentConfig, n_parts: int) -> Path:
     repo_ids = [cfg.source_repo_id] + [f"{cfg.output_repo_id}-{_part_name(i)}" for i in range(n_parts)]
     roots = [src_root] + [parts_root / _part_name(i) for i in range(n_parts)]
     logger.info("merging the source and %d parts into %s", n_parts, out_root)
-    aggregate_dough_datasets(repo_ids, cfg.output_repo_id, roots=roots, aggr_root=out_root)
+    # No packing: LeRobot's packing merge re-reads and re-writes the growing destination file for every source
+    # file, quadratic in the size (the source alone has one file per episode): minutes at the quick preset.
+    aggregate_dough_datasets(repo_ids, cfg.output_repo_id, roots=roots, aggr_root=out_root, concatenate=False)
     src_meta = LeRobotDataset(cfg.source_repo_id, root=src_root).meta
     lines: list[str] = []
     sidecar = src_root / EPISODES_SIDECAR
