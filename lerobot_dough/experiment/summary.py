@@ -151,10 +151,12 @@ def reading(rows: list[dict]) -> list[str]:
     _, best = seed_table(rows, "best_improvement")
     sentences = []
 
-    def overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
-        ha = 0.0 if math.isnan(a[1]) else a[1]
-        hb = 0.0 if math.isnan(b[1]) else b[1]
-        return abs(a[0] - b[0]) <= ha + hb
+    def verdict(a: tuple[float, float], b: tuple[float, float]) -> str:
+        if math.isnan(a[1]) or math.isnan(b[1]):
+            return "one run each: no interval"
+        if abs(a[0] - b[0]) <= a[1] + b[1]:
+            return "intervals overlap"
+        return "above, intervals apart" if a[0] > b[0] else "below, intervals apart"
 
     refs = {k: last[k]["Sum"] for k in last if k in ("iql_src", "bc", "random")}
     for group, cells in last.items():
@@ -165,8 +167,7 @@ def reading(rows: list[dict]) -> list[str]:
         for ref, value in refs.items():
             if ref == group:
                 continue
-            verdict = "intervals overlap" if overlap(s, value) else ("above" if s[0] > value[0] else "below")
-            parts.append(f"vs {ref} {s[0] - value[0]:+.3f} ({verdict})")
+            parts.append(f"vs {ref} {s[0] - value[0]:+.3f} ({verdict(s, value)})")
         moved = sum(1 for t, c in cells.items() if t != "Sum" and abs(c[0]) > 1e-3)
         parts.append(f"moves the IoU on {moved} of {len(cells) - 1} tasks")
         sentences.append("- " + "; ".join(parts) + ".")
@@ -232,7 +233,7 @@ def write_report(
         ]
     lines += ["## Stage timings", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {name} | {sec:.0f} |" for name, sec in timings.items()]
-    lines.append(f"| total | {sum(timings.values()):.0f} |")
+    lines.append(f"| sum (the IQL runs overlap in parallel workers) | {sum(timings.values()):.0f} |")
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
