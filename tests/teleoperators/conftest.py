@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import urljoin
 
 import pytest
 from fastapi.testclient import TestClient
@@ -14,6 +15,19 @@ from lerobot_dough.teleoperators.dough_game.play import PlayConfig, build_game
 from lerobot_dough.teleoperators.dough_game.server import create_app
 
 REPO_ID = "test/dough_game"
+
+
+class LoopbackClient(TestClient):
+    """A TestClient that reaches the app as a browser on this machine does, with Host ``127.0.0.1``.
+
+    (Starlette's default host name, ``testserver``, is refused by the game's DNS-rebinding guard.)
+    """
+
+    def __init__(self, app: Any, **kwargs: Any) -> None:
+        super().__init__(app, base_url="http://127.0.0.1", **kwargs)
+
+    def websocket_connect(self, url: str, *args: Any, **kwargs: Any) -> Any:
+        return super().websocket_connect(urljoin("ws://127.0.0.1", url), *args, **kwargs)
 
 
 @pytest.fixture
@@ -33,7 +47,7 @@ def make_client(play_config: PlayConfig) -> Iterator[Callable[..., tuple[TestCli
         if token is not None:
             cfg.token = token
         game, recorder = build_game(cfg, backend=backend or SimCellBackend(seed=0), proposer=proposer)
-        client = TestClient(create_app(game, cfg))
+        client = LoopbackClient(create_app(game, cfg))
         client.__enter__()
         opened.append((client, recorder))
         return client, game, recorder

@@ -84,6 +84,37 @@ def test_click_moves_the_gripper_and_counts_a_turn(make_client) -> None:
     assert recorder.num_episodes == 1
 
 
+class SlowBackend(CountingBackend):
+    """Each motion takes 0.3 s, like a real arm: long enough for a burst of clicks to arrive meanwhile."""
+
+    def act(self, action):
+        time.sleep(0.3)
+        return super().act(action)
+
+
+def test_clicks_sent_while_the_robot_moves_are_refused_not_queued(make_client) -> None:
+    backend = SlowBackend()
+    client, _, recorder = make_client(backend=backend)
+    with client.websocket_connect("/ws") as ws:
+        drv = WsDriver(ws)
+        drv.send(type="start", name="Ann", mode="game")
+        drv.state(lambda s: session_of(s) is not None and not s["busy"])
+        for i in range(20):  # a burst: every click after the first is made on an image the move invalidates
+            drv.send(type="click", x=0.2 + 0.02 * i, y=0.5, gamma=0, d=0.5)
+        refused = [drv.error() for _ in range(19)]
+        assert all("still moving" in text for text in refused)
+        done = drv.state(lambda s: session_of(s)["turn"] >= 1 and not s["busy"])
+        assert session_of(done)["turn"] == 1 and len(backend.actions) == 1
+        assert backend.actions[0][0] == pytest.approx(0.2)
+        # Once the move is shown, the next click runs.
+        drv.send(type="click", x=0.6, y=0.5, gamma=0, d=0.5)
+        assert session_of(drv.state(lambda s: session_of(s)["turn"] == 2 and not s["busy"]))["turn"] == 2
+        drv.send(type="stop")
+        drv.state(lambda s: session_of(s) is None)
+    assert len(backend.actions) == 2
+    assert recorder.num_episodes == 1
+
+
 def test_token_is_required_off_loopback(make_client, play_config) -> None:
     with pytest.raises(ValueError, match="token"):
         ServerSettings(host="0.0.0.0").validate()
@@ -126,6 +157,34 @@ def test_cross_origin_websocket_is_refused(make_client) -> None:
     assert exc.value.code == 4403
 
 
+def test_dns_rebinding_is_refused_without_a_token(make_client, play_config) -> None:
+    # A page whose host name resolves to 127.0.0.1 is same-origin with itself: its Origin matches its Host, so
+    # only the Host name tells it from the player's own browser.
+    client, _, _ = make_client()
+    rebound = "rebind.example:8765"
+    assert client.get("/", headers={"Host": rebound}).status_code == 403
+    assert client.get("/api/state", headers={"Host": rebound}).status_code == 403
+    assert "--token" in client.get("/api/state", headers={"Host": rebound}).json()["detail"]
+    with (
+        pytest.raises(WebSocketDisconnect) as exc,
+        client.websocket_connect("/ws", headers={"Host": rebound, "Origin": f"http://{rebound}"}) as ws,
+    ):
+        ws.receive_text()
+    assert exc.value.code == 4403
+    for host in ("localhost:8765", "127.0.0.1:8765", "[::1]:8765", "LOCALHOST", "127.0.0.1"):
+        assert client.get("/api/state", headers={"Host": host}).status_code == 200, host
+    with client.websocket_connect("/ws", headers={"Host": "localhost:8765"}) as ws:
+        assert WsDriver(ws).state()["type"] == "state"
+
+
+def test_with_a_token_any_host_name_is_served(make_client) -> None:
+    token = "s3cret-token-for-tests"
+    client, _, _ = make_client(token=token)
+    headers = {"Host": "dough-cell.lab:8765", "X-Dough-Token": token}
+    assert client.get("/api/state", headers=headers).status_code == 200
+    assert client.get("/api/state", headers={"Host": "dough-cell.lab:8765"}).status_code == 401
+
+
 def test_one_controlling_player_at_a_time(make_client) -> None:
     client, game, _ = make_client()
     with client.websocket_connect("/ws") as ws1, client.websocket_connect("/ws") as ws2:
@@ -152,9 +211,11 @@ def test_one_controlling_player_at_a_time(make_client) -> None:
 
 def _play_full_game(drv: WsDriver, name: str) -> dict:
     drv.send(type="start", name=name)
-    drv.state(lambda s: session_of(s) is not None)
-    for _ in range(5):
+    drv.state(lambda s: session_of(s) is not None and not s["busy"])
+    for i in range(4):  # each "next" once the previous one is shown (one sent earlier would be refused)
         drv.send(type="next")
+        drv.state(lambda s, i=i: not s["busy"] and session_of(s)["goal_index"] == i + 1)
+    drv.send(type="next")
     return drv.until(lambda m: m["type"] == "game_over")
 
 

@@ -1,8 +1,9 @@
 """The game's web app: FastAPI pages + one WebSocket per browser (binary JPEG frames out, JSON commands in).
 
 Only one browser controls the robot at a time; the others watch. Every command runs on one worker thread, so
-robot calls never overlap and the asyncio loop keeps streaming frames while the robot moves. Off loopback
-every HTTP request and WebSocket must carry the token (see :class:`TokenGuard`).
+robot calls never overlap and the asyncio loop keeps streaming frames while the robot moves. With a token
+every HTTP request and WebSocket must carry it (see :class:`TokenGuard`); without one only loopback Host names
+are served (see :mod:`~lerobot_dough.teleoperators.dough_game.host_guard`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from lerobot_dough.teleoperators.dough_game.config import ServerSettings
 from lerobot_dough.teleoperators.dough_game.game import GameController, GameError
+from lerobot_dough.teleoperators.dough_game.host_guard import LoopbackHostGuard
 from lerobot_dough.teleoperators.dough_game.protocol import (
     Accept,
     Click,
@@ -118,8 +120,10 @@ class _Client:
         self.wake = asyncio.Event()
         self.send_lock = asyncio.Lock()
         self.frame_version = -1
-        self.state_key: tuple[int, bool] | None = None
+        self.state_key: tuple[int, bool, bool] | None = None
         self.frames_sent = 0
+        #: The robot command this browser started, while it runs (its socket keeps being read meanwhile).
+        self.command: asyncio.Task | None = None
 
     async def send_json(self, payload: dict[str, Any]) -> None:
         async with self.send_lock:
@@ -206,7 +210,7 @@ class GameHub:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(client.wake.wait(), timeout=1.0)
             client.wake.clear()
-            key = (self.game.state_version, self.controller_id == client.id)
+            key = (self.game.state_version, self.controller_id == client.id, self._command_running)
             if key != client.state_key:
                 client.state_key = key
                 await client.send_json(self.view(client))
@@ -219,6 +223,8 @@ class GameHub:
 
     def view(self, client: _Client) -> dict[str, Any]:
         view = self.game.snapshot()
+        # Busy until the hub takes the next command: a click sent while this shows is refused as stale.
+        view["busy"] = bool(view["busy"] or self._command_running)
         view["role"] = self.role(client)
         view["controlled"] = self.controller_id is not None
         view["watchers"] = len(self.clients) - (1 if self.controller_id is not None else 0)
@@ -244,6 +250,9 @@ class GameHub:
             pump.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await pump
+            if client.command is not None:  # let the robot finish the motion before the episode is committed
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await asyncio.shield(client.command)
             self.clients.pop(client.id, None)
             if self.controller_id == client.id:
                 # The player left: commit their data and free the robot for the next player.
@@ -282,10 +291,16 @@ class GameHub:
             await self._error(client, "only the controlling player can command the robot; you are watching")
             return
         if self._command_running:
+            # Sent from an image that no longer shows the scene (the robot is moving): never executed later.
             await self._error(client, "the robot is still moving; wait for the new image")
             return
         self._command_running = True
         self.notify()
+        # The command runs beside this socket's reader, so that clicks arriving meanwhile are refused above
+        # instead of queueing up behind it (1000 queued clicks would all run, each on a stale image).
+        client.command = asyncio.create_task(self._execute(client, msg))
+
+    async def _execute(self, client: _Client, msg: Any) -> None:
         try:
             if isinstance(msg, Start):
                 await self.run_in_worker(self.game.start, msg.name, msg.mode)
@@ -311,13 +326,18 @@ class GameHub:
                 await self.run_in_worker(self.game.stop)
                 self.controller_id = None
         except (GameError, ValueError) as exc:
-            await self._error(client, str(exc))
+            await self._send_error_quietly(client, str(exc))
         except Exception as exc:  # never let one command kill the connection
             logger.exception("command %s failed", type(msg).__name__)
-            await self._error(client, f"internal error: {exc}")
+            await self._send_error_quietly(client, f"internal error: {exc}")
         finally:
             self._command_running = False
+            client.command = None
             self.notify()
+
+    async def _send_error_quietly(self, client: _Client, text: str) -> None:
+        with contextlib.suppress(Exception):  # the browser may have left while the command ran
+            await self._error(client, text)
 
 
 def create_app(game: GameController, settings: ServerSettings) -> FastAPI:
@@ -350,6 +370,7 @@ def create_app(game: GameController, settings: ServerSettings) -> FastAPI:
     @app.get("/api/state")
     def state() -> dict[str, Any]:
         view = game.snapshot()
+        view["busy"] = bool(view["busy"] or hub._command_running)
         view["controlled"] = hub.controller_id is not None
         return view
 
@@ -397,7 +418,7 @@ def create_app(game: GameController, settings: ServerSettings) -> FastAPI:
 
     if settings.token:
         return TokenGuard(app, settings.token)  # type: ignore[return-value]
-    return app
+    return LoopbackHostGuard(app)  # type: ignore[return-value]
 
 
 def free_port(host: str = "127.0.0.1") -> int:
