@@ -289,3 +289,16 @@ def test_policy_on_cached_features_beats_random_on_a_sim_task(dent_data: Path, t
     # Table 6.4's metric: the trained policy makes the dent (about +0.1 IoU) that random moves do not.
     assert best["iql"] > 0.03, best
     assert best["iql"] > best["random"] + 0.03, best
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "flag"),
+    [
+        ({"test_fraction": -0.5}, "--test_fraction"),
+        ({"feature_views": 0}, "--feature_views"),
+        ({"steps": 0}, "--steps"),
+    ],
+)
+def test_bad_trainer_settings_name_the_flag(kwargs: dict, flag: str) -> None:
+    with pytest.raises(ValueError, match=flag):
+        FastTrainConfig(**kwargs)
