@@ -7,7 +7,9 @@ same is measured with a plain LeRobot dataset (the dough schema's policy image i
 
 Then the merge of two recorder-written datasets (one file per episode, as ``collect`` merges its worker shards),
 with LeRobot's packing (each source file appended to a growing destination file, re-written every time) against
-one file per episode (``concatenate=False``, what ``collect`` uses).
+one file per episode (``concatenate=False``, what ``collect`` uses), and that unpacked merge through LeRobot's
+own ``aggregate_datasets`` (every data file round-tripped through ``datasets``, episode metadata appended file by
+file) against ours (one metadata file per source, data re-indexed with pyarrow).
 
     python benchmarks/dataset.py --episodes 6 --steps 20 [--merge-episodes 15]
 """
@@ -148,23 +150,39 @@ def merge_table(episodes: int, steps: int) -> None:
         roots = [tmp / "a", tmp / "b"]
         for k, root in enumerate(roots):
             record_dough(root, False, episodes, steps, repo_id=f"bench/shard{k}")
+        import lerobot.datasets.aggregate as lerobot_aggregate
+
+        ids = ["bench/shard0", "bench/shard1"]
+        runs = {
+            "packed": lambda out: aggregate_dough_datasets(ids, "bench/merged", roots, out, True),
+            "stock": lambda out: lerobot_aggregate.aggregate_datasets(
+                ids,
+                "bench/merged",
+                roots=roots,
+                aggr_root=out,
+                concatenate_data=False,
+                concatenate_videos=False,
+            ),
+            "ours": lambda out: aggregate_dough_datasets(ids, "bench/merged", roots, out, False),
+        }
         secs = {}
-        for concatenate in (True, False):
+        for name, run in runs.items():
             start = time.perf_counter()
-            out = tmp / f"merged-{concatenate}"
-            aggregate_dough_datasets(
-                ["bench/shard0", "bench/shard1"], "bench/merged", roots, out, concatenate
-            )
-            secs[concatenate] = time.perf_counter() - start
+            out = tmp / f"merged-{name}"
+            run(out)
+            secs[name] = time.perf_counter() - start
             assert LeRobotDataset("bench/merged", root=out).meta.total_episodes == 2 * episodes
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\nmerge of 2 x {episodes} one-episode files ({steps} transitions each, 128x128 images)")
-    print(f"{'mode':<32} {'seconds':>8}  vs packed")
-    print(f"{'packed (LeRobot default)':<32} {secs[True]:>8.1f}  x1.00")
-    print(
-        f"{'one file per episode (collect)':<32} {secs[False]:>8.1f}  x{secs[True] / secs[False]:.2f} faster"
-    )
+    print(f"{'mode':<44} {'seconds':>8}  vs packed")
+    labels = {
+        "packed": "packed (LeRobot default)",
+        "stock": "one file per episode, LeRobot's aggregate",
+        "ours": "one file per episode, ours (collect)",
+    }
+    for name, label in labels.items():
+        print(f"{label:<44} {secs[name]:>8.1f}  x{secs['packed'] / secs[name]:.2f}")
 
 
 if __name__ == "__main__":
