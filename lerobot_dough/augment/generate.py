@@ -9,7 +9,8 @@ Work is split into *parts* of ``part_size`` episodes; each part is written as it
 under ``<output_root>.parts/`` and marked done once finalized. A rerun skips finished parts (resumable after a
 crash or kill), and the parts of a run are spread over ranks: launched with ``torchrun`` or ``accelerate
 launch`` (which set ``RANK`` / ``WORLD_SIZE``) every rank takes parts ``rank, rank + W, ...``; rank 0 then waits
-for all parts and merges source + parts with LeRobot's ``aggregate_datasets``.
+for all parts and merges source + parts with LeRobot's ``aggregate_datasets``. On one machine, ``--workers=N``
+does the same with N local processes (LeRobot's per-episode writer, not the augmentation, bounds one process).
 
     lerobot-dough augment --method=crop --factor=3 --source_repo_id=me/dough --source_root=data/dough \\
         --output_repo_id=me/dough_crop3 --output_root=data/dough_crop3
@@ -23,7 +24,9 @@ import logging
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, replace
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +93,8 @@ class AugmentConfig:
     bf16: bool = False
     # generation layout
     part_size: int = 64
+    #: local processes generating parts side by side (1: this process only); each takes one shard
+    workers: int = 1
     #: this process's shard; defaults to the launcher's RANK / WORLD_SIZE (0 / 1 without a launcher)
     shard_index: int | None = None
     num_shards: int | None = None
@@ -107,6 +112,13 @@ class AugmentConfig:
             raise ValueError(f"--factor must be >= 1, got {self.factor}")
         if self.part_size < 1:
             raise ValueError(f"--part_size must be >= 1, got {self.part_size}")
+        if self.workers < 1:
+            raise DoughUserError(f"--workers must be >= 1, got {self.workers}")
+        if self.workers > 1 and (self.num_shards is not None or "WORLD_SIZE" in os.environ):
+            raise DoughUserError(
+                "--workers runs local shards itself: leave out --num_shards / a launcher's WORLD_SIZE, or "
+                "pass --workers=1"
+            )
         if not 0.0 < self.crop_scale_min <= self.crop_scale_max <= 1.0:
             raise DoughUserError(
                 "--crop_scale_min and --crop_scale_max must satisfy 0 < min <= max <= 1, got "
@@ -359,7 +371,10 @@ def augment(cfg: AugmentConfig) -> Path:
     parts_root.mkdir(parents=True, exist_ok=True)
     plan = {
         "config": {
-            k: v for k, v in asdict(cfg).items() if k not in ("shard_index", "num_shards", "merge_only")
+            k: v
+            for k, v in asdict(cfg).items()
+            # how the work is spread does not change the output (one random stream per episode)
+            if k not in ("shard_index", "num_shards", "merge_only", "workers")
         }
     }
     plan_file = parts_root / "plan.json"
@@ -370,22 +385,34 @@ def augment(cfg: AugmentConfig) -> Path:
             f"{parts_root} holds parts generated with other settings ({plan_file}): rerun with those settings "
             f"to resume, or delete {parts_root} to start over"
         )
-    if not cfg.merge_only:
-        mine = [i for i in range(len(parts)) if i % world == rank]
-        cache: dict = {}
-        bar = tqdm(mine, desc=f"augment [{rank}/{world}]", unit="part", disable=None)
-        for i in bar:
-            done = parts_root / f"{_part_name(i)}.done.json"
-            if done.is_file():
-                continue  # resumed: finished earlier
-            part_root = parts_root / _part_name(i)
-            if part_root.exists():
-                shutil.rmtree(part_root)  # unfinished part from an interrupted run
-            records = generate_part(
-                src, parts[i], cfg, part_root, f"{cfg.output_repo_id}-{_part_name(i)}", cache
-            )
-            done.write_text(json.dumps({"jobs": [asdict(j) for j in parts[i]], "records": records}))
-            bar.set_postfix(episodes=len(parts[i]))
+    helpers = None
+    if cfg.workers > 1 and not cfg.merge_only:
+        # Shards 1..N-1 in spawned processes (fresh interpreters, one BLAS thread each); shard 0 here.
+        helpers = ProcessPoolExecutor(cfg.workers - 1, mp_context=get_context("spawn"))
+        futures = [
+            helpers.submit(_worker_shard, replace(cfg, workers=1, shard_index=k, num_shards=cfg.workers))
+            for k in range(1, cfg.workers)
+        ]
+        rank, world = 0, cfg.workers
+        torch.set_num_threads(1)
+    # One bar over all parts (those of earlier runs and of the other shards count as they finish).
+    bar = tqdm(total=len(parts), initial=_count_done(parts_root), desc="augment", unit="part", disable=None)
+    finished = False
+    try:
+        if not cfg.merge_only:
+            _generate_shard(cfg, src, parts, parts_root, rank, world, bar)
+        if helpers is not None:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=2.0, return_when=FIRST_EXCEPTION)
+                for fut in done:
+                    fut.result()  # a worker's error is this command's error, at once
+                bar.update(_count_done(parts_root) - bar.n)
+        finished = True
+    finally:
+        bar.close()
+        if helpers is not None:  # after an error, don't wait for the other shards (a rerun resumes them)
+            helpers.shutdown(wait=finished, cancel_futures=True)
     if rank != 0:
         return parts_root
     deadline = time.monotonic() + cfg.merge_timeout_s
@@ -404,6 +431,44 @@ def augment(cfg: AugmentConfig) -> Path:
         LeRobotDataset(cfg.output_repo_id, root=out).push_to_hub()
     logger.info("wrote %s: %d source + %d augmented episodes", out, src.meta.total_episodes, len(jobs))
     return out
+
+
+def _count_done(parts_root: Path) -> int:
+    return sum(1 for _ in parts_root.glob("part-*.done.json"))
+
+
+def _generate_shard(
+    cfg: AugmentConfig,
+    src: LeRobotDataset,
+    parts: list[list[Job]],
+    parts_root: Path,
+    rank: int,
+    world: int,
+    bar: tqdm | None = None,
+) -> None:
+    """Generate the parts ``rank, rank + world, ...`` that are not finished yet; ``bar`` counts every shard's."""
+    cache: dict = {}
+    for i in range(rank, len(parts), world):
+        done = parts_root / f"{_part_name(i)}.done.json"
+        if done.is_file():
+            continue  # resumed: finished earlier
+        part_root = parts_root / _part_name(i)
+        if part_root.exists():
+            shutil.rmtree(part_root)  # unfinished part from an interrupted run
+        records = generate_part(src, parts[i], cfg, part_root, f"{cfg.output_repo_id}-{_part_name(i)}", cache)
+        done.write_text(json.dumps({"jobs": [asdict(j) for j in parts[i]], "records": records}))
+        if bar is not None:
+            bar.update(_count_done(parts_root) - bar.n)
+
+
+def _worker_shard(cfg: AugmentConfig) -> None:
+    """One ``--workers`` shard in a spawned process: generate its parts, leave the merge to shard 0."""
+    torch.set_num_threads(1)  # its libraries are quieted on import (lerobot_dough.utils.console.quiet_worker)
+    src_root, _, parts_root = _roots(cfg)
+    src = load_dough_dataset(cfg.source_repo_id, root=src_root)
+    jobs = plan_jobs(src.meta.total_episodes, cfg)
+    parts = [jobs[i : i + cfg.part_size] for i in range(0, len(jobs), cfg.part_size)]
+    _generate_shard(cfg, src, parts, parts_root, cfg.shard_index or 0, cfg.num_shards or 1)
 
 
 def main(argv: list[str] | None = None) -> None:

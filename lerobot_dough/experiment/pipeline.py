@@ -70,6 +70,8 @@ class Preset:
     #: Image size and batch of the world-model / diffusion training (the thesis: 128 px, 32 / 64).
     world_model_image_size: int = 128
     world_model_batch: int = 32
+    #: Stop U_theta's training after this many seconds even if steps remain (0: no limit).
+    world_model_time_budget_s: float = 0.0
     #: Override the collect preset's size (used by small test runs).
     collect_episodes: int | None = None
     collect_max_steps: int | None = None
@@ -133,26 +135,31 @@ PRESETS: dict[str, Preset] = {
         model_k=0,
         model_reproject="none",
     ),
-    # The thesis's question on a CPU: about 7000 source transitions, the variants of Table 5.1 that fit
-    # (D_model9 does not: f_model makes ~25 transitions/s here), 3 seeds each, 3 attempts per task.
+    # The thesis's question on a CPU, sized to about 2 h on 2 cores: 200 scripted episodes (~1800 source
+    # transitions, a quarter of the thesis's: few demonstrations are where augmentation should matter), the
+    # variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit: f_model writes
+    # ~10 transitions/s here), 3 seeds each, 2 attempts per task.
     "study": Preset(
         collect_preset="thesis",
         variants=("src", "crop1", "crop3", "crop9", "model1", "model3", "all"),
         all_factor=3,
-        world_model_steps=3000,
-        diffusion_steps=600,
+        world_model_steps=2000,
+        diffusion_steps=0,
         world_model_image_size=64,
         world_model_batch=16,
+        world_model_time_budget_s=900.0,
         world_model_channels=16,
         diffusion_channels=16,
         pretrain_epochs=10,
-        iql_steps=15000,
+        iql_steps=10000,
         iql_batch=64,
         iql_eval_freq=2500,
-        n_attempts=3,
+        n_attempts=2,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="at most 2 h on 2 CPU cores (not yet measured end to end)",
+        expected_time="about 2 h on 2 CPU cores (docs/results/study)",
+        collect_episodes=200,
+        collect_max_steps=10,
         seeds=(0, 1, 2),
         frozen_encoder=True,
         pretrain_on="src",
@@ -160,7 +167,7 @@ PRESETS: dict[str, Preset] = {
         feature_views=2,
         iql_options=_CPU_IQL,
         iql_compile=True,
-        bc_steps=15000,
+        bc_steps=10000,
         model_k=0,
         model_reproject="none",
     ),
@@ -294,6 +301,9 @@ def _stage_world_models(cfg: ExperimentConfig, preset: Preset, src: dict, out: P
             diffusion_channels=preset.diffusion_channels,
             steps_dynamics=preset.world_model_steps,
             steps_diffusion=preset.diffusion_steps,
+            # f_model without re-projection never reads the diffusion model: don't train one.
+            which="dynamics" if preset.model_reproject == "none" else "both",
+            time_budget_s=preset.world_model_time_budget_s,
             test_episodes=src["test_episodes"],
             device=device,
             seed=cfg.seed,
@@ -355,7 +365,15 @@ def _size(datasets: list[dict]) -> tuple[int, int]:
 
 
 def _stage_augment(
-    method: str, factor: int, preset: Preset, src: dict, models_dir: str, out: Path, device: str, seed: int
+    method: str,
+    factor: int,
+    preset: Preset,
+    src: dict,
+    models_dir: str,
+    out: Path,
+    device: str,
+    seed: int,
+    workers: int = 1,
 ) -> dict:
     from lerobot_dough.augment.generate import AugmentConfig, augment
 
@@ -376,6 +394,7 @@ def _stage_augment(
             reproject=preset.model_reproject,
             device=device,
             seed=seed,
+            workers=workers if device == "cpu" else 1,  # on a GPU one process keeps the device busy
         )
     )
     return {"repo_id": repo_id, "root": str(path)}
@@ -550,7 +569,9 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
     augmented = {
         m: stages.run(
             f"augment_{m}{f}",
-            lambda m=m, f=f: _stage_augment(m, f, preset, src, models_dir, out, device, cfg.seed),
+            lambda m=m, f=f: _stage_augment(
+                m, f, preset, src, models_dir, out, device, cfg.seed, cfg.workers
+            ),
         )
         for m, f in factors.items()
     }

@@ -121,6 +121,21 @@ def test_augment_resumes_finished_parts(toy_root, tmp_path, monkeypatch) -> None
         np.testing.assert_array_equal(read_episode(first, e).images, read_episode(again, e).images)
 
 
+def test_local_workers_write_the_same_dataset(toy_root, tmp_path) -> None:
+    """--workers=2 spreads the parts over two processes; the output is the one-process output."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    augment(_cfg(toy_root, one, method="crop", factor=2, part_size=2))
+    augment(_cfg(toy_root, two, method="crop", factor=2, part_size=2, workers=2))
+    a, b = LeRobotDataset("local/out", root=one), LeRobotDataset("local/out", root=two)
+    assert a.meta.total_episodes == b.meta.total_episodes == 3 + 6
+    for e in range(a.meta.total_episodes):
+        ea, eb = read_episode(a, e), read_episode(b, e)
+        assert ea.frames.keys() == eb.frames.keys()
+        for key in ea.frames:
+            np.testing.assert_array_equal(ea.frames[key], eb.frames[key], err_msg=key)
+    assert not (two.parent / "two.parts").exists()
+
+
 def test_cli_shard_and_merge_with_torchrun(toy_root, tmp_path) -> None:
     out = tmp_path / "sharded"
     torchrun = Path(sys.executable).with_name("torchrun")
