@@ -97,9 +97,16 @@ def _user_error(err: BaseException) -> BaseException | None:
     return None
 
 
-def run_command[T](config_cls: type[T], main_fn: Callable[[T], object], argv: list[str] | None) -> None:
+def run_command[T](
+    config_cls: type[T],
+    main_fn: Callable[[T], object],
+    argv: list[str] | None,
+    rewrite_args: Callable[[list[str]], tuple[list[str], object]] | None = None,
+) -> None:
     """Parse ``argv`` into ``config_cls`` with draccus (``--key=value``, ``--config_path=x.yaml``) and run.
 
+    ``rewrite_args`` maps the arguments first (e.g. from another script's conventions); what it returns beside
+    them (say, a temporary folder) is kept alive until the command ends.
     A bad flag or file (see :func:`_user_error`) ends the command with its message and exit code 2, the way
     argparse reports a bad option; anything else keeps its traceback.
     """
@@ -107,6 +114,8 @@ def run_command[T](config_cls: type[T], main_fn: Callable[[T], object], argv: li
     quiet_libraries()
     register_choice_types(config_cls)
     try:
+        if rewrite_args is not None:
+            argv, _keep = rewrite_args(list(sys.argv[1:] if argv is None else argv))
         cfg = draccus.parse(config_class=config_cls, args=argv)
         main_fn(cfg)
     except (DoughUserError, draccus.utils.ParsingError) as err:

@@ -98,3 +98,34 @@ def test_a_command_on_a_damaged_dataset_prints_the_file_not_a_traceback(
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     assert f"error: {path} is damaged" in proc.stderr
+
+
+def test_training_checks_the_dough_schema_first(pristine: Path, tmp_path: Path) -> None:
+    """The policy trainers read dough datasets through the schema check: a wrong goal width is named."""
+    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig
+    from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
+
+    root = tmp_path / "ds"
+    shutil.copytree(pristine, root)
+    info = _goal_width(root)
+    with pytest.raises(DoughSchemaError, match=r"'observation.goal': shape is \(64,\)"):
+        pretrain(
+            PretrainConfig(dataset=FastDatasetConfig(repo_id=REPO, root=str(root)), output_dir=str(tmp_path))
+        )
+    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
+    proc = subprocess.run(
+        [
+            str(BIN / "lerobot-dough"),
+            "train",
+            f"--dataset.repo_id={REPO}",
+            f"--dataset.root={root}",
+            f"--output_dir={tmp_path / 'out'}",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    assert "'observation.goal': shape is (64,)" in proc.stderr and str(info) in proc.stderr

@@ -242,6 +242,23 @@ def _feature_buffer(
     return buffer
 
 
+def open_dataset(repo_id: str, root: str | Path | None, episodes: list[int] | None = None) -> LeRobotDataset:
+    """A training dataset; a dough dataset (one declaring a goal column) is checked against the dough schema
+    first, so that a wrong goal width, a damaged file or a missing ``meta/info.json`` is named, not hit later."""
+    from lerobot_dough.constants import OBS_GOAL
+    from lerobot_dough.dataset.schema import load_dough_dataset
+
+    if root is not None:
+        info = Path(root) / "meta" / "info.json"
+        try:
+            features = json.loads(info.read_text()).get("features", {}) if info.is_file() else None
+        except (ValueError, UnicodeDecodeError):
+            features = None  # damaged: load_dough_dataset says how
+        if features is None or OBS_GOAL in features:
+            return load_dough_dataset(repo_id, root=root, episodes=episodes)
+    return LeRobotDataset(repo_id, root=root, episodes=episodes)
+
+
 def build_buffer(
     cfg: FastTrainConfig, dataset: LeRobotDataset, policy: IQLPolicy, preprocessor, device: torch.device
 ) -> ReplayBuffer:
@@ -251,14 +268,14 @@ def build_buffer(
     buffers = []
     for i, data in enumerate([cfg.dataset, *cfg.extra_datasets]):
         if use_features:
-            ds = dataset if i == 0 else LeRobotDataset(data.repo_id, root=data.root)
+            ds = dataset if i == 0 else open_dataset(data.repo_id, data.root)
             buffer = _feature_buffer(cfg, data, ds, policy, preprocessor, device)
             if data.episodes is not None:
                 buffer = buffer.select_episodes(data.episodes)
         else:
             # Images as float tensors: load only the chosen episodes.
             ds = dataset if i == 0 and data.episodes is None else None
-            ds = ds or LeRobotDataset(data.repo_id, root=data.root, episodes=data.episodes)
+            ds = ds or open_dataset(data.repo_id, data.root, data.episodes)
             buffer = ReplayBuffer.from_dataset(
                 ds, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
             )
@@ -271,7 +288,7 @@ def cache_features(cfg: FastTrainConfig) -> None:
     (no training), so that later runs, several in parallel, only read them."""
     if not cfg.feature_cache_dir:
         raise ValueError("cache_features needs --feature_cache_dir.")
-    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     policy: IQLPolicy = make_policy(cfg.policy, ds_meta=dataset.meta)
     if not _use_features(cfg, policy):
         raise ValueError("cache_features needs a frozen pre-trained encoder (--policy.freeze_encoder=true).")
@@ -359,7 +376,7 @@ def train(cfg: FastTrainConfig) -> Path:
         )
     output_dir.mkdir(parents=True, exist_ok=True)
     set_seed(cfg.seed)
-    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     if cfg.resume:
         policy_cfg = IQLConfig.from_pretrained(last / PRETRAINED_MODEL_DIR)
         policy_cfg.pretrained_path = last / PRETRAINED_MODEL_DIR
@@ -429,7 +446,10 @@ def train(cfg: FastTrainConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    run_command(FastTrainConfig, train, argv)
+    from lerobot_dough.policies.iql.train_args import normalize_args
+
+    # lerobot-train's habits: --policy.type=iql and its config files (see train_args.py).
+    run_command(FastTrainConfig, train, argv, rewrite_args=normalize_args)
 
 
 if __name__ == "__main__":

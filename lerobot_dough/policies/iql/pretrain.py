@@ -19,7 +19,6 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from lerobot.datasets import LeRobotDataset
 from lerobot.utils.random_utils import set_seed
 from safetensors.torch import save_file
 from torch import Tensor, nn
@@ -29,7 +28,7 @@ from tqdm import tqdm
 from lerobot_dough.constants import OBS_GOAL, OBS_IMAGE
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig
+from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, open_dataset
 from lerobot_dough.utils.cli import run_command
 
 logger = logging.getLogger(__name__)
@@ -95,7 +94,7 @@ class ContrastiveModel(nn.Module):
 
 
 def _load_frames(cfg: PretrainConfig) -> tuple[Tensor, Tensor | None]:
-    dataset = LeRobotDataset(cfg.dataset.repo_id, root=cfg.dataset.root, episodes=cfg.dataset.episodes)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, cfg.dataset.episodes)
     if cfg.image_key not in dataset.features:
         raise KeyError(
             f"dataset {cfg.dataset.repo_id} has no image {cfg.image_key!r}: contrastive pre-training needs one."
