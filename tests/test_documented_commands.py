@@ -260,3 +260,40 @@ def test_documented_robot_flags_parse(args: list[str], tmp_path: Path) -> None:
     # Real hardware is not here: these must at least get through draccus with the documented robot types.
     proc = _ok(run_dough(args, tmp_path))
     assert "invalid choice" not in proc.stderr
+
+
+def _readme_python_block() -> str:
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    start = text.index("```python\n") + len("```python\n")
+    return text[start : text.index("```", start)]
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_readme_fast_train_then_plain_python_loading(collected: Path, tmp_path: Path) -> None:
+    """The README's fast-trainer command (few steps), then its Python lines, typed into a fresh interpreter."""
+    _ok(
+        run_dough(
+            [
+                "train",
+                "--dataset.repo_id=local/dough_src",
+                f"--dataset.root={collected}",
+                "--output_dir=outputs/train/iql_fast",
+                "--steps=2",
+                "--batch_size=4",
+                "--eval_freq=0",
+            ],
+            tmp_path,
+        )
+    )
+    script = _readme_python_block() + "\nprint(type(policy).__name__, len(preprocessor.steps) > 0)\n"
+    proc = subprocess.run(
+        [sys.executable, "-c", script],
+        cwd=tmp_path,
+        env=_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.split()[-2:] == ["IQLPolicy", "True"]
