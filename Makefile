@@ -14,12 +14,14 @@ UV := $(PYTHON) -m uv
 setup: $(VENV)/.synced
 
 # requirements.lock pins every third-party package by version and hash (exported from uv's resolution); the
-# package and its plug-in shims are then installed editable on top, without dependencies.
+# package and its plug-in shims are then installed editable on top, without dependencies. --compile-bytecode
+# writes the .pyc files once: where PYTHONDONTWRITEBYTECODE is set, every process would otherwise compile torch,
+# LeRobot and the rest from source at each start (importing the trainer: 81 s -> 18 s on a loaded 2-core host).
 $(VENV)/.synced: pyproject.toml $(LOCK) $(wildcard plugins/*/pyproject.toml)
 	@$(UV) --version >/dev/null 2>&1 || $(PYTHON) -m pip install --quiet "uv==$(UV_VERSION)"
 	$(UV) venv --allow-existing $(VENV)
-	$(UV) pip sync --python $(VENV)/bin/python $(LOCK)
-	$(UV) pip install --python $(VENV)/bin/python --no-deps -e . $(addprefix -e ,$(PLUGINS))
+	$(UV) pip sync --python $(VENV)/bin/python --compile-bytecode $(LOCK)
+	$(UV) pip install --python $(VENV)/bin/python --compile-bytecode --no-deps -e . $(addprefix -e ,$(PLUGINS))
 	@touch $@
 
 # After changing dependencies in pyproject.toml: resolve again and re-export the lock. uv's own uv.lock is only
