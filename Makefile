@@ -21,7 +21,7 @@ $(VENV)/.synced: pyproject.toml $(LOCK) $(wildcard plugins/*/pyproject.toml)
 	@$(UV) --version >/dev/null 2>&1 || $(PYTHON) -m pip install --quiet "uv==$(UV_VERSION)"
 	$(UV) venv --allow-existing $(VENV)
 	$(UV) pip sync --python $(VENV)/bin/python --compile-bytecode $(LOCK)
-	$(UV) pip install --python $(VENV)/bin/python --compile-bytecode --no-deps -e . $(addprefix -e ,$(PLUGINS))
+	$(UV) pip install --python $(VENV)/bin/python --no-deps -e . $(addprefix -e ,$(PLUGINS))
 	@touch $@
 
 # After changing dependencies in pyproject.toml: resolve again and re-export the lock. uv's own uv.lock is only
