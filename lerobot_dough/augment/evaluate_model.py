@@ -70,23 +70,31 @@ STATIC_IOU = 0.95
 
 @dataclass
 class EvaluateModelConfig:
+    #: Repo id of the dough dataset whose test trajectories are predicted (required).
     repo_id: str = ""
+    #: Local dataset folder; None = the LeRobot home / Hub cache.
     root: str | None = None
+    #: Folder with world_model.pt (and diffusion.pt) written by `lerobot-dough train-world-model`.
     models_dir: str = "outputs/world_model"
-    #: defaults to models_dir
+    #: Folder for the table (.md / .csv); defaults to models_dir.
     output_dir: str | None = None
     #: test episodes; default: the test split saved by train-world-model
     episodes: list[int] | None = None
-    #: rows of the table; default: copy, previous, resize, none, one_step and (with U_psi) all, outside_dough
+    #: Rows of the table, some of: copy | previous | resize | none | one_step | all | outside_dough;
+    #: default: copy, previous, resize, none, one_step and (with U_psi) all, outside_dough.
     modes: list[str] | None = None
+    #: Re-projection depth K of U_psi (forward diffusion to step K, then K reverse steps).
     k: int = 20
     #: snap every predicted state to the colours of its trajectory's s_0 before feeding it back (model_aug.py)
     snap: bool = False
     #: keep the images at the dataset's resolution between steps (ModelAugConfig.keep_detail); false: the
     #: model's resolution, every step shrunk and enlarged
     keep_detail: bool = True
+    #: Test trajectories predicted together.
     batch_size: int = 16
+    #: Torch device of the models ("cpu", "cuda", "cuda:0", ...).
     device: str = "cpu"
+    #: Seed of the re-projection noise.
     seed: int = 0
     #: re-project each test s_0 this many times in a row without U_theta (0 = skip this U_psi probe)
     static_repeats: int = 0

@@ -63,44 +63,63 @@ DONE_FILE = "augment_done.json"
 
 @dataclass
 class AugmentConfig:
+    #: Repo id of the dough dataset to augment (required).
     source_repo_id: str = ""
+    #: Repo id of the augmented dataset written (required).
     output_repo_id: str = ""
+    #: Folder of the source dataset; None = $HF_LEROBOT_HOME/<source_repo_id>.
     source_root: str | None = None
+    #: Folder the augmented dataset is written to; None = $HF_LEROBOT_HOME/<output_repo_id>.
     output_root: str | None = None
-    #: crop | model | all
+    #: Augmentation: crop | model | all (crop and model).
     method: str = "crop"
     #: augmented copies per source episode and method (Table 5.1: 1, 3, 9)
     factor: int = 1
+    #: Seed of the augmentations (every episode draws from its own stream, whatever the sharding).
     seed: int = 0
     #: augment only these source episodes (the whole source is still copied into the output)
     episodes: list[int] | None = None
-    # f_crop
+    #: f_crop: smallest crop window side as a fraction of the image (magnification up to 1 / this).
     crop_scale_min: float = 0.5
+    #: f_crop: largest crop window side as a fraction of the image (1 = no crop).
     crop_scale_max: float = 1.0
+    #: f_crop window placement: table (the table row stays put, goals stay exact) | random.
     crop_vertical: str = "table"
+    #: f_crop: draw the window so that every state and action position stays in view (false: clamp them).
     crop_keep_in_view: bool = True
-    # f_model: checkpoints written by `lerobot-dough train-world-model`
+    #: f_model: checkpoints written by `lerobot-dough train-world-model` (needed by --method=model/all).
     models_dir: str | None = None
+    #: f_model: std of the noise added to the actions' x and y (normalised image units).
     sigma_xy: float = 0.02
+    #: f_model: std of the noise added to the actions' gripper opening d.
     sigma_d: float = 0.05
+    #: f_model: re-projection depth K (forward diffusion to step K, then K reverse steps).
     k: int = 20
+    #: f_model re-projection with U_psi: none | all (whole image) | outside_dough (dough pixels kept).
     reproject: str = "outside_dough"
+    #: f_model: weight of the re-projected image against U_theta's prediction (1 = re-projected only).
     blend: float = 1.0
     #: keep the generated images at the source's resolution between steps (ModelAugConfig.keep_detail)
     keep_detail: bool = True
+    #: f_model: trajectories advanced together through the U-Nets.
     batch_size: int = 16
+    #: Torch device of the world models ("cpu", "cuda", "cuda:0", ...; launchers use cuda:LOCAL_RANK).
     device: str = "cpu"
+    #: bf16 autocast for the U-Nets (CUDA only).
     bf16: bool = False
-    # generation layout
+    #: Episodes per part: the unit of work that is written, marked done and resumed.
     part_size: int = 64
     #: local processes generating parts side by side (1: this process only); each takes one shard
     workers: int = 1
     #: this process's shard; defaults to the launcher's RANK / WORLD_SIZE (0 / 1 without a launcher)
     shard_index: int | None = None
+    #: Number of shards the parts are split over; defaults to the launcher's WORLD_SIZE (1 without one).
     num_shards: int | None = None
     #: only merge already generated parts (e.g. after shards ran as separate jobs)
     merge_only: bool = False
+    #: Seconds shard 0 waits for the other shards' parts before it gives up (a rerun resumes).
     merge_timeout_s: float = 3600.0
+    #: Push the merged dataset to the Hugging Face Hub.
     push_to_hub: bool = False
 
     def validate(self) -> None:

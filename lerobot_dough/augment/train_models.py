@@ -43,16 +43,23 @@ SPLIT_FILE = "split.json"
 
 @dataclass
 class TrainWorldModelConfig:
+    #: Repo id of the dough dataset the models learn from (required).
     repo_id: str = ""
+    #: Local dataset folder; None = the LeRobot home / Hub cache.
     root: str | None = None
+    #: Folder for world_model.pt, diffusion.pt, the loss curves, split.json and prediction.png.
     output_dir: str = "outputs/world_model"
-    #: both | dynamics | diffusion
+    #: Models to train: both | dynamics (U_theta) | diffusion (U_psi).
     which: str = "both"
     #: model resolution (dataset images are resized; predictions are resized back for rewards)
     image_size: int = 128
+    #: Base channel count of U_theta, the dynamics U-Net.
     dynamics_channels: int = 36
+    #: Base channel count of U_psi, the re-projection diffusion U-Net.
     diffusion_channels: int = 26
+    #: Channel multiplier of each U-Net level (one level per entry; the image halves once per extra level).
     channel_mults: tuple[int, ...] = (1, 2, 4, 4)
+    #: U_theta predicts the change s_{t+1} - s_t (true) instead of the next image itself (false).
     residual: bool = True
     #: extra loss weight on U_theta's dough pixels (0 = plain MSE as in the thesis; see world_model.py)
     dough_weight: float = 0.0
@@ -63,10 +70,15 @@ class TrainWorldModelConfig:
     dynamics_flip: bool = False
     #: random-resize-crop of U_psi's training images (the thesis's setting; causes magnification, 1 disables)
     diffusion_crop_min: float = 1.0
+    #: Training steps of U_theta.
     steps_dynamics: int = 2000
+    #: Training steps of U_psi.
     steps_diffusion: int = 2000
+    #: Batch size of U_theta's training (windows of transitions).
     batch_size: int = 32
+    #: Batch size of U_psi's training (images).
     diffusion_batch_size: int = 64
+    #: Peak AdamW learning rate of both models.
     lr: float = 2e-4
     #: cosine (decay to 0 over the steps or the time budget, whichever ends first) | constant
     lr_schedule: str = "cosine"
@@ -81,22 +93,29 @@ class TrainWorldModelConfig:
     #: fraction of the run (steps or time budget) trained one-step before the unroll starts: one-step steps
     #: are unroll_steps times cheaper and teach the basics; the unroll then fixes the compounding errors
     unroll_from: float = 0.5
+    #: Test loss (and a loss-curve row) every N steps.
     eval_every: int = 100
     #: stop each model's training after this many seconds (0 = no limit)
     time_budget_s: float = 0.0
+    #: Fraction of episodes held out for testing when neither --test_episodes nor a split file is given.
     test_fraction: float = 0.17
+    #: Test episodes; default: the dataset's meta/dough_splits.json, else a seeded --test_fraction hold-out.
     test_episodes: list[int] | None = None
     #: fine-tune: start U_theta / U_psi from these checkpoints (their architecture and crop settings replace the
     #: size flags above; a fresh optimiser and learning-rate schedule run over the new steps or time budget)
     init_dynamics: str | None = None
+    #: Fine-tune U_psi from this diffusion.pt (as --init_dynamics does for U_theta).
     init_diffusion: str | None = None
     #: grow the --init_* checkpoints this many times wider before training, computing the same function at the
     #: start (Net2WiderNet, see unet.widen_unet): more capacity without losing what the narrow model learnt
     widen: int = 1
+    #: prediction.png: re-projection depth K of U_psi.
     k: int = 20
     #: prediction.png: snap predicted states to the colours of s_0 between steps (as evaluate-model --snap)
     snap: bool = False
+    #: Torch device for training ("cpu", "cuda", "cuda:0", ...).
     device: str = "cpu"
+    #: Seed of the hold-out split, the initialisation and the batches.
     seed: int = 0
 
 

@@ -14,44 +14,80 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Command:
+    #: Module exposing ``main(argv: list[str] | None = None) -> None``.
     module: str
+    #: One line for ``lerobot-dough --help``.
     help: str
+    #: Name of the dataclass in ``module`` that ``main`` parses with draccus (its fields are the options).
+    config: str
+
+    def config_class(self) -> type:
+        """The command's config dataclass (imports its module)."""
+        return getattr(importlib.import_module(self.module), self.config)  # type: ignore[no-any-return]
 
 
-#: command name -> module exposing ``main(argv: list[str] | None = None) -> None``
+#: command name -> its module, summary and config class
 COMMANDS: dict[str, Command] = {
     "collect": Command(
-        "lerobot_dough.dataset.collect", "Record scripted demonstrations in the simulated cell."
+        "lerobot_dough.dataset.collect",
+        "Record scripted demonstrations in the simulated cell.",
+        config="CollectConfig",
     ),
     "augment": Command(
-        "lerobot_dough.augment.generate", "Turn a dough dataset into an augmented one (crop/model)."
+        "lerobot_dough.augment.generate",
+        "Turn a dough dataset into an augmented one (crop/model).",
+        config="AugmentConfig",
     ),
     "train-world-model": Command(
         "lerobot_dough.augment.train_models",
         "Train the dynamics U-Net and the re-projection diffusion model.",
+        config="TrainWorldModelConfig",
     ),
     "evaluate-model": Command(
         "lerobot_dough.augment.evaluate_model",
         "Thesis Table 6.1: IoU of predicted vs. true test trajectories.",
+        config="EvaluateModelConfig",
     ),
     "pretrain": Command(
-        "lerobot_dough.policies.iql.pretrain", "Contrastive pre-training of the IQL encoder."
+        "lerobot_dough.policies.iql.pretrain",
+        "Contrastive pre-training of the IQL encoder.",
+        config="PretrainConfig",
     ),
     "train": Command(
-        "lerobot_dough.policies.iql.fast_train", "Fast IQL training on a small offline dataset."
+        "lerobot_dough.policies.iql.fast_train",
+        "Fast IQL training on a small offline dataset.",
+        config="FastTrainConfig",
     ),
     "evaluate": Command(
-        "lerobot_dough.experiment.evaluate", "Run policies on the 8 evaluation tasks (Tables 6.3/6.4)."
+        "lerobot_dough.experiment.evaluate",
+        "Run policies on the 8 evaluation tasks (Tables 6.3/6.4).",
+        config="EvaluateConfig",
     ),
-    "experiment": Command("lerobot_dough.experiment.pipeline", "The thesis's whole protocol as one command."),
-    "play": Command("lerobot_dough.teleoperators.dough_game.play", "Start the gamified web UI and record."),
+    "experiment": Command(
+        "lerobot_dough.experiment.pipeline",
+        "The thesis's whole protocol as one command.",
+        config="ExperimentConfig",
+    ),
+    "play": Command(
+        "lerobot_dough.teleoperators.dough_game.play",
+        "Start the gamified web UI and record.",
+        config="PlayConfig",
+    ),
     "survey-report": Command(
-        "lerobot_dough.teleoperators.dough_game.survey", "SUS / NASA-TLX scores and figures."
+        "lerobot_dough.teleoperators.dough_game.survey",
+        "SUS / NASA-TLX scores and figures.",
+        config="SurveyReportConfig",
     ),
-    "record": Command("lerobot_dough.robots.record", "Record dough-schema episodes from a robot."),
-    "calibrate": Command("lerobot_dough.robots.calibration", "AprilTag camera-to-base calibration."),
+    "record": Command(
+        "lerobot_dough.robots.record", "Record dough-schema episodes from a robot.", config="RecordConfig"
+    ),
+    "calibrate": Command(
+        "lerobot_dough.robots.calibration", "AprilTag camera-to-base calibration.", config="CalibrateConfig"
+    ),
     "sim-info": Command(
-        "lerobot_dough.sim.info", "Print the simulated cell's parameters and render a preview."
+        "lerobot_dough.sim.info",
+        "Print the simulated cell's parameters and render a preview.",
+        config="SimInfoConfig",
     ),
 }
 

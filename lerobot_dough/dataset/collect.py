@@ -48,9 +48,12 @@ PRESETS: dict[str, tuple[int, int, str]] = {
 
 @dataclass
 class CollectConfig:
+    #: Repo id of the dataset written (``user/name``); an unfinished collection at --root resumes.
     repo_id: str = "local/dough_scripted"
-    #: Dataset folder (default: $HF_LEROBOT_HOME/<repo_id>).
+    #: Dataset folder; None = $HF_LEROBOT_HOME/<repo_id>.
     root: str | None = None
+    #: Collection size: quick | thesis (quick: 1 session of the 5 goals, 4 steps each; thesis: 24 sessions,
+    #: 100 steps each).
     preset: str = "quick"
     #: Override the preset's number of sessions (5 goals each) ...
     num_sessions: int | None = None
@@ -58,14 +61,19 @@ class CollectConfig:
     num_episodes: int | None = None
     #: Override the preset's step limit per goal.
     max_steps: int | None = None
-    #: Goals played per session, in order.
+    #: Goals played per session, in order: some of block | dent | split | smooth | snail.
     goals: tuple[str, ...] = GOAL_NAMES
+    #: Worker processes playing sessions side by side, each into its own shard (merged at the end).
     workers: int = 2
+    #: Seed of the sessions' goals and doughs (session s draws from (seed, s)) and of the train/test split.
     seed: int = 0
+    #: Store the camera frames as videos (false: lossless PNG images in the data files).
     use_videos: bool = DEFAULT_USE_VIDEOS
-    #: Simulator fidelity ("fast", "default", "high"); default: the preset's.
+    #: Simulator fidelity: fast | default | high; default: the preset's.
     fidelity: str | None = None
+    #: Push the merged dataset to the Hugging Face Hub.
     push_to_hub: bool = False
+    #: Make the pushed Hub dataset private.
     private: bool = False
 
     def __post_init__(self) -> None:

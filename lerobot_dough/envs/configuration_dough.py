@@ -41,28 +41,36 @@ def gym_id_for_task(task: str) -> str:
 class DoughEnvConfig(EnvConfig):
     """The simulated dough cell (``lerobot_dough.envs.dough_env.DoughEnv``) for LeRobot's scripts."""
 
+    # Task: an evaluation task id (place_r | place_l | dent | cut | smooth | push | merge | snail), a goal
+    # name (goal_<name>, or a goal name that is no task id) or free.
     task: str | None = "place_r"
+    # Control rate reported to LeRobot (frames per second of recordings).
     fps: int = DATASET_FPS
-    #: Steps per episode; None = the task's horizon (10 or 50 for the evaluation tasks, 50 otherwise).
+    # Steps per episode; None = the task's horizon (10 or 50 for the evaluation tasks, 50 otherwise).
     episode_length: int | None = None
-    #: "relative" (thesis 5.1.3, what the IQL policies output) or "absolute".
+    # Action mode: relative | absolute (relative: thesis 5.1.3, what the IQL policies output).
     action_mode: str = "relative"
-    #: "absolute" reward IoU(s_{t+1}) or "relative" IoU change.
+    # Reward mode: absolute (reward IoU(s_{t+1})) | relative (the IoU change).
     reward_mode: str = "absolute"
-    #: Simulator fidelity preset: "fast", "default" or "high".
+    # Simulator fidelity preset: fast | default | high.
     fidelity: str = "default"
+    # An episode counts as a success once the IoU reaches this.
     success_threshold: float = 0.8
+    # Seeded appearance randomisation (lighting, colours) at every reset.
     randomize_appearance: bool = False
+    # Gymnasium render mode: rgb_array (the only one).
     render_mode: str = "rgb_array"
+    # The env's observation / action features as LeRobot sees them. The goal travels as "environment_state"
+    # (the only extra key preprocess_observation forwards).
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
             "pixels": PolicyFeature(type=FeatureType.VISUAL, shape=(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(ACTION_DIM,)),
-            # The goal travels as "environment_state" (the only extra key preprocess_observation forwards).
             "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(GOAL_WIDTH,)),
         }
     )
+    # Env observation key -> policy feature key (the goal becomes observation.goal, as in the datasets).
     features_map: dict[str, str] = field(
         default_factory=lambda: {
             ACTION: ACTION,
@@ -71,6 +79,10 @@ class DoughEnvConfig(EnvConfig):
             "environment_state": OBS_GOAL,
         }
     )
+    # lerobot-eval: environments of different tasks evaluated in parallel threads.
+    max_parallel_tasks: int = 1
+    # Skip gymnasium's env checker in gym.make.
+    disable_env_checker: bool = True
 
     def __post_init__(self) -> None:
         from lerobot_dough.envs.dough_env import ACTION_MODES, REWARD_MODES, known_tasks

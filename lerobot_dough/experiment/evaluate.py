@@ -32,15 +32,19 @@ class EvaluateConfig:
     tasks: list[str] = field(default_factory=list)
     #: Attempts per task and policy (the thesis used 3).
     n_attempts: int = 3
-    #: Dataset pi_random samples its actions from.
+    #: Dataset pi_random samples its actions from (a ``random`` policy needs it and --random_root).
     random_repo_id: str | None = None
+    #: Local folder of the --random_repo_id dataset.
     random_root: str | None = None
+    #: Folder for the tables (Tables 6.3 / 6.4 as .md and .csv), attempts.csv, results.json and the GIFs.
     output_dir: Path = Path("outputs/evaluate")
     #: Save one GIF per attempt (display-size frames, halved).
     save_gifs: bool = True
+    #: Processes running attempts side by side in the simulator (1 = this process; a robot: one at a time).
     workers: int = 2
+    #: Base seed of the attempts' start states (attempt a of task i uses seed + 1000 a + i).
     seed: int = 0
-    #: Simulator fidelity preset ("fast", "default", "high"; see docs/simulator.md).
+    #: Simulator fidelity preset: fast | default | high (see docs/simulator.md).
     fidelity: str = "default"
     #: Evaluate on a LeRobot robot instead (``--robot.type=ur5_robotiq`` or ``dough_sim``): attempts run one
     #: after another, with the start-state reference overlay and the Fig. 6.7 pixel-difference report.

@@ -50,30 +50,45 @@ VARIANTS: dict[str, tuple[str | None, int]] = {
 
 @dataclass
 class Preset:
+    #: Preset of `lerobot-dough collect` for D_src.
     collect_preset: str
+    #: Dataset variants of Table 5.1 an IQL policy is trained on (keys of VARIANTS).
     variants: tuple[str, ...]
     #: D_all = D_crop_F + D_model_F with this F.
     all_factor: int
+    #: Training steps of U_theta (train-world-model --steps_dynamics).
     world_model_steps: int
+    #: Training steps of U_psi (train-world-model --steps_diffusion).
     diffusion_steps: int
+    #: Base channels of U_theta.
     world_model_channels: int
+    #: Base channels of U_psi.
     diffusion_channels: int
+    #: Epochs of the contrastive encoder pre-training.
     pretrain_epochs: int
+    #: Gradient steps of every IQL run.
     iql_steps: int
+    #: Held-out action MAE every N IQL steps.
     iql_eval_freq: int
+    #: Evaluation attempts per task and policy.
     n_attempts: int
+    #: Torch device of the training stages ("cpu" / "cuda").
     device: str
+    #: Measured or expected run time, shown in the log and the report.
     expected_time: str
-    #: IQL batch size (the thesis: 64) and the simulator fidelity used for the evaluation.
+    #: IQL batch size (the thesis: 64).
     iql_batch: int = 64
+    #: Simulator fidelity used for the evaluation.
     eval_fidelity: str = "default"
-    #: Image size and batch of the world-model / diffusion training (the thesis: 128 px, 32 / 64).
+    #: Image size of the world-model / diffusion training (the thesis: 128 px).
     world_model_image_size: int = 128
+    #: Batch of the U_theta and U_psi training (the thesis: 32 / 64).
     world_model_batch: int = 32
     #: Stop U_theta's training after this many seconds even if steps remain (0: no limit).
     world_model_time_budget_s: float = 0.0
-    #: Override the collect preset's size (used by small test runs).
+    #: Override the collect preset's number of episodes (used by small test runs).
     collect_episodes: int | None = None
+    #: Override the collect preset's step limit per goal.
     collect_max_steps: int | None = None
     #: Evaluate on these task ids only (empty: all 8).
     tasks: tuple[str, ...] = ()
@@ -83,17 +98,21 @@ class Preset:
     frozen_encoder: bool = False
     #: "src": one encoder, pre-trained on D_src's training episodes, for every variant; "each": one per variant.
     pretrain_on: str = "each"
+    #: IQLConfig.encoder_downsample of every IQL run (and of its pre-trained encoder).
     encoder_downsample: int = 1
+    #: Cached views per frame with frozen_encoder (train --feature_views).
     feature_views: int = 4
     #: Further IQLConfig settings (rewards, discount, network sizes).
     iql_options: dict[str, Any] = field(default_factory=dict)
     #: torch.compile the IQL step (pays off from a few thousand steps).
     iql_compile: bool = False
-    #: Steps of the goal-conditioned BC baseline (0 = none) and of stock ACT via lerobot-train (0 = none).
+    #: Steps of the goal-conditioned BC baseline (0 = none).
     bc_steps: int = 0
+    #: Steps of stock ACT via lerobot-train (0 = none).
     act_steps: int = 0
-    #: f_model's re-projection: DDPM steps K and mode (K = 0 / "none": U_theta alone).
+    #: f_model's re-projection: DDPM steps K (0: U_theta alone).
     model_k: int = 20
+    #: f_model's re-projection mode: none | all | outside_dough ("none": U_theta alone).
     model_reproject: str = "outside_dough"
     #: Start-state seeds of the evaluation begin here: far from every seed collection and training use.
     eval_seed: int = 1_000_000
@@ -193,7 +212,8 @@ PRESETS: dict[str, Preset] = {
 
 @dataclass
 class ExperimentConfig:
-    #: Experiment preset: quick (make demo, ~15 min on a CPU), study (the CPU study, <= 2 h) or thesis (GPU).
+    #: Experiment preset: quick | study | thesis (quick: every stage at demo size, minutes on a CPU; study:
+    #: the CPU study, about 2 h on 2 cores; thesis: the thesis's sizes, for a GPU).
     preset: str = "quick"
     #: Where datasets, models, checkpoints, the evaluation and report.md go.
     output_dir: Path = Path("outputs/experiment")
@@ -201,12 +221,17 @@ class ExperimentConfig:
     force: bool = False
     #: Override the preset's device ("cpu" / "cuda").
     device: str | None = None
-    #: Processes for collection, IQL training runs and evaluation.
+    #: Processes for collection, augmentation, IQL training runs and evaluation.
     workers: int = 2
     #: Seed of the collection, the split and the augmentations.
     seed: int = 0
-    #: Skip the behaviour-cloning baselines.
+    #: Skip the baselines (goal-conditioned behaviour cloning and ACT).
     skip_bc: bool = False
+
+    def __post_init__(self) -> None:
+        # Here rather than only in run_experiment: a bad flag then ends in one line (see run_command).
+        if self.preset not in PRESETS:
+            raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
 
 
 class _Stages:

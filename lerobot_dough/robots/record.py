@@ -57,9 +57,11 @@ SOURCE_OF: dict[str, str] = {
 class RecordConfig:
     """Record dough-schema episodes from a robot (``--robot.type=dough_sim`` or ``ur5_robotiq``)."""
 
+    # The robot recorded from: --robot.type=dough_sim | ur5_robotiq (and --robot.* for its settings).
     robot: RobotConfig
-    # Where to write: the dataset's repo id and folder (default: $HF_LEROBOT_HOME/<repo_id>); resumes if present.
+    # Repo id of the dataset written; an existing dataset at --root is resumed.
     repo_id: str = "local/dough_robot"
+    # Dataset folder; None = $HF_LEROBOT_HOME/<repo_id>.
     root: Path | None = None
     # Action source: random | scripted | teleop | policy.
     source: str = "random"
@@ -67,19 +69,27 @@ class RecordConfig:
     teleop: TeleoperatorConfig | None = None
     # Policy checkpoint folder for --source=policy (a LeRobot pretrained_model directory).
     policy_path: Path | None = None
-    # Episodes to record (goals cycle through `goals`) and transitions per episode at most.
+    # Episodes to record (goals cycle through `goals`).
     num_episodes: int = 5
+    # Transitions per episode at most.
     max_steps: int = 20
+    # Goals of the episodes, in turn: some of block | dent | split | smooth | snail.
     goals: list[str] = field(default_factory=lambda: list(GOAL_NAMES))
     # End an episode early once the IoU reaches this.
     iou_target: float = 0.9
     # Reset the dough before every episode (simulated cell only; a real cell keeps its dough, like the game).
     reset_each_episode: bool = False
+    # Seed of the goals' offsets, the simulated resets and the random / scripted actions.
     seed: int = 0
+    # Frame rate stored in the dataset's metadata.
     fps: int = DATASET_FPS
+    # Store the camera frames as videos (false: as images in the data files).
     use_videos: bool = False
+    # Player id stored with every episode (e.g. who teleoperated).
     player_id: str = ""
+    # Push the dataset to the Hugging Face Hub when done.
     push_to_hub: bool = False
+    # Make the pushed Hub dataset private.
     private: bool = False
 
     def __post_init__(self) -> None:

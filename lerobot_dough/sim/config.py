@@ -34,78 +34,87 @@ _PRESETS: dict[str, dict[str, float | int]] = {
 class CellConfig:
     """Everything that defines one simulated cell.
 
-    Physics (MLS-MPM with a von Mises yield on the Hencky strain, as PlasticineLab):
-        grid_res: grid cells across the camera's horizontal field of view (sets dx and cost).
-        particles_per_cell_side: particles per grid cell along each axis when sampling a layout.
-        dt: substep length; it must respect the elastic CFL limit (checked by :meth:`validate`).
-        youngs_modulus, poisson_ratio, yield_stress, density: dough material.
-        gravity: m/s^2 (pointing down, -z).
-        table_friction: Coulomb coefficient of the foil on the table.
-        finger_friction: Coulomb coefficient between fingertips and dough (low: the printed tips hardly stick, thesis 4.1;
-            lifting comes from the grip model, see kernels.grid_update).
-        finger_skin: contact band outside the fingertips, in grid cells (keeps a node column in contact).
-        push_out: fraction of its depth by which material inside a fingertip is pushed out per substep.
-        motion_damping: viscous damping rate (1/s) applied to grid velocities while the tool moves.
-        settle_damping: stronger damping rate (1/s) of the settling phase after each motion.
-        settle_speed: the settling phase ends once every particle is slower than this (m/s) ...
-        settle_max_time: ... or after this many seconds of settling.
-        settle_check_every: substeps between two convergence checks of the settling phase.
-    Workspace (the camera's field of view on the base's y/z plane; the image is 4:3):
-        fov_width, fov_height: metres covered by the image horizontally / vertically.
-        table_row_fraction: image row of the table surface as a fraction of the height (shared constant).
-    Gripper (Robotiq 3-Finger, outer fingers in pinch mode, seen from the side):
-        finger_width: width of one finger group's fingertip in the image at gamma = 0; closed, the two groups
-            form a blade of twice this width, which must span >= 3 grid cells to cut.
-        finger_depth: fingertip extent along the viewing axis: the tool's image width at gamma = +-1.
-        finger_height: fingertip height (the part that touches dough).
-        max_opening: gap between the two finger groups at d = 1.
-    Motion (straight line in Cartesian space at bounded speed, like MoveIt's Cartesian paths):
-        tool_speed (m/s), opening_speed (m/s of gap), rotation_speed (rad/s).
-        contact_margin: distance (m) beyond the dough's bounding box at which the path starts to be simulated;
-            farther away the tool moves kinematically, without substeps.
-    Rendering:
-        randomize_lighting, randomize_colors: per-reset seeded appearance changes.
-        camera_noise_std: std of additive Gaussian pixel noise (0 = off), in 8-bit units.
-    device: Warp device ("cpu" or "cuda", "cuda:0", ...).
+    The fields are grouped as: physics (MLS-MPM with a von Mises yield on the Hencky strain, as
+    PlasticineLab), workspace (the camera's field of view on the base's y/z plane; the image is 4:3), gripper
+    (Robotiq 3-Finger, outer fingers in pinch mode, seen from the side), motion (straight line in Cartesian
+    space at bounded speed, like MoveIt's Cartesian paths) and rendering. The comment above each field is its
+    description (and its ``--help`` text).
     """
 
+    #: Fidelity label: fast | default | high. Only CellConfig.preset applies a fidelity's grid_res,
+    #: particles_per_cell_side and dt (fast: 48, 2, 6e-4; high: 96, 3, 2.5e-4); here, set those flags.
     fidelity: Fidelity = "default"
-    # --- physics
+
+    #: Physics: grid cells across the camera's horizontal field of view (sets dx and cost).
     grid_res: int = 64
+    #: Particles per grid cell along each axis when sampling a layout.
     particles_per_cell_side: int = 2
+    #: Substep length (s); it must respect the elastic CFL limit (checked by validate).
     dt: float = 4e-4
+    #: Dough material: Young's modulus (Pa, 2-D: per metre of depth).
     youngs_modulus: float = 2.0e4
+    #: Dough material: Poisson ratio.
     poisson_ratio: float = 0.3
+    #: Dough material: von Mises yield stress (Pa, 2-D).
     yield_stress: float = 1200.0
+    #: Dough material: density (kg/m^3).
     density: float = 1200.0
+    #: Gravity in m/s^2 (pointing down, -z).
     gravity: float = 9.81
+    #: Coulomb coefficient of the foil on the table.
     table_friction: float = 0.8
+    #: Coulomb coefficient between fingertips and dough (low: the printed tips hardly stick, thesis 4.1;
+    #: lifting comes from the grip model, see kernels.grid_update).
     finger_friction: float = 0.3
+    #: Contact band outside the fingertips, in grid cells (keeps a node column in contact).
     finger_skin: float = 0.5
+    #: Fraction of its depth by which material inside a fingertip is pushed out per substep.
     push_out: float = 0.01
+    #: Viscous damping rate (1/s) applied to grid velocities while the tool moves.
     motion_damping: float = 2.0
+    #: Stronger damping rate (1/s) of the settling phase after each motion.
     settle_damping: float = 30.0
+    #: The settling phase ends once every particle is slower than this (m/s) ...
     settle_speed: float = 4e-3
+    #: ... or after this many seconds of settling.
     settle_max_time: float = 0.12
+    #: Substeps between two convergence checks of the settling phase.
     settle_check_every: int = 25
-    # --- workspace
+
+    #: Workspace: metres covered by the image horizontally.
     fov_width: float = 0.30
+    #: Workspace: metres covered by the image vertically.
     fov_height: float = 0.225
+    #: Image row of the table surface as a fraction of the height (shared constant).
     table_row_fraction: float = TABLE_ROW_FRACTION
-    # --- gripper
+
+    #: Gripper: width of one finger group's fingertip in the image at gamma = 0 (m); closed, the two groups
+    #: form a blade of twice this width, which must span >= 3 grid cells to cut.
     finger_width: float = 0.0125
+    #: Gripper: fingertip extent along the viewing axis: the tool's image width at gamma = +-1 (m).
     finger_depth: float = 0.035
+    #: Gripper: fingertip height, the part that touches dough (m).
     finger_height: float = 0.06
+    #: Gripper: gap between the two finger groups at d = 1 (m).
     max_opening: float = 0.10
-    # --- motion
+
+    #: Motion: tool speed along its straight-line path (m/s).
     tool_speed: float = 0.25
+    #: Motion: opening / closing speed of the fingers (m/s of gap).
     opening_speed: float = 0.20
+    #: Motion: rotation speed of the tool (rad/s).
     rotation_speed: float = 8.0
+    #: Distance (m) beyond the dough's bounding box at which the path starts to be simulated; farther away the
+    #: tool moves kinematically, without substeps.
     contact_margin: float = 0.012
-    # --- rendering
+
+    #: Rendering: seeded lighting change at every reset.
     randomize_lighting: bool = False
+    #: Rendering: seeded colour change at every reset.
     randomize_colors: bool = False
+    #: Rendering: std of additive Gaussian pixel noise (0 = off), in 8-bit units.
     camera_noise_std: float = 0.0
+    #: Warp device: "cpu" or "cuda", "cuda:0", ...
     device: str = "cpu"
 
     @classmethod

@@ -20,7 +20,9 @@ logger = logging.getLogger(__name__)
 class SimInfoConfig:
     #: Where to write the preview PNG of the display image.
     output: Path = Path("outputs/sim_preview.png")
+    #: Seed of the cell's dough sampling and appearance.
     seed: int = 0
+    #: The simulated cell's parameters (see --cell.*; the defaults are the "default" fidelity).
     cell: CellConfig = field(default_factory=CellConfig)
 
 

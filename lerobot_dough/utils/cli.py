@@ -6,6 +6,7 @@ import dataclasses
 import importlib
 import importlib.metadata
 import logging
+import re
 import sys
 import types
 import typing
@@ -13,6 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import draccus
+import draccus.argparsing
+import draccus.help_formatter
 import draccus.utils
 
 from lerobot_dough.utils.console import quiet_libraries
@@ -85,6 +88,29 @@ def register_choice_types(config_cls: type) -> None:
         _import_plugins(prefixes)
 
 
+#: The ``:`` that a ``#:`` field comment leaves at the start of each line of draccus's help text.
+_COMMENT_MARK = re.compile(r"^[ \t]*:[ \t]?", re.MULTILINE)
+
+
+class HelpFormatter(draccus.help_formatter.SimpleHelpFormatter):
+    """draccus's help layout, with the ``:`` of ``#:`` field comments (the project's convention) left out."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:  # a flag's help
+        return super()._split_lines(_COMMENT_MARK.sub("", text), width)  # type: ignore[no-any-return]
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:  # a group's description
+        return super()._fill_text(_COMMENT_MARK.sub("", text), width, indent)  # type: ignore[no-any-return]
+
+
+def build_parser[T](config_cls: type[T]) -> draccus.argparsing.ArgumentParser[T]:
+    """The draccus parser of ``config_cls`` as :func:`run_command` uses it (``--help`` shows its options).
+
+    The field descriptions are the comments above the fields (draccus's rule; see tests/test_help.py).
+    """
+    register_choice_types(config_cls)
+    return draccus.argparsing.ArgumentParser(config_class=config_cls, formatter_class=HelpFormatter)
+
+
 def _user_error(err: BaseException) -> BaseException | None:
     """The user-fixable error behind ``err``: a :class:`DoughUserError`, or a config's ``ValueError``."""
     if isinstance(err, DoughUserError):
@@ -112,11 +138,11 @@ def run_command[T](
     """
     init_logging()
     quiet_libraries()
-    register_choice_types(config_cls)
+    parser = build_parser(config_cls)
     try:
         if rewrite_args is not None:
             argv, _keep = rewrite_args(list(sys.argv[1:] if argv is None else argv))
-        cfg = draccus.parse(config_class=config_cls, args=argv)
+        cfg = parser.parse_args(argv)
         main_fn(cfg)
     except (DoughUserError, draccus.utils.ParsingError) as err:
         cause = _user_error(err)

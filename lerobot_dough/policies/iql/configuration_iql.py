@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamConfig
 
 from lerobot_dough.constants import (
@@ -50,82 +50,98 @@ OUTPUT_RELATIVE = "relative"
 class IQLConfig(PreTrainedConfig):
     """IQL hyper-parameters, network sizes and the action conventions (see the module docstring).
 
-    Attributes are grouped as: inputs/normalisation, dough action handling, networks, IQL, stabilisers,
-    pre-trained encoder, optimiser.
+    Attributes are grouped as: inputs/normalisation, dough action handling (None = decide from the action
+    names), networks, IQL (thesis 2.3, 5.3), stabilisers, contrastive pre-trained encoder, optimiser (one Adam
+    over actor, twin Q and V, as LeRobot's training loop expects). The fields inherited from LeRobot's
+    ``PreTrainedConfig`` that it leaves undescribed are re-declared with its defaults, to describe them in
+    ``--help`` (draccus reads the comment above a field; section headings would become a field's help, so the
+    groups are listed here instead).
     """
 
-    # --- Inputs / normalisation ------------------------------------------------------------------------
+    # Observation steps per decision; IQL uses exactly 1.
     n_obs_steps: int = 1
+    # Policy inputs (key -> feature type and shape); filled from the dataset when empty, None = infer them.
+    input_features: dict[str, PolicyFeature] | None = field(default_factory=dict)
+    # Policy outputs (the action feature); filled from the dataset when empty.
+    output_features: dict[str, PolicyFeature] | None = field(default_factory=dict)
+    # Push the trained policy to the Hub at the end of lerobot-train (needs --policy.repo_id).
+    push_to_hub: bool = True
+    # Hub repo id (user/name) the policy is pushed to.
+    repo_id: str | None = None
+    # License written into the Hub model card; None = apache-2.0.
+    license: str | None = None
+    # Normalisation per feature type (VISUAL | STATE | ENV | ACTION -> IDENTITY | MEAN_STD | MIN_MAX). Images
+    # arrive as float in [0, 1] and the encoder centres them itself; Gaussian means are tanh-squashed, so
+    # actions live in [-1, 1]. Dough actions already do (the relative ones by construction):
+    # `resolve_action_mode` switches ACTION to IDENTITY for them.
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
-            # Images arrive as float in [0, 1]; the encoder centres them itself.
             "VISUAL": NormalizationMode.IDENTITY,
             "STATE": NormalizationMode.MEAN_STD,
             "ENV": NormalizationMode.MEAN_STD,
-            # Gaussian means are tanh-squashed, so actions live in [-1, 1]. Dough actions already do (the
-            # relative ones by construction): `resolve_action_mode` switches ACTION to IDENTITY for them.
             "ACTION": NormalizationMode.MIN_MAX,
         }
     )
-    #: Filled by LeRobot's `make_policy` from the dataset's action names (used to detect dough actions).
+    # Filled by LeRobot's `make_policy` from the dataset's action names (used to detect dough actions).
     action_feature_names: list[str] | None = None
 
-    # --- Dough action handling (None = decide from the action names) -----------------------------------
-    #: Dough <x, y, gamma, d> actions: relative conversion + categorical gamma head. None = auto.
+    # Dough <x, y, gamma, d> actions: relative conversion + categorical gamma head. None = auto (decided
+    # from the action names).
     dough_actions: bool | None = None
-    #: Learn relative actions (thesis 5.1.3); the pre-processor converts the dataset's absolute ones.
+    # Learn relative actions (thesis 5.1.3); the pre-processor converts the dataset's absolute ones.
     relative_actions: bool = True
-    #: What the post-processor hands the env/robot (fixed in the saved post-processor at training time):
-    #: "relative" (default: the dough env's default ``action_mode="relative"``, thesis 5.1.3) or "absolute"
-    #: (relative + observation.state: for ``--env.action_mode=absolute`` and robots taking absolute targets).
+    # What the post-processor hands the env/robot (fixed in the saved post-processor at training time):
+    # "relative" (default: the dough env's default ``action_mode="relative"``, thesis 5.1.3) or "absolute"
+    # (relative + observation.state: for ``--env.action_mode=absolute`` and robots taking absolute targets).
     output_to: str = OUTPUT_RELATIVE
 
-    # --- Networks ---------------------------------------------------------------------------------------
-    #: Output features of the goal-conditioned convolutional encoder (thesis 5.3: 16).
+    # Output features of the goal-conditioned convolutional encoder (thesis 5.3: 16).
     encoder_feature_dim: int = 16
-    #: Channels of the four stride-2 conv blocks (128 px -> 8 px).
+    # Channels of the four stride-2 conv blocks (128 px -> 8 px).
     encoder_channels: tuple[int, ...] = (32, 32, 64, 64)
-    #: Hidden width of the goal MLP that produces the FiLM scales/shifts.
+    # Hidden width of the goal MLP that produces the FiLM scales/shifts.
     goal_hidden_dim: int = 128
-    #: The encoder reads images at 1/N of their side (area average): 2 = 64 px from 128 px, about 4x cheaper.
+    # The encoder reads images at 1/N of their side (area average): 2 = 64 px from 128 px, about 4x cheaper.
     encoder_downsample: int = 1
-    #: Hidden layers of the actor / Q / V heads (on the encoder features + low-dim inputs).
+    # Hidden layers of the actor / Q / V heads (on the encoder features + low-dim inputs).
     hidden_dims: tuple[int, ...] = (256, 256)
-    #: LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away.
+    # LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away.
     critic_layer_norm: bool = True
-    #: State-independent log-std bounds of the Gaussian head.
+    # Lower bound of the Gaussian head's state-independent log-std.
     log_std_min: float = -5.0
+    # Upper bound of the Gaussian head's state-independent log-std.
     log_std_max: float = 2.0
 
-    # --- IQL (thesis 2.3, 5.3) ----------------------------------------------------------------------------
+    # IQL discount factor gamma of the TD target (thesis 2.3).
     discount: float = 0.99
-    #: Expectile of the V regression on the target Q (Eq. 2.7).
+    # Expectile of the V regression on the target Q (Eq. 2.7).
     expectile: float = 0.9
-    #: AWR inverse temperature (Eq. 2.10).
+    # AWR inverse temperature (Eq. 2.10).
     beta: float = 5.0
-    #: Rate of the soft target update, weighing the online network (see the module docstring).
+    # Rate of the soft target update, weighing the online network (see the module docstring).
     target_update_rate: float = 0.005
 
-    # --- Stabilisers ---------------------------------------------------------------------------------------
-    #: r' = reward_scale * r + reward_bias before the TD target (Q is then bounded by max|r'| / (1 - discount)).
+    # r' = reward_scale * r + reward_bias before the TD target (Q is then bounded by max|r'| / (1 - discount))
     reward_scale: float = 1.0
+    # Added to the scaled reward before the TD target (see reward_scale).
     reward_bias: float = 0.0
-    #: Train on IoU *changes* r = IoU(s_{t+1}) - IoU(s_t) (thesis 5.1.3) instead of the stored IoU(s_{t+1}):
-    #: the pre-processor converts ``next.reward`` with the dataset's ``observation.iou``.
+    # Train on IoU *changes* r = IoU(s_{t+1}) - IoU(s_t) (thesis 5.1.3) instead of the stored IoU(s_{t+1}):
+    # the pre-processor converts ``next.reward`` with the dataset's ``observation.iou``.
     relative_rewards: bool = False
-    #: Upper clip of exp(beta * advantage) (IQL, CORL and d3rlpy all use 100).
+    # Upper clip of exp(beta * advantage) (IQL, CORL and d3rlpy all use 100).
     max_exp_advantage: float = 100.0
-    #: DrQ random-shift padding in pixels for training images (0 = off); 4 px at 128 px as in DrQ-v2.
+    # DrQ random-shift padding in pixels for training images (0 = off); 4 px at 128 px as in DrQ-v2.
     random_shift_pad: int = 4
 
-    # --- Contrastive pre-trained encoder -------------------------------------------------------------------
-    #: safetensors written by `lerobot-dough pretrain`; every network's image encoder starts from it.
+    # Contrastive pre-trained encoder: safetensors written by `lerobot-dough pretrain`; every network's image
+    # encoder starts from it.
     pretrained_encoder_path: str | None = None
-    #: Keep the pre-trained image encoders frozen (True) or fine-tune them with IQL (False).
+    # Keep the pre-trained image encoders frozen (True) or fine-tune them with IQL (False).
     freeze_encoder: bool = False
 
-    # --- Optimiser (one Adam over actor, twin Q and V, as LeRobot's training loop expects) ---------------
+    # Learning rate of the one Adam over actor, twin Q and V.
     optimizer_lr: float = 3e-4
+    # Gradient-norm clip of that Adam step.
     optimizer_grad_clip_norm: float = 10.0
 
     def __post_init__(self) -> None:

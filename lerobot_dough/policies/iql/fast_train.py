@@ -74,12 +74,19 @@ class FastDatasetConfig:
 
 @dataclass
 class FastTrainConfig:
+    #: The offline dough dataset to train on (see --dataset.*).
     dataset: FastDatasetConfig = field(default_factory=FastDatasetConfig)
+    #: The IQL policy's hyper-parameters (see --policy.*).
     policy: IQLConfig = field(default_factory=IQLConfig)
+    #: Run folder: checkpoints/<step>/ (lerobot-train's layout), train_metrics.csv and eval_mae.csv.
     output_dir: str = "outputs/iql"
+    #: Gradient steps.
     steps: int = 100_000
+    #: Transitions per gradient step.
     batch_size: int = 64
+    #: Seed of the policy's initialisation and the batches.
     seed: int = 1000
+    #: Log (and write a train_metrics.csv row) every N steps.
     log_freq: int = 1000
     #: Checkpoint every N steps (0 = only at the end).
     save_freq: int = 0
@@ -88,6 +95,7 @@ class FastTrainConfig:
     #: Episodes held out for the action MAE; empty = the dataset's split (meta/dough_splits.json), else the last
     #: ``test_fraction`` of the episodes.
     test_episodes: list[int] = field(default_factory=list)
+    #: Fraction of the episodes held out (the last ones) without --test_episodes or a split file.
     test_fraction: float = 0.1
     #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
     #: the dataset's ``keyframe`` column, if it has one.
@@ -96,8 +104,11 @@ class FastTrainConfig:
     #: 25-50 s of compiling an MLP policy on a CPU, then about 2x the eager rate); compile_mode
     #: "reduce-overhead" adds CUDA graphs.
     compile: bool = False
+    #: torch.compile mode with --compile=true: default | reduce-overhead (CUDA graphs) | max-autotune.
     compile_mode: str = "default"
+    #: Continue the run in output_dir from its last checkpoint (false refuses a folder that has checkpoints).
     resume: bool = False
+    #: DataLoader worker processes reading the dataset into memory (0 = this process).
     num_workers: int = 0
     #: Train IQL's heads on cached features of the frozen pre-trained encoder instead of on images (the same
     #: policy; see the module docstring). None = whenever the encoder is pre-trained and frozen.

@@ -40,26 +40,41 @@ LOSSES = ("ntxent", "triplet")
 
 @dataclass
 class PretrainConfig:
+    #: The dough dataset whose frames are pre-trained on (see --dataset.*).
     dataset: FastDatasetConfig = field(default_factory=FastDatasetConfig)
+    #: Folder for encoder.safetensors, encoder_config.json and the loss curve (loss.csv, loss.png).
     output_dir: str = "outputs/iql_pretrain"
+    #: Camera image the encoder learns from.
     image_key: str = OBS_IMAGE
     #: Goal vector conditioning the encoder; "" for an unconditioned encoder (dataset without goals).
     goal_key: str = OBS_GOAL
+    #: Passes over the dataset's frames.
     epochs: int = 250
+    #: Frames per batch (two augmented views each).
     batch_size: int = 64
+    #: Adam learning rate.
     lr: float = 1e-3
-    #: "ntxent" (SimCLR, default) or "triplet".
+    #: Contrastive loss: ntxent (SimCLR, default) | triplet.
     loss: str = "ntxent"
+    #: NT-Xent temperature (--loss=ntxent).
     temperature: float = 0.5
+    #: Margin of the triplet loss (--loss=triplet).
     triplet_margin: float = 1.0
+    #: Output size of the projection head (the contrastive space; discarded after training).
     projection_dim: int = 8
+    #: Hidden width of the projection head.
     projection_hidden_dim: int = 64
     #: Encoder sizes: must match the IQL policy that loads the weights (defaults are IQLConfig's).
     feature_dim: int = IQLConfig.encoder_feature_dim
+    #: Channels of the encoder's conv blocks (IQLConfig.encoder_channels).
     channels: tuple[int, ...] = IQLConfig.encoder_channels
+    #: Hidden width of the encoder's goal MLP (IQLConfig.goal_hidden_dim).
     goal_hidden_dim: int = IQLConfig.goal_hidden_dim
+    #: The encoder reads images at 1/N of their side (IQLConfig.encoder_downsample).
     downsample: int = IQLConfig.encoder_downsample
+    #: Torch device ("cpu", "cuda", "cuda:0", ...); default: cuda when available.
     device: str = "cuda" if torch.cuda.is_available() else "cpu"
+    #: Seed of the augmentations, the initialisation and the batches.
     seed: int = 1000
 
 

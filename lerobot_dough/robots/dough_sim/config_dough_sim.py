@@ -12,15 +12,17 @@ from lerobot_dough.robots.features import CAMERA_KEY
 @RobotConfig.register_subclass("dough_sim")
 @dataclass(kw_only=True)
 class DoughSimConfig(RobotConfig):
+    # Name of this robot (LeRobot names a calibration file after it; the simulated cell needs none).
     id: str | None = "default"
-    # Simulator fidelity preset of lerobot_dough.sim.CellConfig: "fast", "default" or "high".
+    # Simulator fidelity preset of lerobot_dough.sim.CellConfig: fast | default | high.
     fidelity: str = "default"
     # Warp device of the simulator ("cpu", "cuda", "cuda:0", ...).
     device: str = "cpu"
     # Seed of the cell (dough sampling, appearance randomisation); None = random.
     seed: int | None = 0
-    # Seeded appearance randomisation (lighting, colours) and camera noise (8-bit std), like a real camera.
+    # Seeded appearance randomisation (lighting, colours) at every reset, like a real camera.
     randomize_appearance: bool = False
+    # Std of additive Gaussian camera-pixel noise in 8-bit grey levels (0 = off).
     camera_noise_std: float = 0.0
     # Observation key of the camera image (same as ur5_robotiq's, so features are identical).
     camera_key: str = CAMERA_KEY

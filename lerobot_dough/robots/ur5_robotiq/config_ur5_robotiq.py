@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from lerobot.cameras import CameraConfig
 from lerobot.cameras.opencv import OpenCVCameraConfig
@@ -35,84 +36,118 @@ def _default_cameras() -> dict[str, CameraConfig]:
 @RobotConfig.register_subclass("ur5_robotiq")
 @dataclass(kw_only=True)
 class UR5RobotiqConfig(RobotConfig):
-    # Calibration file name: HF_LEROBOT_CALIBRATION/robots/ur5_robotiq/<id>.json
-    id: str | None = "default"
+    """The real cell's settings, grouped as: arm (ur-rtde), gripper (Robotiq 3-Finger, Modbus TCP), camera,
+    working plane and tool orientation, workspace limits, timeouts, AprilTag calibration.
 
-    # --- arm (ur-rtde) --------------------------------------------------------------------------------------
+    draccus turns the comment above each field into its ``--help`` text, so the groups are named in the
+    comments rather than in section headings (which would become the next field's help).
+    """
+
+    # Name of this robot; its calibration file is HF_LEROBOT_CALIBRATION/robots/ur5_robotiq/<id>.json.
+    id: str | None = "default"
+    # Directory of the calibration file; None = HF_LEROBOT_CALIBRATION/robots/ur5_robotiq.
+    calibration_dir: Path | None = None
+
+    # Arm: IP address of the UR5 controller (ur-rtde).
     robot_ip: str = "192.168.1.10"
-    # RTDE frequency in Hz; -1 = the controller's default (500 Hz e-series, 125 Hz CB3).
+    # Arm: RTDE frequency in Hz; -1 = the controller's default (500 Hz e-series, 125 Hz CB3).
     rtde_frequency: float = -1.0
-    # Tool speed / acceleration of every moveL, and hard caps they are checked against.
+    # Arm: tool speed of every moveL (m/s), at most max_speed_m_s.
     speed_m_s: float = 0.10
+    # Arm: tool acceleration of every moveL (m/s^2), at most max_acceleration_m_s2.
     acceleration_m_s2: float = 0.50
+    # Arm: hard cap that speed_m_s is checked against (m/s).
     max_speed_m_s: float = 0.25
+    # Arm: hard cap that acceleration_m_s2 is checked against (m/s^2).
     max_acceleration_m_s2: float = 1.2
-    # Deceleration of stopL (software emergency stop, Ctrl-C, timeouts).
+    # Arm: deceleration of stopL (software emergency stop, Ctrl-C, timeouts), m/s^2.
     stop_deceleration_m_s2: float = 2.0
 
-    # --- gripper (Robotiq 3-Finger, Modbus TCP) -------------------------------------------------------------
+    # Gripper: IP address of the Robotiq 3-Finger's Modbus TCP interface.
     gripper_host: str = "192.168.1.11"
+    # Gripper: Modbus TCP port.
     gripper_port: int = 502
-    # Unit id and register bases differ between manual editions: 0x03E8 / 0x07D0 (any unit) or 0 / 0 with unit 9.
+    # Gripper: Modbus unit id. Unit id and register bases differ between manual editions: 0x03E8 / 0x07D0
+    # (any unit) or 0 / 0 with unit 9.
     gripper_unit_id: int = 0
+    # Gripper: base address of the command (output) registers (see gripper_unit_id).
     gripper_write_address: int = WRITE_ADDRESS_LEGACY
+    # Gripper: base address of the status registers (see gripper_unit_id).
     gripper_read_address: int = READ_ADDRESS_LEGACY
-    # Status via FC04 "input" registers or FC03 "holding" registers.
+    # Gripper: status via FC04 "input" registers or FC03 "holding" registers: input | holding.
     gripper_status_function: str = "input"
+    # Gripper: finger speed of every move (0 slowest .. 255 fastest).
     gripper_speed: int = 128
+    # Gripper: finger force of every move (0 .. 255).
     gripper_force: int = 64
-    # Finger position (0 open .. 255 closed) for d = 1 (open) and d = 0 (closed: the fingertips just meet).
+    # Gripper: finger position (0 open .. 255 closed) for d = 1 (open).
     gripper_open_position: int = 0
+    # Gripper: finger position for d = 0 (closed: the fingertips just meet).
     gripper_closed_position: int = 230
 
-    # --- camera -------------------------------------------------------------------------------------------
+    # Camera: LeRobot camera configs by key (--robot.cameras='{...}'); default: one OpenCV camera, index 0.
     cameras: dict[str, CameraConfig] = field(default_factory=_default_cameras)
-    # The camera whose image is the observation and whose intrinsics/calibration map clicks to poses.
+    # Camera whose image is the observation and whose intrinsics/calibration map clicks to poses.
     camera_key: str = CAMERA_KEY
-    # Region of the native image shown as the 4:3 display image: [x0, y0, width, height] in pixels; empty =
-    # the largest centred 4:3 crop (960x720 of 1280x720, as in the thesis).
+    # Camera: region of the native image shown as the 4:3 display image: [x0, y0, width, height] in pixels;
+    # empty = the largest centred 4:3 crop (960x720 of 1280x720, as in the thesis).
     crop: list[int] = field(default_factory=list)
-    # Pinhole intrinsics of the native image (from the camera's factory data or a chessboard calibration).
+    # Camera: pinhole focal length fx of the native image in pixels (factory data or chessboard calibration).
     camera_fx: float = 910.0
+    # Camera: pinhole focal length fy in pixels.
     camera_fy: float = 910.0
+    # Camera: principal point x in pixels.
     camera_cx: float = 639.5
+    # Camera: principal point y in pixels.
     camera_cy: float = 359.5
+    # Camera: OpenCV distortion coefficients [k1, k2, p1, p2, k3].
     camera_dist: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, 0.0])
 
-    # --- working plane and tool orientation -------------------------------------------------------------------
-    # The end-effector moves on the base's y/z plane at this base x (the working depth).
+    # Working plane: the end-effector moves on the base's y/z plane at this base x (the working depth).
     plane_x_m: float = 0.45
     # TCP orientation (UR rotation vector) for gamma = 0, tool pointing down; gamma turns about the tool's z.
     tool_down_rotvec: list[float] = field(default_factory=lambda: [math.pi, 0.0, 0.0])
 
-    # --- workspace limits (commands outside are clamped, reported, never sent unclamped) -----------------------
-    workspace_x: list[float] = field(default_factory=lambda: [0.02, 0.98])  # normalised image x
-    workspace_y: list[float] = field(default_factory=lambda: [0.02, 0.98])  # normalised image y
-    workspace_y_m: list[float] = field(default_factory=lambda: [-0.20, 0.20])  # base y
-    workspace_z_m: list[float] = field(default_factory=lambda: [0.05, 0.45])  # base z (above the table)
+    # Workspace limit [low, high] in normalised image x (commands outside are clamped, reported, never sent
+    # unclamped).
+    workspace_x: list[float] = field(default_factory=lambda: [0.02, 0.98])
+    # Workspace limit [low, high] in normalised image y.
+    workspace_y: list[float] = field(default_factory=lambda: [0.02, 0.98])
+    # Workspace limit [low, high] in base y (m).
+    workspace_y_m: list[float] = field(default_factory=lambda: [-0.20, 0.20])
+    # Workspace limit [low, high] in base z above the table (m).
+    workspace_z_m: list[float] = field(default_factory=lambda: [0.05, 0.45])
 
-    # --- timeouts -----------------------------------------------------------------------------------------
+    # Timeout of connecting to the arm (s).
     connect_timeout_s: float = 10.0
+    # Timeout of every other ur-rtde call (s); a call that hangs marks the controller unusable.
     call_timeout_s: float = 2.0
     # Extra time allowed on top of distance / speed before a move counts as hung.
     motion_timeout_margin_s: float = 5.0
+    # Timeout of one Modbus request to the gripper (s).
     gripper_timeout_s: float = 1.0
+    # Longest wait for the fingers to stop after a move (s).
     gripper_motion_timeout_s: float = 5.0
+    # Longest wait for the gripper's activation (s).
     gripper_activation_timeout_s: float = 15.0
+    # Longest wait for a camera frame (ms).
     camera_timeout_ms: float = 1000.0
 
-    # --- AprilTag calibration -----------------------------------------------------------------------------
+    # AprilTag calibration: id of the tag (family 36h11) on the middle fingertip.
     tag_id: int = 0
     # Edge length of the tag's black square.
     tag_size_m: float = 0.04
-    # Tag centre and orientation (rotation vector) in the TCP frame (T_ee_tag), known from the fixture.
+    # Tag centre in the TCP frame (T_ee_tag), known from the fixture (m).
     tag_offset_m: list[float] = field(default_factory=lambda: [-0.03, 0.0, -0.05])
+    # Tag orientation (rotation vector) in the TCP frame, known from the fixture.
     tag_rotvec: list[float] = field(default_factory=lambda: list(DEFAULT_TAG_ROTVEC))
-    # Calibration views: a grid over the metric workspace (columns x rows), each with these turns about the
-    # tool axis (small, so the tag stays visible).
+    # Calibration views: a grid over the metric workspace (columns x rows), each with calibration_turns_deg.
     calibration_grid: list[int] = field(default_factory=lambda: [3, 2])
+    # Turns about the tool axis at every grid view (small, so the tag stays visible).
     calibration_turns_deg: list[float] = field(default_factory=lambda: [-15.0, 15.0])
-    calibration_margin: float = 0.2  # fraction of the workspace kept free at each border
+    # Fraction of the workspace kept free at each border of the calibration grid.
+    calibration_margin: float = 0.2
+    # Fewest usable tag views a calibration accepts.
     min_calibration_views: int = 4
     # Refine the averaged pose with one joint PnP over all tag corners of all views (see calibration.py).
     calibration_refine: bool = True

@@ -28,18 +28,19 @@ def is_loopback(host: str) -> bool:
 class ServerSettings:
     """Web-server options shared by ``lerobot-dough play`` and the teleoperator."""
 
-    #: Interface to bind. Anything but loopback exposes the robot on a network and then needs ``token``.
+    # Interface to bind. Anything but loopback exposes the robot on a network and then needs ``token``.
     host: str = "127.0.0.1"
-    #: TCP port; 0 picks a free one (the chosen port is logged and available as ``GameServer.port``).
+    # TCP port; 0 picks a free one (the chosen port is logged and available as ``GameServer.port``).
     port: int = 8765
-    #: Shared secret checked on every HTTP request and WebSocket (query ``?token=``, header or cookie).
+    # Shared secret checked on every HTTP request and WebSocket (query ``?token=``, header or cookie).
     token: str | None = None
-    #: Rate at which frames are pushed to browsers (a new JPEG is only sent when the image changed).
+    # Rate at which frames are pushed to browsers (a new JPEG is only sent when the image changed).
     fps: float = 15.0
+    # JPEG quality of the frames sent to browsers (10 .. 100).
     jpeg_quality: int = 80
-    #: Running score refresh period (thesis 5.1.1: every second).
+    # Running score refresh period (thesis 5.1.1: every second).
     score_period_s: float = 1.0
-    #: SQLite file of the leaderboard and the survey (survives restarts).
+    # SQLite file of the leaderboard and the survey (survives restarts).
     db_path: Path = DEFAULT_DB_PATH
 
     def validate(self) -> None:
@@ -63,16 +64,24 @@ class ServerSettings:
 
 @TeleoperatorConfig.register_subclass("dough_game")
 @dataclass(kw_only=True)
-class DoughGameConfig(TeleoperatorConfig, ServerSettings):
+class DoughGameConfig(ServerSettings, TeleoperatorConfig):
     """The web UI as a teleoperator: a LeRobot loop feeds it frames, the player's clicks become actions.
 
     ``get_action()`` blocks until the player clicks (at most ``action_timeout_s``; then it returns the hold
     action, so the robot stays put); ``send_feedback(observation)`` shows the robot's camera image.
+
+    ``ServerSettings`` comes first among the bases because draccus looks up an inherited field's ``--help``
+    text in the first base only; ``TeleoperatorConfig``'s two fields are re-declared here (same defaults) to
+    describe them.
     """
 
-    #: Longest wait in ``get_action()`` for a click; ``None`` waits forever.
+    # Name of this teleoperator (LeRobot names its calibration file after it; the web UI needs none).
+    id: str | None = None
+    # Directory of the calibration file (unused by the web UI).
+    calibration_dir: Path | None = None
+    # Longest wait in ``get_action()`` for a click; ``None`` waits forever.
     action_timeout_s: float | None = 60.0
-    #: A click that sees no new frame from the loop within this time is reported as a robot outage.
+    # A click that sees no new frame from the loop within this time is reported as a robot outage.
     feedback_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:

@@ -31,7 +31,9 @@ class PlayConfig(ServerSettings):
     robot: RobotConfig | None = None
     #: Dataset the session is recorded into.
     repo_id: str = "local/dough_game"
+    #: Folder of that dataset (an existing one is appended to).
     root: Path = Path("outputs/dough_game/dataset")
+    #: Record the played episodes into the dataset (false: play without recording).
     record: bool = True
     #: A LeRobot policy checkpoint: enables correction mode (the policy proposes, the player corrects).
     policy_path: Path | None = None
