@@ -39,7 +39,8 @@ browser:
 demo: setup
 	$(VENV)/bin/lerobot-dough experiment --preset=quick
 
-test: setup browser
+# Lint first (seconds): CI runs exactly this target.
+test: setup browser lint
 	$(VENV)/bin/python -m pytest -n 2 --dist=loadgroup
 
 lint: setup
