@@ -189,9 +189,17 @@ def test_unfuse_bias_addmm_rewrites_cpu_addmm():
     torch.testing.assert_close(gm(x, w, b), expected)
 
 
-def test_compiled_steps_of_two_policies_in_one_process(point_mass_root: Path):
+def test_compiled_steps_of_two_policies_in_one_process(point_mass_root: Path, monkeypatch):
     """The compiled step skips the module-structure guards: a second policy of other sizes and config must
-    still get its own graph and train like its eager step."""
+    still get its own graph and train like its eager step.
+
+    With Dynamo's recompile limit at 1 and a hit made an error, this also checks that every new TrainStep
+    compiles afresh: Dynamo's cache is per code object, so without the reset a worker that trains more runs
+    than the limit would silently fall back to eager."""
+    import torch._dynamo.config as dynamo_config
+
+    monkeypatch.setattr(dynamo_config, "recompile_limit", 1)
+    monkeypatch.setattr(dynamo_config, "fail_on_recompile_limit_hit", True)
     for hidden, expectile in (((16, 16), 0.9), ((24, 24), 0.6)):
         kwargs = {"hidden_dims": hidden, "expectile": expectile}
         policy, batches = _setup(point_mass_root, "test/point_mass", **kwargs)

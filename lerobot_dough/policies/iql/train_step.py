@@ -86,6 +86,11 @@ class TrainStep:
                 names = {id(p): name for name, p in self.named.items()}
                 self._adam_order = [names[id(p)] for p in self.params]
             self._step = self._functional_step
+            if compile:
+                # Dynamo keys compiled code by the function's code object, shared by every TrainStep: after
+                # cache_size_limit (8) steps built in one process (say, a worker training several runs) it
+                # silently runs the step eager, ~10x slower. A new TrainStep compiles afresh instead.
+                torch._dynamo.reset()
             if compile and compile_mode == "default":
                 # imports Inductor
                 from lerobot_dough.policies.iql.compile_passes import (
