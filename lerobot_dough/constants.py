@@ -50,6 +50,9 @@ DOUGH_HSV_HIGH: tuple[int, int, int] = (85, 255, 255)
 MORPH_KERNEL_FRACTION: float = 3 / 128
 #: Connected regions smaller than this fraction of the image area are dropped.
 MIN_REGION_AREA_FRACTION: float = 20 / (128 * 128)
+#: Keep threshold regions that survive the opening whole, thin parts included (MaskConfig.reconstruct). Off: the
+#: thesis's pipeline, which recorded datasets' rewards were computed with (docs/tasks.md, "Thin dough parts").
+MASK_RECONSTRUCT: bool = False
 
 # --- Dataset schema keys (LeRobotDataset v3) -------------------------------------------------------------------
 OBS_IMAGE: str = "observation.image"

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from lerobot_dough.constants import FREE_MODE_TASK, GOAL_NAMES, GOAL_WIDTH, TABLE_ROW_FRACTION
-from lerobot_dough.reward.mask import MaskConfig
+from lerobot_dough.reward.mask import MaskConfig, reconstruct_mask
 
 #: Shapes keep at least this distance (normalised image width) from the image borders.
 GOAL_X_MARGIN: float = 0.08
@@ -203,7 +203,8 @@ def rasterize_goal(goal: np.ndarray, height: int, width: int, config: MaskConfig
 
     A pixel is set where its centre lies between the table line and the relief. The raster then passes through
     the same morphological opening as the dough mask (:class:`MaskConfig`), so that it is exactly the mask a
-    perfect match would give: a dough whose mask equals the goal raster scores IoU 1.
+    perfect match would give: a dough whose mask equals the goal raster scores IoU 1. With
+    ``config.reconstruct`` the raster's regions that survive the opening are kept whole, as in the dough mask.
     """
     height = _check_width(height, "height")
     relief = resample_goal(goal, width) * height
@@ -217,7 +218,7 @@ def rasterize_goal(goal: np.ndarray, height: int, width: int, config: MaskConfig
         opened = cv2.morphologyEx(
             raster.astype(np.uint8), cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE
         )
-        raster = opened > 0
+        raster = reconstruct_mask(raster, opened) if config.reconstruct else opened > 0
     return raster
 
 

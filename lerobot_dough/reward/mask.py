@@ -1,8 +1,13 @@
 """Dough segmentation of a camera image (thesis 4.2.1, Fig. 4.6).
 
 HSV colour threshold -> morphological opening (erosion then dilation) -> connected components -> regions below
-an area threshold are dropped. The same code serves the simulator's renderings and real photos of green dough
-in front of the blue curtain; all thresholds live in :mod:`lerobot_dough.constants` so that both agree.
+an area threshold are dropped. With ``MaskConfig(reconstruct=True)`` (off by default: the thesis's pipeline,
+which the datasets' rewards were computed with) the opening only decides *which* threshold regions are dough:
+every connected region of the threshold image that keeps at least one pixel through the opening is kept whole
+(a morphological reconstruction of the opened image inside the threshold image), so dough parts thinner than
+the kernel, such as a strand left by a cut, survive while isolated specks still vanish (docs/tasks.md, "Thin
+dough parts"). The same code serves the simulator's renderings and real photos of green dough in front of the
+blue curtain; all thresholds live in :mod:`lerobot_dough.constants` so that both agree.
 Kernel size and minimum area are fractions of the image size, so the mask of a resized image matches the
 resized mask.
 """
@@ -17,6 +22,7 @@ import numpy as np
 from lerobot_dough.constants import (
     DOUGH_HSV_HIGH,
     DOUGH_HSV_LOW,
+    MASK_RECONSTRUCT,
     MIN_REGION_AREA_FRACTION,
     MORPH_KERNEL_FRACTION,
     POLICY_IMAGE_SIZE,
@@ -33,6 +39,10 @@ class MaskConfig:
     morph_kernel_fraction: float = MORPH_KERNEL_FRACTION
     #: Connected regions with fewer pixels than this fraction of the image area are dropped.
     min_region_area_fraction: float = MIN_REGION_AREA_FRACTION
+    #: Keep every threshold region that survives the opening whole, thin parts included (a reconstruction by
+    #: dilation of the opened image inside the threshold image); False is the thesis's pipeline. The goal raster
+    #: gets the same treatment (:func:`lerobot_dough.reward.goals.rasterize_goal`). See docs/tasks.md.
+    reconstruct: bool = MASK_RECONSTRUCT
 
     def __post_init__(self) -> None:
         for name in ("hsv_low", "hsv_high"):
@@ -81,7 +91,9 @@ class MaskStages:
 
     threshold: np.ndarray  #: (b) bool HxW, HSV threshold
     opened: np.ndarray  #: (c) bool HxW, after erosion + dilation
-    labels: np.ndarray  #: (c) int32 HxW, connected-component labels of ``opened`` (0 = background)
+    #: (c) int32 HxW, connected-component labels (0 = background) of ``opened``, or with ``reconstruct`` of the
+    #: threshold image, 0 also on the threshold regions that did not survive the opening
+    labels: np.ndarray
     mask: np.ndarray  #: (d) bool HxW, regions that pass the area threshold
 
 
@@ -98,6 +110,36 @@ def validate_image(image_rgb: np.ndarray, name: str = "image_rgb") -> np.ndarray
     return np.ascontiguousarray(image_rgb)
 
 
+def open_mask(binary: np.ndarray, config: MaskConfig) -> np.ndarray:
+    """Morphological opening of a uint8 0/255 image with the config's kernel for its size (a copy-free no-op
+    for a (1, 1) kernel)."""
+    ky, kx = config.kernel_shape(*binary.shape[:2])
+    if ky == 1 and kx == 1:
+        return binary
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (kx, ky))
+    # BORDER_CONSTANT 0 for erosion would eat dough touching the frame; replicate keeps it.
+    return cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE)
+
+
+def _touched_components(binary: np.ndarray, opened: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Components of ``binary`` (8-connected): labels, which of them hold a pixel of ``opened``, their areas."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
+    keep = np.zeros(n, dtype=bool)
+    keep[labels[opened > 0]] = True
+    keep[0] = False
+    return labels, keep, stats[:, cv2.CC_STAT_AREA]
+
+
+def reconstruct_mask(binary: np.ndarray, opened: np.ndarray) -> np.ndarray:
+    """Bool mask of the 8-connected regions of ``binary`` that hold at least one pixel of ``opened``.
+
+    This is the morphological reconstruction by dilation of ``opened`` under ``binary`` (``opened`` lies inside
+    ``binary``), computed with one connected-components pass instead of iterated geodesic dilations.
+    """
+    labels, keep, _ = _touched_components(np.asarray(binary, dtype=np.uint8), np.asarray(opened))
+    return keep[labels]
+
+
 def dough_mask_stages(image_rgb: np.ndarray, config: MaskConfig | None = None) -> MaskStages:
     """Run the masking pipeline and return every stage (see :func:`dough_mask`)."""
     config = config or MaskConfig()
@@ -105,17 +147,16 @@ def dough_mask_stages(image_rgb: np.ndarray, config: MaskConfig | None = None) -
     height, width = image.shape[:2]
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
     threshold = cv2.inRange(hsv, np.array(config.hsv_low, np.uint8), np.array(config.hsv_high, np.uint8))
-    ky, kx = config.kernel_shape(height, width)
-    if ky > 1 or kx > 1:
-        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (kx, ky))
-        # BORDER_CONSTANT 0 for erosion would eat dough touching the frame; replicate keeps it.
-        opened = cv2.morphologyEx(threshold, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE)
+    opened = open_mask(threshold, config)
+    min_area = max(config.min_area(height, width), 1)
+    if config.reconstruct:
+        labels, keep, area = _touched_components(threshold, opened)
+        keep &= area >= min_area
+        labels = np.where(keep[labels], labels, 0).astype(np.int32)
     else:
-        opened = threshold
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8, ltype=cv2.CV_32S)
-    min_area = config.min_area(height, width)
-    keep = np.zeros(n, dtype=bool)
-    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(min_area, 1)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8, ltype=cv2.CV_32S)
+        keep = np.zeros(n, dtype=bool)
+        keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
     mask = keep[labels]
     return MaskStages(threshold=threshold > 0, opened=opened > 0, labels=labels, mask=mask)
 

@@ -126,6 +126,17 @@ class Renderer:
         mask[self.table_px :] = False
         return mask
 
+    def gripper_mask(self, pose: np.ndarray) -> np.ndarray:
+        """Pixels the gripper (fingertips, palm, shaft) covers at the display resolution (bool HxW).
+
+        :meth:`draw` paints the gripper over the dough, so the dough the camera sees is
+        ``dough_mask(particles) & ~gripper_mask(pose)``: the ground truth a segmentation of the image is scored
+        against.
+        """
+        canvas = np.zeros((*self.hw, 3), dtype=np.uint8)
+        self._draw_gripper(canvas, pose, Appearance())  # every gripper colour is non-zero
+        return canvas.any(axis=2)
+
     # --- drawing ----------------------------------------------------------------------------------------------
     def background(self, app: Appearance) -> np.ndarray:
         if app not in self._bg_cache:
