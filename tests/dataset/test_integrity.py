@@ -79,25 +79,27 @@ def test_a_command_on_a_damaged_dataset_prints_the_file_not_a_traceback(
     root = tmp_path / "ds"
     shutil.copytree(pristine, root)
     path = _truncate_data(root)
+    stderr = _refused(
+        tmp_path,
+        "augment",
+        "--method=crop",
+        f"--source_repo_id={REPO}",
+        f"--source_root={root}",
+        "--output_repo_id=local/out",
+        f"--output_root={tmp_path / 'out'}",
+    )
+    assert f"error: {path} is damaged" in stderr
+
+
+def _refused(tmp_path: Path, *args: str) -> str:
+    """``lerobot-dough ARGS`` must stop with exit code 2 and a message, not a traceback; returns its stderr."""
     env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
     proc = subprocess.run(
-        [
-            str(BIN / "lerobot-dough"),
-            "augment",
-            "--method=crop",
-            f"--source_repo_id={REPO}",
-            f"--source_root={root}",
-            "--output_repo_id=local/out",
-            f"--output_root={tmp_path / 'out'}",
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
+        [str(BIN / "lerobot-dough"), *args], capture_output=True, text=True, env=env, timeout=300
     )
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
-    assert f"error: {path} is damaged" in proc.stderr
+    return proc.stderr
 
 
 def test_training_checks_the_dough_schema_first(pristine: Path, tmp_path: Path) -> None:
@@ -112,20 +114,11 @@ def test_training_checks_the_dough_schema_first(pristine: Path, tmp_path: Path) 
         pretrain(
             PretrainConfig(dataset=FastDatasetConfig(repo_id=REPO, root=str(root)), output_dir=str(tmp_path))
         )
-    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
-    proc = subprocess.run(
-        [
-            str(BIN / "lerobot-dough"),
-            "train",
-            f"--dataset.repo_id={REPO}",
-            f"--dataset.root={root}",
-            f"--output_dir={tmp_path / 'out'}",
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
+    stderr = _refused(
+        tmp_path,
+        "train",
+        f"--dataset.repo_id={REPO}",
+        f"--dataset.root={root}",
+        f"--output_dir={tmp_path / 'out'}",
     )
-    assert proc.returncode == 2, proc.stderr[-3000:]
-    assert "Traceback" not in proc.stderr
-    assert "'observation.goal': shape is (64,)" in proc.stderr and str(info) in proc.stderr
+    assert "'observation.goal': shape is (64,)" in stderr and str(info) in stderr
