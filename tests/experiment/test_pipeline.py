@@ -4,6 +4,7 @@ seeds -> evaluate with pi_random and the reference scripts -> report with interv
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +42,13 @@ TINY = pipeline.Preset(
 
 
 @pytest.fixture(scope="module")
-def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def experiment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     out = tmp_path_factory.mktemp("experiment")
-    pipeline.PRESETS["tiny-test"] = TINY
-    pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
-    return out
+    # The preset is registered for this module only: other tests in the same worker list the real presets.
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(pipeline.PRESETS, "tiny-test", TINY)
+        pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
+        yield out
 
 
 def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> None:
