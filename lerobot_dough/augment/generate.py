@@ -124,13 +124,13 @@ class AugmentConfig:
 
     def validate(self) -> None:
         if not self.source_repo_id or not self.output_repo_id:
-            raise ValueError("--source_repo_id and --output_repo_id are required")
+            raise DoughUserError("--source_repo_id and --output_repo_id are required")
         if self.method not in METHODS:
-            raise ValueError(f"--method must be one of {sorted(METHODS)}, got {self.method!r}")
+            raise DoughUserError(f"--method must be one of {sorted(METHODS)}, got {self.method!r}")
         if self.factor < 1:
-            raise ValueError(f"--factor must be >= 1, got {self.factor}")
+            raise DoughUserError(f"--factor must be >= 1, got {self.factor}")
         if self.part_size < 1:
-            raise ValueError(f"--part_size must be >= 1, got {self.part_size}")
+            raise DoughUserError(f"--part_size must be >= 1, got {self.part_size}")
         if self.workers < 1:
             raise DoughUserError(f"--workers must be >= 1, got {self.workers}")
         if self.workers > 1 and (self.num_shards is not None or "WORLD_SIZE" in os.environ):
@@ -149,9 +149,11 @@ class AugmentConfig:
                 f"{self.batch_size}, {self.sigma_xy} and {self.sigma_d}"
             )
         if self.crop_vertical not in ("table", "random"):
-            raise ValueError(f"--crop_vertical must be 'table' or 'random', got {self.crop_vertical!r}")
+            raise DoughUserError(f"--crop_vertical must be 'table' or 'random', got {self.crop_vertical!r}")
         if "model" in METHODS[self.method] and not self.models_dir:
-            raise ValueError("--method=model/all needs --models_dir with world_model.pt (and diffusion.pt)")
+            raise DoughUserError(
+                "--method=model/all needs --models_dir with world_model.pt (and diffusion.pt)"
+            )
 
 
 @dataclass(frozen=True)
@@ -166,7 +168,7 @@ def plan_jobs(n_episodes: int, cfg: AugmentConfig) -> list[Job]:
     episodes = list(range(n_episodes)) if cfg.episodes is None else list(cfg.episodes)
     bad = [e for e in episodes if not 0 <= e < n_episodes]
     if bad:
-        raise ValueError(f"--episodes {bad} out of range: the source has {n_episodes} episodes")
+        raise DoughUserError(f"--episodes {bad} out of range: the source has {n_episodes} episodes")
     return [Job(m, c, e) for m in METHODS[cfg.method] for c in range(1, cfg.factor + 1) for e in episodes]
 
 

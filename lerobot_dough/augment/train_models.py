@@ -38,6 +38,9 @@ from lerobot_dough.utils.cli import run_command
 from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
+
+#: Values of --lr_schedule.
+LR_SCHEDULES: tuple[str, ...] = ("cosine", "constant")
 SPLIT_FILE = "split.json"
 
 
@@ -134,10 +137,12 @@ def split_episodes(
         test, source = sorted(int(e) for e in perm[n - n_test :]), f"seeded {cfg.test_fraction:.0%} hold-out"
     bad = [e for e in test if not 0 <= e < n]
     if bad:
-        raise ValueError(f"test episodes {bad} (from {source}) out of range: the dataset has {n} episodes")
+        raise DoughUserError(
+            f"test episodes {bad} (from {source}) out of range: the dataset has {n} episodes"
+        )
     train = [e for e in range(n) if e not in set(test)]
     if not train:
-        raise ValueError("no training episodes left after the test split")
+        raise DoughUserError("no training episodes left after the test split")
     return train, test, source
 
 
@@ -265,8 +270,8 @@ def fit(
     t0 = time.monotonic()
     from tqdm import tqdm
 
-    if cfg.lr_schedule not in ("cosine", "constant"):
-        raise ValueError(f"--lr_schedule must be cosine or constant, got {cfg.lr_schedule!r}")
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise DoughUserError(f"--lr_schedule must be cosine or constant, got {cfg.lr_schedule!r}")
     bar = tqdm(range(1, steps + 1), desc=f"train {name}", unit="step", disable=None)
     for step in bar:
         model.train()
@@ -366,7 +371,7 @@ def _load_init(path: str, image_size: int) -> dict:
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     size = ckpt.get("config", {}).get("image_size") if isinstance(ckpt, dict) else None
     if size != image_size:
-        raise ValueError(f"{path} works at {size} px but --image_size is {image_size}")
+        raise DoughUserError(f"{path} works at {size} px but --image_size is {image_size}")
     return ckpt
 
 
@@ -409,15 +414,17 @@ def check_sizes(cfg: TrainWorldModelConfig) -> None:
 def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     check_sizes(cfg)
     if cfg.which not in ("both", "dynamics", "diffusion"):
-        raise ValueError(f"--which must be both, dynamics or diffusion, got {cfg.which!r}")
+        raise DoughUserError(f"--which must be both, dynamics or diffusion, got {cfg.which!r}")
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise DoughUserError(f"--lr_schedule must be cosine or constant, got {cfg.lr_schedule!r}")
     if not cfg.repo_id:
-        raise ValueError("--repo_id is required")
+        raise DoughUserError("--repo_id is required")
     if cfg.unroll_steps < 1 or not 0.0 <= cfg.unroll_from <= 1.0:
-        raise ValueError(
+        raise DoughUserError(
             f"need --unroll_steps >= 1 and --unroll_from in [0, 1], got {cfg.unroll_steps} and {cfg.unroll_from}"
         )
     if cfg.widen < 1 or (cfg.widen > 1 and not (cfg.init_dynamics or cfg.init_diffusion)):
-        raise ValueError(
+        raise DoughUserError(
             f"--widen={cfg.widen} needs to be >= 1, and > 1 only with --init_dynamics or --init_diffusion "
             "(it grows a trained checkpoint; a fresh model takes its width from --dynamics_channels / "
             "--diffusion_channels)"

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from lerobot_dough.experiment.metrics import AttemptResult
 from lerobot_dough.experiment.policies import PolicySpec, load_policy
 from lerobot_dough.experiment.report import write_report_files
+from lerobot_dough.utils.errors import DoughUserError
 
 log = logging.getLogger(__name__)
 
@@ -146,14 +147,14 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
     from lerobot_dough.envs.tasks import EVAL_TASKS
 
     if cfg.n_attempts < 1:
-        raise ValueError(f"n_attempts must be >= 1, got {cfg.n_attempts}")
+        raise DoughUserError(f"n_attempts must be >= 1, got {cfg.n_attempts}")
     specs = [PolicySpec.parse(p) for p in cfg.policies]
     if len({s.name for s in specs}) != len(specs):
-        raise ValueError(f"policy names must be unique: {[s.name for s in specs]}")
+        raise DoughUserError(f"policy names must be unique: {[s.name for s in specs]}")
     tasks = cfg.tasks or list(EVAL_TASKS)
     unknown = [t for t in tasks if t not in EVAL_TASKS]
     if unknown:
-        raise ValueError(f"unknown evaluation task(s) {unknown}; known: {sorted(EVAL_TASKS)}")
+        raise DoughUserError(f"unknown evaluation task(s) {unknown}; known: {sorted(EVAL_TASKS)}")
     random_source = (cfg.random_repo_id, cfg.random_root) if cfg.random_repo_id and cfg.random_root else None
     out = Path(cfg.output_dir)
     jobs = [

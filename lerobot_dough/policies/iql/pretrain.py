@@ -30,6 +30,7 @@ from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder
 from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, open_dataset
 from lerobot_dough.utils.cli import run_command
+from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
@@ -130,16 +131,18 @@ def _load_frames(cfg: PretrainConfig) -> tuple[Tensor, Tensor | None]:
 def pretrain(cfg: PretrainConfig) -> Path:
     """Train the encoder contrastively; returns the path of the written encoder weights."""
     if cfg.loss not in LOSSES:
-        raise ValueError(f"loss must be one of {LOSSES}, got {cfg.loss!r}.")
+        raise DoughUserError(f"loss must be one of {LOSSES}, got {cfg.loss!r}.")
     if cfg.batch_size < 2:
-        raise ValueError("contrastive learning needs batch_size >= 2 (the other frames are the negatives).")
+        raise DoughUserError(
+            "contrastive learning needs batch_size >= 2 (the other frames are the negatives)."
+        )
     set_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     images, goals = _load_frames(cfg)
     n = images.shape[0]
     if n < 2:
-        raise ValueError(f"the dataset has {n} frame(s); contrastive learning needs at least 2.")
+        raise DoughUserError(f"the dataset has {n} frame(s); contrastive learning needs at least 2.")
     device = torch.device(cfg.device)
     encoder = GoalConditionedEncoder(
         images.shape[1:],

@@ -1,0 +1,61 @@
+"""A bad choice-valued flag ends a command with its name and exit code 2, before any work and without a
+traceback (the way argparse reports a bad option)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["pretrain", "--dataset.repo_id=local/none", "--loss=cosine"],
+            "loss must be one of ('ntxent', 'triplet')",
+        ),
+        (
+            ["augment", "--source_repo_id=local/a", "--output_repo_id=local/b", "--method=mixup"],
+            "--method must be one of ['all', 'crop', 'model'], got 'mixup'",
+        ),
+        (
+            ["augment", "--source_repo_id=local/a", "--output_repo_id=local/b", "--crop_vertical=top"],
+            "--crop_vertical must be 'table' or 'random', got 'top'",
+        ),
+        (["train-world-model", "--repo_id=local/none", "--which=both_"], "--which must be both, dynamics or"),
+        (
+            ["train-world-model", "--repo_id=local/none", "--lr_schedule=step"],
+            "--lr_schedule must be cosine or",
+        ),
+        (["evaluate", "--tasks=[place_r,fold]"], "unknown evaluation task(s) ['fold']"),
+    ],
+    ids=[
+        "pretrain-loss",
+        "augment-method",
+        "augment-crop_vertical",
+        "wm-which",
+        "wm-lr_schedule",
+        "evaluate-tasks",
+    ],
+)
+def test_a_bad_choice_is_named_without_a_traceback(args: list[str], message: str, tmp_path: Path) -> None:
+    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
+    proc = subprocess.run(
+        [str(BIN / "lerobot-dough"), *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 2, (proc.stdout[-2000:], proc.stderr[-3000:])
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert message in proc.stderr, proc.stderr[-3000:]
+    assert not any(tmp_path.iterdir()) or not any((tmp_path / "home").rglob("*.parquet"))
