@@ -21,7 +21,7 @@ import multiprocessing as mp
 import shutil
 from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +63,14 @@ class CollectConfig:
     max_steps: int | None = None
     #: Goals played per session, in order: some of block | dent | split | smooth | snail.
     goals: tuple[str, ...] = GOAL_NAMES
+    #: Players first hover over a new goal the dough does not touch (thesis Fig. 5.2; at most a fifth of the step
+    #: limit); false: they go straight to work (short episodes teach a policy to hover otherwise).
+    warmup: bool = True
+    #: Practice episodes recorded after the sessions: the evaluation tasks' start states (a fresh piece next to
+    #: the gripper), shifted sideways at random, the 8 tasks in turn (lerobot_dough.dataset.practice).
+    practice_episodes: int = 0
+    #: Step limit of a practice episode (default: its task's horizon, 10 or 50).
+    practice_max_steps: int | None = None
     #: Worker processes playing sessions side by side, each into its own shard (merged at the end).
     workers: int = 2
     #: Seed of the sessions' goals and doughs (session s draws from (seed, s)) and of the train/test split.
@@ -84,7 +92,9 @@ class CollectConfig:
         for name in self.goals:
             if name not in GOAL_NAMES:
                 raise ValueError(f"unknown goal {name!r}; expected some of {GOAL_NAMES}")
-        for key in ("num_sessions", "num_episodes", "max_steps"):
+        if self.practice_episodes < 0:
+            raise ValueError(f"--practice_episodes must be >= 0, got {self.practice_episodes}")
+        for key in ("num_sessions", "num_episodes", "max_steps", "practice_max_steps"):
             value = getattr(self, key)
             if value is not None and value < 1:
                 raise ValueError(f"--{key} must be >= 1, got {value}")
@@ -112,6 +122,8 @@ class CollectConfig:
             "workers": self.workers,  # session s is played by worker s % workers, into that worker's shard
             "goals": list(self.goals),
             "max_steps": self.step_limit,
+            "warmup": None if self.warmup else False,  # None: as recorded before the flag existed
+            "practice_max_steps": self.practice_max_steps,
             "fidelity": self.fidelity or PRESETS[self.preset][2],
             "use_videos": self.use_videos,
         }
@@ -124,15 +136,28 @@ class CollectConfig:
         return Path(HF_LEROBOT_HOME) / self.repo_id
 
 
-def _episodes_to_play(cfg: CollectConfig) -> list[tuple[int, int]]:
-    """(session, goal index) pairs in order, capped by ``num_episodes``."""
-    pairs = [(s, g) for s in range(cfg.sessions) for g in range(len(cfg.goals))]
-    return pairs[: cfg.num_episodes] if cfg.num_episodes is not None else pairs
+#: Practice episode p is recorded as session PRACTICE_SESSION + p (game sessions stay below it, however many).
+PRACTICE_SESSION: int = 1_000_000
+#: A practice episode ends with this many actions that hold the gripper still: a task runs to its horizon, so
+#: a policy must learn to stop once the shape is there, not only how to get there.
+PRACTICE_HOLD_STEPS: int = 2
+
+
+def _episodes_to_play(cfg: CollectConfig) -> list[tuple[int, str]]:
+    """(session, goal) pairs in order: the sessions' goals, capped by ``num_episodes``, then the practice
+    episodes (one each, as session PRACTICE_SESSION + p)."""
+    from lerobot_dough.dataset.practice import practice_task
+
+    pairs = [(s, name) for s in range(cfg.sessions) for name in cfg.goals]
+    if cfg.num_episodes is not None:
+        pairs = pairs[: cfg.num_episodes]
+    practice = [(PRACTICE_SESSION + p, practice_task(p).goal_name) for p in range(cfg.practice_episodes)]
+    return pairs + practice
 
 
 def _count_recorded(cfg: CollectConfig, shards: list[Path]) -> int:
     """Episodes of this collection's plan that the shards hold."""
-    planned = {(s, cfg.goals[g]) for s, g in _episodes_to_play(cfg)}
+    planned = set(_episodes_to_play(cfg))
     count = 0
     for shard in shards:
         with contextlib.suppress(
@@ -156,12 +181,13 @@ def play_sessions(
     shard: Path,
     on_episode: Callable[[], object] | None = None,
 ) -> int:
-    """Play ``sessions`` in one process into ``shard``; returns the number of episodes recorded now.
+    """Play ``sessions`` (game sessions and practice episodes) in one process into ``shard``; returns the number
+    of episodes recorded now.
 
     ``on_episode`` is called after each recorded episode (the progress bar of a one-worker collection).
     """
     from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
-    from lerobot_dough.reward import compute_reward
+    from lerobot_dough.dataset.practice import practice_start
     from lerobot_dough.sim import DoughCell
     from lerobot_dough.sim.config import CellConfig
 
@@ -172,49 +198,96 @@ def play_sessions(
     with DoughRecorder.create(f"{cfg.repo_id}_shard{worker}", shard, use_videos=cfg.use_videos) as rec:
         for session in sessions:
             rng = np.random.default_rng([cfg.seed, session])
-            profile = PlayerProfile.sample(rng)
+            practice = session >= PRACTICE_SESSION
+            start = practice_start(session - PRACTICE_SESSION, rng) if practice else None
+            step_limit = cfg.step_limit
+            if start is not None:
+                step_limit = cfg.practice_max_steps or start.task.horizon
+            profile = PlayerProfile.sample(rng, step_limit)
+            if practice or not cfg.warmup:  # practice: the gripper starts next to the dough
+                profile = replace(profile, warmup_moves=0)
             player = f"scripted-{session:03d}"
             cell = DoughCell(CellConfig.preset(fidelity).validate(), seed=int(rng.integers(2**31)))
-            cell.reset(seed=int(rng.integers(2**31)))
             demo = ScriptedDemonstrator(profile, rng)
-            for g, name in enumerate(cfg.goals):
+            hold = PRACTICE_HOLD_STEPS if practice else 0
+            episode = _Episode(rec, cell, demo, session, player, step_limit, fidelity, profile.__dict__, hold)
+            if start is not None:
+                cell.reset(start.layout, start.gripper, seed=int(rng.integers(2**31)))
+                name = start.task.goal_name
+                if (session, name) in wanted and (session, name) not in done:
+                    meta = {"goal_x_offset": start.goal_offset, "practice": start.task.task_id}
+                    episode.play(name, start.goal(), {**meta, "shift": start.shift})
+                    recorded += 1
+                    if on_episode is not None:
+                        on_episode()
+                continue
+            cell.reset(seed=int(rng.integers(2**31)))
+            for name in cfg.goals:
                 goal, offset = collection_goal(name, rng)
-                if (session, g) not in wanted or (session, name) in done:
+                if (session, name) not in wanted or (session, name) in done:
                     continue
-                demo.reset()
-                image = cell.render()
-                iou = compute_reward(image, goal).iou
-                rec.start_episode(
-                    name,
-                    goal,
-                    "scripted",
-                    player_id=player,
-                    session=session,
-                    initial_iou=iou,
-                    meta={"goal_x_offset": offset, "profile": profile.__dict__, "fidelity": fidelity},
-                )
-                for _ in range(cfg.step_limit):
-                    state = cell.gripper_state.astype(np.float32)
-                    planned = demo.next_action(image, goal, state)
-                    cell.step(planned.action)
-                    next_image = cell.render()
-                    next_iou = compute_reward(next_image, goal).iou
-                    rec.add_transition(
-                        image,
-                        state,
-                        planned.action,
-                        reward=next_iou,
-                        iou_before=iou,
-                        keyframe=planned.keyframe,
-                    )
-                    image, iou = next_image, next_iou
-                    if demo.wants_next_goal(iou):  # the player sees the running score and presses "Next goal"
-                        break
-                rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
+                episode.play(name, goal, {"goal_x_offset": offset})
                 recorded += 1
                 if on_episode is not None:
                     on_episode()
     return recorded
+
+
+@dataclass
+class _Episode:
+    """Plays one goal of a session on ``cell`` with ``demo`` into ``rec``."""
+
+    rec: DoughRecorder
+    cell: Any
+    demo: Any
+    session: int
+    player: str
+    step_limit: int
+    fidelity: str
+    profile: dict[str, Any]
+    #: Actions that hold the gripper still after the player is satisfied (practice: the task's time is not up).
+    hold_steps: int = 0
+
+    def play(self, name: str, goal: np.ndarray, meta: dict[str, Any]) -> None:
+        from lerobot_dough.reward import compute_reward
+
+        cell, demo, rec = self.cell, self.demo, self.rec
+        demo.reset()
+        image = cell.render()
+        iou = compute_reward(image, goal).iou
+        rec.start_episode(
+            name,
+            goal,
+            "scripted",
+            player_id=self.player,
+            session=self.session,
+            initial_iou=iou,
+            meta={**meta, "profile": self.profile, "fidelity": self.fidelity},
+        )
+        satisfied = False
+        for _ in range(self.step_limit):
+            state = cell.gripper_state.astype(np.float32)
+            planned = demo.next_action(image, goal, state)
+            cell.step(planned.action)
+            next_image = cell.render()
+            next_iou = compute_reward(next_image, goal).iou
+            rec.add_transition(
+                image, state, planned.action, reward=next_iou, iou_before=iou, keyframe=planned.keyframe
+            )
+            image, iou = next_image, next_iou
+            if demo.wants_next_goal(iou):  # the player sees the running score and presses "Next goal"
+                satisfied = True
+                break
+        for _ in range(
+            self.hold_steps if satisfied else 0
+        ):  # a satisfied player keeps the gripper still: the shape stays
+            state = cell.gripper_state.astype(np.float32)
+            cell.step(state.astype(np.float64))
+            next_image = cell.render()
+            next_iou = compute_reward(next_image, goal).iou
+            rec.add_transition(image, state, state, reward=next_iou, iou_before=iou)
+            image, iou = next_image, next_iou
+        rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
 
 
 #: Shape of the collection's goal-offset distribution, Beta(a, a) over ``offset_bounds``: a < 1 favours the ends
@@ -253,7 +326,7 @@ def _flags(settings: dict[str, Any]) -> str:
             value = "[" + ",".join(map(str, value)) + "]"
         return f"--{key}={str(value).lower() if isinstance(value, bool) else value}"
 
-    return " ".join(flag(k, v) for k, v in settings.items())
+    return " ".join(flag(k, v) for k, v in settings.items() if v is not None)  # None: the flag's default
 
 
 def check_resume(cfg: CollectConfig, root: Path) -> None:
@@ -449,7 +522,8 @@ def collect(cfg: CollectConfig) -> Path:
     _write_settings(cfg, root)
     shards = _shard_dirs(root, cfg.workers)
     sessions = sorted({s for s, _ in _episodes_to_play(cfg)})
-    assignment = [sessions[k :: cfg.workers] for k in range(cfg.workers)]
+    # Session s is worker s % workers's, however many sessions and practice episodes a resume adds.
+    assignment = [[s for s in sessions if s % cfg.workers == k] for k in range(cfg.workers)]
     total = 0
     wanted = set(_episodes_to_play(cfg))
     # One bar over the episodes (the ones recorded by an earlier run count as done).

@@ -30,7 +30,7 @@ pressing "Next goal" anyway.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -73,6 +73,8 @@ EMPTY: float = 0.01
 SOLID: float = 0.03
 #: Scores below this mean the dough has not reached the (new) goal yet: no reason to give up.
 NEAR_ZERO: float = 0.05
+#: Warm-up moves take at most 1 / WARMUP_SHARE of a goal's step limit (6-21 moves suit the thesis game's 100).
+WARMUP_SHARE: int = 5
 #: However long a goal takes, the player's bar does not drop below this score.
 MIN_BAR: float = 0.6
 #: A stuck player settles for a score this close to the best one seen for the goal.
@@ -100,7 +102,16 @@ class PlayerProfile:
     warmup_moves: int = 0
 
     @classmethod
-    def sample(cls, rng: np.random.Generator) -> PlayerProfile:
+    def sample(cls, rng: np.random.Generator, step_limit: int | None = None) -> PlayerProfile:
+        """A random player. ``step_limit`` (actions per goal) caps the warm-up moves: people explore a new goal
+        for a share of the time they have, and 6-21 moves would fill a short episode with hovering."""
+        profile = cls._sample(rng)
+        if step_limit is not None:
+            profile = replace(profile, warmup_moves=min(profile.warmup_moves, step_limit // WARMUP_SHARE))
+        return profile
+
+    @classmethod
+    def _sample(cls, rng: np.random.Generator) -> PlayerProfile:
         return cls(
             click_noise=float(rng.uniform(0.003, 0.015)),
             random_action_prob=float(rng.uniform(0.0, 0.06)),

@@ -97,3 +97,16 @@ def test_collect_flags_are_checked_before_anything_runs() -> None:
         CollectConfig(seed=-1)
     with pytest.raises(ValueError, match="--fidelity must be one of"):
         CollectConfig(fidelity="ultra")
+
+
+def test_practice_episodes_resume_in_their_own_sessions(tmp_path: Path) -> None:
+    root = tmp_path / "practice"
+    collect(_cfg(root, num_sessions=1, practice_episodes=1, practice_max_steps=2))
+    with pytest.raises(CollectSettingsError, match=r"practice_max_steps: recorded 2, now 3"):
+        collect(_cfg(root, num_sessions=1, practice_episodes=2, practice_max_steps=3))
+    # More practice episodes resume: the first is not played again, the new one is the next task (place_l).
+    collect(_cfg(root, num_sessions=1, practice_episodes=2, practice_max_steps=2))
+    lines = [json.loads(line) for line in (root / EPISODES_SIDECAR).read_text().splitlines()]
+    practice = sorted((r["session"], r["meta"]["practice"]) for r in lines if "practice" in r.get("meta", {}))
+    assert practice == [(1_000_000, "place_r"), (1_000_001, "place_l")], lines
+    assert sorted(r["session"] for r in lines) == [0, 1_000_000, 1_000_001]
