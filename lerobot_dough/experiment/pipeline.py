@@ -28,7 +28,7 @@ import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -90,6 +90,13 @@ class Preset:
     collect_episodes: int | None = None
     #: Override the collect preset's step limit per goal.
     collect_max_steps: int | None = None
+    #: Scripted players hover over a new goal first (collect --warmup).
+    collect_warmup: bool = True
+    #: Practice episodes in D_src: the evaluation tasks' start states shifted sideways (collect
+    #: --practice_episodes), so that D_src covers the states the tasks start from.
+    practice_episodes: int = 0
+    #: Step limit of a practice episode (None: its task's horizon).
+    practice_max_steps: int | None = None
     #: Evaluate on these task ids only (empty: all 8).
     tasks: tuple[str, ...] = ()
     #: Training seeds of every IQL variant and of the BC baseline: the report gives mean and 95 % CI over them.
@@ -119,8 +126,10 @@ class Preset:
 
 
 #: IQL settings of the CPU presets: relative rewards (IoU changes, thesis 5.1.3) scaled so that advantages of a
-#: few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount (episodes are 4-10 steps).
-_CPU_IQL = {"relative_rewards": True, "reward_scale": 30.0, "discount": 0.9}
+#: few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount (episodes are 4-10 steps). The frozen
+#: encoder gives 64 features, not the thesis's 16: on the study's D_src the 16-d features left IQL's last-state sum
+#: at -0.199 +- 0.449, 64 at +0.188 +- 0.234 (docs/results/README.md).
+_CPU_IQL = {"relative_rewards": True, "reward_scale": 30.0, "discount": 0.9, "encoder_feature_dim": 64}
 
 PRESETS: dict[str, Preset] = {
     # Every stage runs and the policies learn, at sizes that fit 15 minutes on a 2-core CPU machine.
@@ -142,8 +151,10 @@ PRESETS: dict[str, Preset] = {
         device="cpu",
         eval_fidelity="fast",
         expected_time="about 11 min on 2 CPU cores (docs/results/quick)",
-        collect_episodes=150,
+        collect_episodes=100,
         collect_max_steps=8,
+        practice_episodes=48,
+        practice_max_steps=12,
         seeds=(0,),
         frozen_encoder=True,
         pretrain_on="src",
@@ -154,10 +165,11 @@ PRESETS: dict[str, Preset] = {
         model_k=0,
         model_reproject="none",
     ),
-    # The thesis's question on a CPU, sized to about 2 h on 2 cores: 200 scripted episodes (~1800 source
-    # transitions, a quarter of the thesis's: few demonstrations are where augmentation should matter), the
-    # variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit: f_model writes
-    # ~10 transitions/s here), 3 seeds each, 2 attempts per task.
+    # The thesis's question on a CPU, sized to about 2 h on 2 cores: 100 game episodes and 120 practice episodes
+    # from the evaluation tasks' start states (~2800 source transitions, less than half of the thesis's: few
+    # demonstrations are where augmentation should matter), the variants of Table 5.1 up to factor 9 for crop and
+    # 3 for f_model (D_model9 does not fit: f_model writes ~10 transitions/s here), 3 seeds each, 3 attempts per
+    # task.
     "study": Preset(
         collect_preset="thesis",
         variants=("src", "crop1", "crop3", "crop9", "model1", "model3", "all"),
@@ -173,12 +185,14 @@ PRESETS: dict[str, Preset] = {
         iql_steps=10000,
         iql_batch=64,
         iql_eval_freq=2500,
-        n_attempts=2,
+        n_attempts=3,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 2 h on 2 CPU cores (docs/results/study: 2 h 07 min on a shared machine)",
-        collect_episodes=200,
+        expected_time="about 2 h on 2 CPU cores (docs/results/study, with the earlier 2127-frame D_src: 2 h 07 min)",
+        collect_episodes=100,
         collect_max_steps=10,
+        practice_episodes=120,
+        practice_max_steps=20,
         seeds=(0, 1, 2),
         frozen_encoder=True,
         pretrain_on="src",
@@ -227,11 +241,16 @@ class ExperimentConfig:
     seed: int = 0
     #: Skip the baselines (goal-conditioned behaviour cloning and ACT).
     skip_bc: bool = False
+    #: Train only these of the preset's dataset variants, e.g. [src] (default: all of them).
+    variants: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         # Here rather than only in run_experiment: a bad flag then ends in one line (see run_command).
         if self.preset not in PRESETS:
             raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
+        offered = PRESETS[self.preset].variants
+        if unknown := [v for v in self.variants if v not in offered]:
+            raise ValueError(f"--variants: {unknown} not among preset {self.preset!r}'s {list(offered)}")
 
 
 class _Stages:
@@ -296,6 +315,9 @@ def _stage_collect(cfg: ExperimentConfig, preset: Preset, out: Path) -> dict[str
             preset=preset.collect_preset,
             num_episodes=preset.collect_episodes,
             max_steps=preset.collect_max_steps,
+            warmup=preset.collect_warmup,
+            practice_episodes=preset.practice_episodes,
+            practice_max_steps=preset.practice_max_steps,
             workers=cfg.workers,
             seed=cfg.seed,
         )
@@ -434,13 +456,18 @@ def _dataset_cfgs(datasets: list[dict]):
 def _stage_pretrain(
     name: str, datasets: list[dict], preset: Preset, out: Path, device: str, seed: int
 ) -> dict:
+    from lerobot_dough.policies.iql.configuration_iql import IQLConfig
     from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
 
+    iql = IQLConfig(**preset.iql_options)  # the encoder's sizes must be those of the policies that load it
     path = pretrain(
         PretrainConfig(
             dataset=_dataset_cfgs(datasets)[0],
             output_dir=str(out / "pretrain" / name),
             epochs=preset.pretrain_epochs,
+            feature_dim=iql.encoder_feature_dim,
+            channels=iql.encoder_channels,
+            goal_hidden_dim=iql.goal_hidden_dim,
             downsample=preset.encoder_downsample,
             device=device,
             seed=seed,
@@ -570,6 +597,8 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; choose one of {sorted(PRESETS)}")
     preset = PRESETS[cfg.preset]
+    if cfg.variants:
+        preset = replace(preset, variants=tuple(cfg.variants))
     device = cfg.device or preset.device
     if device.startswith("cuda"):
         import torch

@@ -130,3 +130,22 @@ def test_unknown_preset_and_task_are_rejected(tmp_path: Path) -> None:
 
     with pytest.raises(ValueError, match="unknown evaluation task"):
         evaluate(EvaluateConfig(tasks=["no_such_task"], output_dir=tmp_path))
+
+
+def test_variants_flag_trains_only_the_chosen_variants(experiment: Path, tmp_path: Path) -> None:
+    import shutil
+
+    with pytest.raises(ValueError, match=r"--variants: \['crop9'\] not among preset 'tiny-test'"):
+        pipeline.ExperimentConfig(preset="tiny-test", variants=("crop9",))
+    out = tmp_path / "src_only"
+    shutil.copytree(experiment, out)
+    for record in (out / "stages").glob("*.json"):  # keep the data stages, redo the training and evaluation
+        if record.stem.startswith(("iql_", "bc_", "evaluate", "report")):
+            record.unlink()
+    shutil.rmtree(out / "train")
+    pipeline.run_experiment(
+        pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1, variants=("src",))
+    )
+    trained = sorted(p.stem for p in (out / "stages").glob("iql_*.json"))
+    assert trained == ["iql_src_s0", "iql_src_s1"]
+    assert "iql_crop1" not in (out / "report.md").read_text()
