@@ -150,7 +150,7 @@ PRESETS: dict[str, Preset] = {
         n_attempts=1,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 11 min on 2 CPU cores (docs/results/quick)",
+        expected_time="about 5 min on 2 CPU cores (docs/results/quick: 4 min 24 s)",
         collect_episodes=100,
         collect_max_steps=8,
         practice_episodes=48,
@@ -165,11 +165,11 @@ PRESETS: dict[str, Preset] = {
         model_k=0,
         model_reproject="none",
     ),
-    # The thesis's question on a CPU, sized to about 2 h on 2 cores: 100 game episodes and 120 practice episodes
-    # from the evaluation tasks' start states (~2800 source transitions, less than half of the thesis's: few
-    # demonstrations are where augmentation should matter), the variants of Table 5.1 up to factor 9 for crop and
-    # 3 for f_model (D_model9 does not fit: f_model writes ~10 transitions/s here), 3 seeds each, 3 attempts per
-    # task.
+    # The thesis's question on a CPU, within 2 h on 2 cores (46 min measured): 100 game episodes and 120
+    # practice episodes from the evaluation tasks' start states (~2800 source transitions, less than half of the
+    # thesis's: few demonstrations are where augmentation should matter), the variants of Table 5.1 up to factor
+    # 9 for crop and 3 for f_model (D_model9 does not fit: f_model writes ~10 transitions/s here), 3 seeds each,
+    # 3 attempts per task.
     "study": Preset(
         collect_preset="thesis",
         variants=("src", "crop1", "crop3", "crop9", "model1", "model3", "all"),
@@ -188,7 +188,7 @@ PRESETS: dict[str, Preset] = {
         n_attempts=3,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 2 h on 2 CPU cores (docs/results/study, with the earlier 2127-frame D_src: 2 h 07 min)",
+        expected_time="about 46 min on 2 CPU cores (docs/results/study: 45 min 36 s)",
         collect_episodes=100,
         collect_max_steps=10,
         practice_episodes=120,
@@ -227,7 +227,7 @@ PRESETS: dict[str, Preset] = {
 @dataclass
 class ExperimentConfig:
     #: Experiment preset: quick | study | thesis (quick: every stage at demo size, minutes on a CPU; study:
-    #: the CPU study, about 2 h on 2 cores; thesis: the thesis's sizes, for a GPU).
+    #: the CPU study, about 46 min on 2 cores; thesis: the thesis's sizes, for a GPU).
     preset: str = "quick"
     #: Where datasets, models, checkpoints, the evaluation and report.md go.
     output_dir: Path = Path("outputs/experiment")
