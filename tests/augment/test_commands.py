@@ -66,10 +66,14 @@ def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
     x, a = torch.rand(2, 3, 32, 32) * 2 - 1, torch.rand(2, 4)
     with torch.no_grad():
         torch.testing.assert_close(grown(x, a, a), narrow(x, a, a), atol=1e-5, rtol=1e-4)
-    with pytest.raises(ValueError, match="--widen=2 needs"):
-        cli_main(["train-world-model", *args[:-1], "--widen=2"])
-    with pytest.raises(ValueError, match="works at 32 px but --image_size is 16"):
-        cli_main(["train-world-model", *args, "--image_size=16"])
+    capfd.readouterr()
+    for bad, message in (
+        ([*args[:-1], "--widen=2"], "--widen=2 needs"),
+        ([*args, "--image_size=16"], "works at 32 px but --image_size is 16"),
+    ):
+        with pytest.raises(SystemExit) as refused:  # a user's mistake: one line and exit code 2
+            cli_main(["train-world-model", *bad])
+        assert refused.value.code == 2 and message in capfd.readouterr().err
     with pytest.raises(FileNotFoundError, match="no checkpoint to fine-tune from"):
         cli_main(["train-world-model", *args[:-1], f"--init_dynamics={tmp_path / 'missing.pt'}"])
     cli_main(

@@ -164,9 +164,10 @@ def test_cli_shard_and_merge_with_torchrun(toy_root, tmp_path) -> None:
     assert src_eps == [(c, e) for c in (1, 2) for e in range(3)]  # every (copy, episode) exactly once
 
 
-def test_cli_rejects_bad_arguments(toy_root, tmp_path) -> None:
-    with pytest.raises(ValueError, match="--method"):
+def test_cli_rejects_bad_arguments(toy_root, tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as refused:  # a user's mistake: one line and exit code 2
         cli_main(["augment", "--method=blur", "--source_repo_id=a", "--output_repo_id=b"])
+    assert refused.value.code == 2 and "--method must be one of" in capsys.readouterr().err
     with pytest.raises(ValueError, match="models_dir"):
         augment(_cfg(toy_root, tmp_path / "x", method="model"))
     with pytest.raises(ValueError, match="out of range"):
