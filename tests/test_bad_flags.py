@@ -3,14 +3,10 @@ traceback (the way argparse reports a bad option)."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-
-BIN = Path(sys.executable).parent
+from test_documented_commands import run_dough
 
 
 @pytest.mark.parametrize(
@@ -45,17 +41,8 @@ BIN = Path(sys.executable).parent
     ],
 )
 def test_a_bad_choice_is_named_without_a_traceback(args: list[str], message: str, tmp_path: Path) -> None:
-    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
-    proc = subprocess.run(
-        [str(BIN / "lerobot-dough"), *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,
-        timeout=300,
-        check=False,
-    )
+    proc = run_dough(args, cwd=tmp_path)
     assert proc.returncode == 2, (proc.stdout[-2000:], proc.stderr[-3000:])
     assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert message in proc.stderr, proc.stderr[-3000:]
-    assert not any(tmp_path.iterdir()) or not any((tmp_path / "home").rglob("*.parquet"))
+    assert not any(tmp_path.rglob("*.parquet"))  # nothing was written

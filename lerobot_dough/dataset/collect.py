@@ -215,8 +215,12 @@ def play_sessions(
                 cell.reset(start.layout, start.gripper, seed=int(rng.integers(2**31)))
                 name = start.task.goal_name
                 if (session, name) in wanted and (session, name) not in done:
-                    meta = {"goal_x_offset": start.goal_offset, "practice": start.task.task_id}
-                    episode.play(name, start.goal(), {**meta, "shift": start.shift})
+                    meta = {
+                        "goal_x_offset": start.goal_offset,
+                        "practice": start.task.task_id,
+                        "shift": start.shift,
+                    }
+                    episode.play(name, start.goal(), meta)
                     recorded += 1
                     if on_episode is not None:
                         on_episode()
