@@ -25,6 +25,13 @@ GOAL_NAMES: tuple[str, ...] = ("block", "dent", "split", "smooth", "snail")
 FREE_MODE_TASK: str = "free"
 #: Image row of the table surface as a fraction of the image height (goal shapes stand on it; y down).
 TABLE_ROW_FRACTION: float = 0.75
+#: The goal line drawn over display images (the game, ``DoughEnv.render()``): dashes of these RGB colours
+#: alternate along it, dashed yellow-magenta as in the thesis (5.1.1).
+GOAL_LINE_COLORS: tuple[tuple[int, int, int], ...] = ((255, 0, 255), (255, 255, 0))
+#: Dash length and line width of the goal line in pixels of a display image (``DISPLAY_IMAGE_HW``); other image
+#: sizes scale them with the image width.
+GOAL_LINE_DASH: int = 10
+GOAL_LINE_WIDTH: int = 3
 
 # --- Actions <x, y, gamma, d> (thesis 4.1.1 and 5.1.3) -------------------------------------------------------
 ACTION_NAMES: tuple[str, ...] = ("x", "y", "gamma", "d")

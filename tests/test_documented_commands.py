@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import shlex
 import signal
 import subprocess
 import sys
@@ -297,3 +298,60 @@ def test_readme_fast_train_then_plain_python_loading(collected: Path, tmp_path: 
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.split()[-2:] == ["IQLPolicy", "True"]
+
+
+def _documented_lerobot_eval() -> list[str]:
+    """docs/tasks.md's lerobot-eval command (its "What lerobot-eval reports" block), split as a shell splits it."""
+    text = (Path(__file__).parents[1] / "docs" / "tasks.md").read_text()
+    section = text[text.index("### What lerobot-eval reports") :]
+    start = section.index("```bash\n") + len("```bash\n")
+    command = shlex.split(section[start : section.index("```", start)].replace("\\\n", " "))
+    assert command[0] == "lerobot-eval", command
+    return command
+
+
+def test_readme_shows_the_documented_lerobot_eval_command() -> None:
+    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().replace("\\\n", " ").split())
+    assert " ".join(_documented_lerobot_eval()) in readme
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_documented_lerobot_eval_writes_the_dough_metrics_and_videos(collected: Path, tmp_path: Path) -> None:
+    # A checkpoint at the documented path, from the fast trainer (same checkpoint format as lerobot-train's).
+    _ok(
+        run_dough(
+            [
+                "train",
+                "--dataset.repo_id=local/dough_src",
+                f"--dataset.root={collected}",
+                "--output_dir=outputs/train/iql",
+                "--steps=2",
+                "--batch_size=4",
+                "--eval_freq=0",
+            ],
+            tmp_path,
+        )
+    )
+    # The documented command, made small: the last of a repeated flag wins.
+    small = ["--env.fidelity=fast", "--env.episode_length=2", "--eval.n_episodes=1"]
+    proc = _ok(
+        subprocess.run(
+            [str(BIN / "lerobot-eval"), *_documented_lerobot_eval()[1:], *small],
+            cwd=tmp_path,
+            env=_env(tmp_path),
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+    )
+    out = tmp_path / "outputs" / "eval" / "dent"
+    metrics = json.loads((out / "dough_metrics.json").read_text())
+    assert metrics["aggregated"]["n_episodes"] == 1 and metrics["env"]["task"] == "dent"
+    (episode,) = metrics["per_episode"]
+    assert episode["final_iou"] == episode["ious"][-1] and len(episode["ious"]) == 3
+    assert (out / "eval_info.json").is_file() and (
+        out / "videos" / "dough_0" / "eval_episode_0.mp4"
+    ).is_file()
+    assert "dough metrics over 1 episodes" in proc.stderr

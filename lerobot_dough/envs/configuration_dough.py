@@ -3,12 +3,21 @@
 ``--env.task`` takes an evaluation task id (``place_r``, ``place_l``, ``dent``, ``cut``, ``smooth``, ``push``,
 ``merge``, ``snail``), a goal name (``block``, ..., random start and goal offset) or ``free``; the gym id is
 ``gym_dough/<CamelCase>-v0`` (e.g. ``gym_dough/PlaceR-v0``), registered by importing ``lerobot_dough.envs``.
+
+Besides LeRobot's reward metrics, the envs it builds report the dough metrics (IoU of s_0, the last and the best
+state, ``lerobot_dough.envs.eval_metrics``): logged when the evaluation ends and written to
+``dough_metrics.json`` in ``--output_dir``; their videos show the goal line (``--env.goal_outline``).
 """
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
+import gymnasium as gym
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.processor import PolicyProcessorPipeline, RenameObservationsProcessorStep
@@ -24,6 +33,9 @@ from lerobot_dough.constants import (
     OBS_STATE,
     POLICY_IMAGE_SIZE,
 )
+
+if TYPE_CHECKING:
+    from lerobot_dough.envs.eval_metrics import MetricsOutput
 
 
 def gym_name(task: str) -> str:
@@ -60,6 +72,13 @@ class DoughEnvConfig(EnvConfig):
     randomize_appearance: bool = False
     # Gymnasium render mode: rgb_array (the only one).
     render_mode: str = "rgb_array"
+    # Draw the goal line over rendered frames (lerobot-eval's videos), as the game shows it. The policy's
+    # observation image never has it.
+    goal_outline: bool = True
+    # Where the dough metrics (IoU of s_0, last and best state per episode, and averages) go as JSON. None:
+    # dough_metrics.json in the --output_dir of the lerobot-eval / lerobot-train command line that set
+    # --env.type=dough (logged only when there is none).
+    metrics_path: str | None = None
     # The env's observation / action features as LeRobot sees them. The goal travels as "environment_state"
     # (the only extra key preprocess_observation forwards).
     features: dict[str, PolicyFeature] = field(
@@ -120,11 +139,79 @@ class DoughEnvConfig(EnvConfig):
             "success_threshold": self.success_threshold,
             "fidelity": self.fidelity,
             "randomize_appearance": self.randomize_appearance,
+            "goal_outline": self.goal_outline,
             # consumed by gym.make: the TimeLimit that lerobot-eval reads as `_max_episode_steps`
             "max_episode_steps": self.horizon,
         }
+
+    def create_envs(
+        self, n_envs: int, use_async_envs: bool = False
+    ) -> dict[str, dict[int, gym.vector.VectorEnv]]:
+        """The vector env ``EnvConfig.create_envs`` builds, recording the dough metrics (``eval_metrics``).
+
+        LeRobot scores only rewards and successes and offers no hook for an env's own metrics; this override is
+        the one place a LeRobot env type decides what its vector env is.
+        """
+        from lerobot_dough.envs.eval_metrics import DoughAsyncVectorEnv, DoughSyncVectorEnv
+
+        gym_id, kwargs, disable_checker = self.gym_id, self.gym_kwargs, self.disable_env_checker
+
+        def make_one() -> gym.Env:
+            return gym.make(gym_id, disable_env_checker=disable_checker, **kwargs)
+
+        fns = [make_one for _ in range(n_envs)]
+        output = self.metrics_output()
+        # As LeRobot: asynchronous only for several envs, autoreset in the same step (its rollout expects that).
+        if use_async_envs and n_envs > 1:
+            vec: gym.vector.VectorEnv = DoughAsyncVectorEnv(
+                fns, output, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, context="forkserver"
+            )
+        else:
+            vec = DoughSyncVectorEnv(fns, output, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+        return {self.type: {0: vec}}
+
+    def metrics_output(self, argv: Sequence[str] | None = None) -> MetricsOutput:
+        """Where the dough metrics go and how many episodes count (see ``metrics_path``).
+
+        The env never sees LeRobot's ``EvalPipelineConfig``; like LeRobot's own config (which re-reads
+        ``--policy.path`` from the command line), the output folder and ``--eval.n_episodes`` are read from the
+        command line, and only from one that chose this env type.
+        """
+        from lerobot.configs.default import EvalConfig
+
+        from lerobot_dough.envs.eval_metrics import METRICS_FILE, MetricsOutput
+
+        args = list(sys.argv[1:] if argv is None else argv)
+        ours = _cli_value(args, "env.type") == self.type
+        path = Path(self.metrics_path) if self.metrics_path else None
+        if path is None and ours and (out := _cli_value(args, "output_dir")):
+            path = Path(out) / METRICS_FILE
+        n_episodes = None
+        if ours:
+            # LeRobot runs whole batches and keeps the first n_episodes; its default applies when none is given.
+            value = _cli_value(args, "eval.n_episodes")
+            n_episodes = int(value) if value else EvalConfig.n_episodes
+        env = {
+            "task": self.task,
+            "episode_length": self.horizon,
+            "action_mode": self.action_mode,
+            "reward_mode": self.reward_mode,
+            "fidelity": self.fidelity,
+        }
+        return MetricsOutput(path=path, max_episodes=n_episodes, env=env)
 
     def get_env_processors(self):
         """Rename ``observation.environment_state`` (the goal) to ``observation.goal``, as in the datasets."""
         rename = RenameObservationsProcessorStep(rename_map={OBS_ENV_STATE: OBS_GOAL})
         return PolicyProcessorPipeline(steps=[rename]), PolicyProcessorPipeline(steps=[])
+
+
+def _cli_value(args: Sequence[str], name: str) -> str | None:
+    """The value of ``--name=value`` / ``--name value`` in ``args``; the last one wins, as in the parser."""
+    option, value = f"--{name}", None
+    for i, arg in enumerate(args):
+        if arg.startswith(option + "="):
+            value = arg.removeprefix(option + "=")
+        elif arg == option and i + 1 < len(args) and not args[i + 1].startswith("--"):
+            value = args[i + 1]
+    return value

@@ -24,6 +24,10 @@ they are truncated after ``episode_length`` steps. ``info["is_success"]`` is IoU
 (random start block and random goal offset per reset; the plain goal name works too where it is not also an
 evaluation task id: ``block`` and ``split``, while ``dent``, ``smooth`` and ``snail`` are evaluation tasks), or
 ``"free"`` (random start, no goal, reward 0). Same seed + same actions give the same images.
+
+``render()`` returns the display image (``DISPLAY_IMAGE_HW``) with the goal line drawn over it as the game draws
+it (``goal_outline=False``: the bare camera image); the observation's ``pixels`` never show the line, so the
+policy sees what it was trained on.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ from lerobot_dough.constants import (
 )
 from lerobot_dough.dataset.relative import to_absolute_action
 from lerobot_dough.envs.tasks import EVAL_TASKS, EvalTask
-from lerobot_dough.reward.goals import random_goal
+from lerobot_dough.reward.goals import draw_goal_line, random_goal
 from lerobot_dough.reward.iou import compute_reward
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
 
@@ -111,6 +115,7 @@ class DoughEnv(gym.Env):
         fidelity: str = "default",
         cell_config: CellConfig | None = None,
         randomize_appearance: bool = False,
+        goal_outline: bool = True,
     ) -> None:
         super().__init__()
         _check_task(task)
@@ -129,6 +134,7 @@ class DoughEnv(gym.Env):
         self.reward_mode = reward_mode
         self.render_mode = render_mode
         self.success_threshold = float(success_threshold)
+        self.goal_outline = bool(goal_outline)
         self.episode_length = task_horizon(task) if episode_length is None else episode_length
         cfg = cell_config if cell_config is not None else CellConfig.preset(fidelity)  # type: ignore[arg-type]
         if randomize_appearance:
@@ -216,7 +222,9 @@ class DoughEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("DoughEnv.render() called with render_mode=None")
             return None
-        return self.cell.render_display()
+        frame = self.cell.render_display()
+        # Only the rendered frame (videos, GIFs) gets the line; observations stay the bare camera image.
+        return draw_goal_line(frame, self._goal) if self.goal_outline else frame
 
     # --- helpers ------------------------------------------------------------------------------------------------
     def to_absolute(self, action: np.ndarray) -> np.ndarray:

@@ -15,12 +15,13 @@ import imageio.v3 as iio
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_dough.constants import GOAL_NAMES
+from lerobot_dough.constants import GOAL_LINE_COLORS, GOAL_NAMES
 from lerobot_dough.reward.goals import goal_polyline, make_goal, rasterize_goal
 
 logger = logging.getLogger(__name__)
 
-MAGENTA = (255, 0, 255)
+#: The figures draw the goal in the goal line's first colour only, dashed with gaps.
+MAGENTA = GOAL_LINE_COLORS[0]
 
 
 def draw_goal_outline(image: np.ndarray, goal: np.ndarray, dashed: bool = True) -> np.ndarray:
@@ -62,7 +63,8 @@ def tasks_figure(seed: int = 0) -> np.ndarray:
 
     rows = []
     for task_id, task in tqdm(EVAL_TASKS.items(), desc="tasks"):
-        env = DoughEnv(task=task_id, action_mode="absolute")
+        # The bare frames: the figure draws its own outline after resizing.
+        env = DoughEnv(task=task_id, action_mode="absolute", goal_outline=False)
         _, info = env.reset(seed=seed)
         start, iou0 = env.render(), info["iou"]
         for action in task.script:

@@ -2,6 +2,7 @@
 
 from lerobot_dough.reward.goals import (
     GOAL_X_MARGIN,
+    draw_goal_line,
     goal_area,
     goal_extent,
     goal_polyline,
@@ -24,6 +25,7 @@ __all__ = [
     "compute_reward",
     "dough_mask",
     "dough_mask_stages",
+    "draw_goal_line",
     "goal_area",
     "goal_extent",
     "goal_polyline",

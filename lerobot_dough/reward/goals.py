@@ -26,7 +26,16 @@ from functools import cache
 import cv2
 import numpy as np
 
-from lerobot_dough.constants import FREE_MODE_TASK, GOAL_NAMES, GOAL_WIDTH, TABLE_ROW_FRACTION
+from lerobot_dough.constants import (
+    DISPLAY_IMAGE_HW,
+    FREE_MODE_TASK,
+    GOAL_LINE_COLORS,
+    GOAL_LINE_DASH,
+    GOAL_LINE_WIDTH,
+    GOAL_NAMES,
+    GOAL_WIDTH,
+    TABLE_ROW_FRACTION,
+)
 from lerobot_dough.reward.mask import MaskConfig, reconstruct_mask
 
 #: Shapes keep at least this distance (normalised image width) from the image borders.
@@ -250,3 +259,36 @@ def goal_polyline(goal: np.ndarray, height: int, width: int) -> np.ndarray:
     x = np.arange(width, dtype=np.float32) + 0.5
     y = TABLE_ROW_FRACTION * height - relief * height
     return np.stack([x, y], axis=1).astype(np.float32)
+
+
+def draw_goal_line(image: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """A copy of an RGB ``image`` with the goal line drawn over it, as the game draws it over the camera image.
+
+    Dashes of ``GOAL_LINE_COLORS`` alternate along :func:`goal_polyline`; dash length and width are
+    ``GOAL_LINE_DASH`` / ``GOAL_LINE_WIDTH`` at the display width, scaled with the image width. An all-zero goal
+    (free practice) has no line, as in the game.
+    """
+    out = np.ascontiguousarray(image).copy()
+    if out.ndim != 3 or out.shape[2] != 3:
+        raise ValueError(f"image must be (H, W, 3), got shape {out.shape}")
+    if not np.asarray(goal).any():
+        return out
+    h, w = out.shape[:2]
+    scale = w / DISPLAY_IMAGE_HW[1]
+    dash = max(2.0, GOAL_LINE_DASH * scale)
+    thickness = max(1, round(GOAL_LINE_WIDTH * scale))
+    pts = goal_polyline(goal, h, w).astype(np.float64)
+    # Resample at unit arc length so that the steep sides of a shape get dashes too, not only its top.
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1])) + 1))
+    dense = np.stack([np.interp(s, arc, pts[:, 0]), np.interp(s, arc, pts[:, 1])], axis=1)
+    dash_index = (s // dash).astype(int)
+    starts = np.flatnonzero(np.diff(dash_index, prepend=-1))
+    for k, start in enumerate(starts):
+        # Each dash ends where the next begins, so the line has no gaps.
+        stop = starts[k + 1] + 1 if k + 1 < len(starts) else len(dense)
+        run = np.round(dense[start:stop]).astype(np.int32).reshape(-1, 1, 2)
+        color = GOAL_LINE_COLORS[dash_index[start] % len(GOAL_LINE_COLORS)]
+        cv2.polylines(out, [run], isClosed=False, color=color, thickness=thickness, lineType=cv2.LINE_AA)
+    return out

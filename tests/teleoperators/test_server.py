@@ -308,6 +308,8 @@ def test_state_json_is_serialisable_and_has_the_goal_line(make_client) -> None:
     line = state["session"]["goal_line"]
     assert len(line) == 160 and all(0 <= x <= 1 and 0 <= y <= 1 for x, y in line)
     assert state["session"]["goal_name"] == "block" and state["n_goals"] == 5
+    # The browser draws the line with the style DoughEnv.render() uses for lerobot-eval's videos.
+    assert state["goal_line_style"] == {"colors": ["#ff00ff", "#ffff00"], "dash": 10, "width": 3}
     json.dumps(state)
 
 

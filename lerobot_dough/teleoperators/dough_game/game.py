@@ -25,6 +25,9 @@ from lerobot_dough.constants import (
     FREE_MODE_TASK,
     GAMMA_INDEX,
     GAMMA_VALUES,
+    GOAL_LINE_COLORS,
+    GOAL_LINE_DASH,
+    GOAL_LINE_WIDTH,
     GOAL_NAMES,
     GOAL_WIDTH,
     OBS_GOAL,
@@ -41,6 +44,13 @@ logger = logging.getLogger(__name__)
 Proposer = Callable[[dict[str, np.ndarray]], np.ndarray]
 #: Points of the goal line sent to the browser (it is drawn over the full image width).
 GOAL_LINE_POINTS = 160
+#: How the browser draws the goal line: the constants DoughEnv.render() draws it with, so the game and
+#: lerobot-eval's videos look alike (dash and width in pixels of the display-sized canvas).
+GOAL_LINE_STYLE: dict[str, Any] = {
+    "colors": ["#{:02x}{:02x}{:02x}".format(*c) for c in GOAL_LINE_COLORS],
+    "dash": GOAL_LINE_DASH,
+    "width": GOAL_LINE_WIDTH,
+}
 
 
 class GameError(RuntimeError):
@@ -452,6 +462,7 @@ class GameController:
                 "frame_version": self.frame_version,
                 "display_hw": list(DISPLAY_IMAGE_HW),
                 "goal_names": list(self.goal_names),
+                "goal_line_style": GOAL_LINE_STYLE,
                 "n_goals": len(self.goal_names),
                 "busy": self._busy,
                 "outage": self.outage,

@@ -122,12 +122,14 @@ function draw() {
   else { ctx.fillStyle = "#000"; ctx.fillRect(0, 0, W, H); }
   const s = state && state.session;
   if (s && s.goal_line) {
-    // The goal line, dashed yellow-magenta (thesis 5.1.1).
-    ctx.lineWidth = 3;
-    ctx.setLineDash([10, 10]);
-    for (const [color, offset] of [["#ff00ff", 0], ["#ffff00", 10]]) {
+    // The goal line, dashed yellow-magenta (thesis 5.1.1): one dashed pass per colour, each shifted by a dash.
+    // The style comes from the server (constants.py), which draws the same line into lerobot-eval's videos.
+    const style = state.goal_line_style;
+    ctx.lineWidth = style.width;
+    ctx.setLineDash([style.dash, style.dash * (style.colors.length - 1)]);
+    for (const [k, color] of style.colors.entries()) {
       ctx.strokeStyle = color;
-      ctx.lineDashOffset = offset;
+      ctx.lineDashOffset = -k * style.dash;
       ctx.beginPath();
       s.goal_line.forEach(([x, y], i) => (i ? ctx.lineTo(x * W, y * H) : ctx.moveTo(x * W, y * H)));
       ctx.stroke();
