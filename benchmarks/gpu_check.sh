@@ -10,12 +10,24 @@
 #    --device cuda, each only where its packages import (else skipped with the reason), each under `timeout`;
 # 4. a summary table of every step's status and seconds.
 #
-# It installs nothing (the GPU image has no package index) and never stops at a failing step; the exit status is
-# 1 when a step failed or timed out. Logs go to "${OUT:-/tmp/gpu_check}" (one <step>.log each, summary.txt).
+# It installs nothing (the GPU image has no package index) and never stops at a failing step. Exit status: 0 when
+# every step that ran passed on a CUDA machine; 1 when a step failed or timed out; 2 when no Python with torch was
+# found (nothing could be checked); 3 when torch sees no CUDA device (the tests ran and skipped, every benchmark
+# was skipped: nothing GPU-related was checked, which on the GPU machine is an error of its own).
+# Logs go to "${OUT:-/tmp/gpu_check}" (one <step>.log each, pytest-gpu.xml, summary.txt).
 # Settings (environment): OUT; PYTHON (the interpreter, default: the first of python / python3 that imports
 # torch); GPU_CHECK_BUDGET_S (total seconds, default 450); GPU_CHECK_EXTRA_PATH (colon-separated folders of
 # extra pure-Python packages put on PYTHONPATH, e.g. carried with the working tree: warp-lang (~370 MiB) is too
-# large for the 64 MiB that can travel, LeRobot, draccus, diffusers, datasets and gymnasium (~43 MiB) are not).
+# large for the 64 MiB that can travel, LeRobot, draccus, diffusers, datasets and gymnasium (~43 MiB without
+# __pycache__) are not, though their own dependencies would still have to be on the image).
+#
+# What a bare PyTorch image (no LeRobot, warp-lang, diffusers, datasets, draccus, gymnasium) can check: the
+# U-Net fp32/bf16, image-encoder, random-shift and written-out-Adam tests (those modules import only torch),
+# and the world-model test where OpenCV is installed. The simulator tests skip (warp-lang), re-projection and
+# the f_model rollout skip (diffusers; the rollout also LeRobot), the IQL training-step tests skip (the iql
+# package imports LeRobot), and every benchmark is skipped: sim.py needs warp-lang, augment.py LeRobot and
+# diffusers, iql.py LeRobot, gymnasium and d3rlpy's venv. No benchmark in benchmarks/ runs on torch + numpy alone.
+# No `set -e`: a failing step is recorded in the summary and the remaining steps still run.
 set -u
 set -o pipefail
 
@@ -159,6 +171,7 @@ else
   run_step versions 60 "$PY" -c "$VERSIONS_PY"
   CUDA_OK=0
   "$PY" -c "import sys, torch; sys.exit(0 if torch.cuda.is_available() else 1)" >/dev/null 2>&1 && CUDA_OK=1
+  ((CUDA_OK)) || echo "NOTE: torch sees no CUDA device: the GPU tests will skip and the benchmarks are skipped"
 fi
 
 # --- 2. the GPU tests -------------------------------------------------------------------------------------------
@@ -174,13 +187,15 @@ fi
 # --- 3. the GPU benchmarks --------------------------------------------------------------------------------------
 # bench NAME LIMIT_S "MODULES" COMMAND...: run_step, when the budget allows and every module of MODULES imports
 bench() {
-  local name="$1" limit="$2" modules="$3" reason
+  local name="$1" limit="$2" reason
+  local -a modules
+  read -ra modules <<<"$3"
   shift 3
   if [[ -z "$PY" ]] || ((!CUDA_OK)); then
     skip_step "$name" "no CUDA device for torch"
   elif ((BUDGET - SECONDS < 30)); then
     skip_step "$name" "time budget spent (${SECONDS}s of ${BUDGET}s)"
-  elif ! reason=$(why_not $modules); then
+  elif ! reason=$(why_not "${modules[@]}"); then
     skip_step "$name" "$reason"
   else
     run_step "$name" "$limit" "$@"
@@ -218,5 +233,17 @@ skip_step others "iql_features.py, dataset.py, game.py: CPU benchmarks"
   for i in "${!NAMES[@]}"; do
     printf '%-20s %8s  %s\n' "${NAMES[$i]}" "${TIMES[$i]}" "${STATUSES[$i]}"
   done
+  if [[ -z "$PY" ]]; then
+    echo "no Python with torch: nothing was checked (exit 2)"
+  elif ((!CUDA_OK)); then
+    echo "no CUDA device: nothing GPU-related was checked (exit 3)"
+  fi
 } | tee "$OUT_DIR/summary.txt"
-exit "$FAILED"
+if ((FAILED)); then
+  exit 1
+elif [[ -z "$PY" ]]; then
+  exit 2
+elif ((!CUDA_OK)); then
+  exit 3
+fi
+exit 0

@@ -9,6 +9,9 @@ dataset at batch 64, in one process and one torch thread, side by side:
   compiled.
 
     .venv/bin/python benchmarks/iql_features.py [--steps 400] [--image-steps 20] [--downsample 1 2]
+        [--feature-dim 16] [--relief]
+
+``--feature-dim 64 --relief`` is the CPU presets' policy (64 encoder features, the dough relief input).
 
 The rates are the trainer's own ``steps_per_s`` over its log windows after the first (which holds the warm-up
 and, compiled, the compilation).
@@ -38,10 +41,10 @@ from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainCo
 REPO = "bench/dough_like"
 
 
-def _encoder(path: Path, downsample: int) -> Path:
+def _encoder(path: Path, downsample: int, feature_dim: int) -> Path:
     from safetensors.torch import save_file
 
-    enc = GoalConditionedEncoder((3, 128, 128), goal_dim=128, downsample=downsample)
+    enc = GoalConditionedEncoder((3, 128, 128), goal_dim=128, feature_dim=feature_dim, downsample=downsample)
     save_file({k: v.contiguous() for k, v in enc.state_dict().items()}, str(path))
     return path
 
@@ -79,6 +82,10 @@ def main() -> None:
     parser.add_argument("--downsample", type=int, nargs="+", default=[1, 2], help="encoder_downsample values")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-compile", action="store_true", help="skip the compiled feature run")
+    parser.add_argument("--feature-dim", type=int, default=16, help="encoder features (the CPU presets: 64)")
+    parser.add_argument(
+        "--relief", action="store_true", help="the dough relief input (the CPU presets' policy)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,7 +94,7 @@ def main() -> None:
         dough_like_dataset(root, episodes=20, steps=10, repo_id=REPO)  # 220 frames
         rows = []
         for ds in args.downsample:
-            enc = _encoder(tmp / f"enc{ds}.safetensors", ds)
+            enc = _encoder(tmp / f"enc{ds}.safetensors", ds, args.feature_dim)
 
             def policy(frozen: bool, ds: int = ds, enc: Path = enc) -> IQLConfig:
                 return IQLConfig(
@@ -95,6 +102,8 @@ def main() -> None:
                     encoder_downsample=ds,
                     pretrained_encoder_path=str(enc),
                     freeze_encoder=frozen,
+                    encoder_feature_dim=args.feature_dim,
+                    relief_input=args.relief,
                 )
 
             img, _ = _run(
@@ -110,7 +119,10 @@ def main() -> None:
             if not args.no_compile:
                 comp, _ = _run(root, tmp / f"featc{ds}", args.steps * 5, policy=policy(True), compile=True)
                 rows.append((f"{128 // ds} px", "cached features, compiled", comp, img))
-        print(f"\nIQL steps/s at batch 64, {args.threads} thread(s); ratio vs end-to-end image training")
+        heads = f"{args.feature_dim} features" + (" + relief" if args.relief else "")
+        print(
+            f"\nIQL steps/s at batch 64, {args.threads} thread(s), {heads}; ratio vs end-to-end image training"
+        )
         print("| encoder input | route | steps/s | ratio vs images |")
         print("| --- | --- | --- | --- |")
         for size, route, rate, base in rows:

@@ -58,6 +58,9 @@ MASK_RECONSTRUCT: bool = False
 OBS_IMAGE: str = "observation.image"
 OBS_STATE: str = "observation.state"
 OBS_GOAL: str = "observation.goal"
+#: The dough's own relief, measured from the camera image by the reward's mask (a policy input, not a
+#: dataset column): the same units as the goal, so a policy can compare the two column by column.
+OBS_RELIEF: str = "observation.relief"
 ACTION: str = "action"
 REWARD: str = "next.reward"
 DONE: str = "next.done"

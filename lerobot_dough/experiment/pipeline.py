@@ -127,9 +127,15 @@ class Preset:
 
 #: IQL settings of the CPU presets: relative rewards (IoU changes, thesis 5.1.3) scaled so that advantages of a
 #: few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount (episodes are 4-10 steps). The frozen
-#: encoder gives 64 features, not the thesis's 16: on the study's D_src the 16-d features left IQL's last-state sum
-#: at -0.199 +- 0.449, 64 at +0.188 +- 0.234 (docs/results/README.md).
-_CPU_IQL = {"relative_rewards": True, "reward_scale": 30.0, "discount": 0.9, "encoder_feature_dim": 64}
+#: encoder gives 64 features, not the thesis's 16, and the heads also read the dough's relief from the image
+#: (``relief_input``); docs/results/README.md has the measurements behind both.
+_CPU_IQL = {
+    "relative_rewards": True,
+    "reward_scale": 30.0,
+    "discount": 0.9,
+    "encoder_feature_dim": 64,
+    "relief_input": True,
+}
 
 PRESETS: dict[str, Preset] = {
     # Every stage runs and the policies learn, at sizes that fit 15 minutes on a 2-core CPU machine.
@@ -153,7 +159,7 @@ PRESETS: dict[str, Preset] = {
         expected_time="about 5 min on 2 CPU cores (docs/results/quick: 4 min 24 s)",
         collect_episodes=100,
         collect_max_steps=8,
-        practice_episodes=48,
+        practice_episodes=96,
         practice_max_steps=12,
         seeds=(0,),
         frozen_encoder=True,
@@ -165,11 +171,10 @@ PRESETS: dict[str, Preset] = {
         model_k=0,
         model_reproject="none",
     ),
-    # The thesis's question on a CPU, within 2 h on 2 cores (46 min measured): 100 game episodes and 120
-    # practice episodes from the evaluation tasks' start states (~2800 source transitions, less than half of the
-    # thesis's: few demonstrations are where augmentation should matter), the variants of Table 5.1 up to factor
-    # 9 for crop and 3 for f_model (D_model9 does not fit: f_model writes ~10 transitions/s here), 3 seeds each,
-    # 3 attempts per task.
+    # The thesis's question on a CPU, within 2 h on 2 cores: 100 game episodes and 360 practice episodes from
+    # the evaluation tasks' start states (45 per task; about 6000 source transitions, near the thesis's 7000),
+    # the variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit in the time),
+    # 3 seeds each, 3 attempts per task.
     "study": Preset(
         collect_preset="thesis",
         variants=("src", "crop1", "crop3", "crop9", "model1", "model3", "all"),
@@ -188,10 +193,10 @@ PRESETS: dict[str, Preset] = {
         n_attempts=3,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 46 min on 2 CPU cores (docs/results/study: 45 min 36 s)",
+        expected_time="about 1 h on 2 CPU cores",
         collect_episodes=100,
         collect_max_steps=10,
-        practice_episodes=120,
+        practice_episodes=360,
         practice_max_steps=20,
         seeds=(0, 1, 2),
         frozen_encoder=True,

@@ -143,3 +143,55 @@ def dough_like_dataset(
         ds.save_episode()
     ds.finalize()
     return ds
+
+
+#: Small IQL networks for tests.
+SMALL = {"hidden_dims": (32, 32), "encoder_channels": (8, 8, 16, 16), "goal_hidden_dim": 16}
+
+
+def encoder_file(path: Path, seed: int = 0, **kwargs) -> Path:
+    """A 'pre-trained' encoder (random weights, non-zero FiLM so the goal matters) as pretrain writes it."""
+    import torch
+    from safetensors.torch import save_file
+
+    from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder
+
+    torch.manual_seed(seed)
+    enc = GoalConditionedEncoder(
+        (3, 128, 128), goal_dim=GOAL_WIDTH, channels=SMALL["encoder_channels"], goal_hidden_dim=16, **kwargs
+    )
+    torch.nn.init.normal_(enc.film[-1].weight, std=0.1)
+    save_file({k: v.contiguous() for k, v in enc.state_dict().items()}, str(path))
+    return path
+
+
+def dent_dataset(root: Path, repo_id: str = "test/dent") -> Path:
+    """Mixed-quality data on the simulated Dent task: noisy scripted dents and random moves."""
+    from lerobot_dough.dataset.recorder import DoughRecorder
+    from lerobot_dough.envs.dough_env import DoughEnv
+
+    rng = np.random.default_rng(0)
+    env = DoughEnv(task="dent", action_mode="absolute", render_mode=None, fidelity="fast")
+    with DoughRecorder.create(repo_id, root, resume=False) as rec:
+        for ep in range(16):
+            obs, info = env.reset(seed=ep)
+            rec.start_episode("dent", obs["environment_state"], "scripted", initial_iou=info["iou"])
+            x = 0.5 + rng.normal(0, 0.02)
+            if ep % 2 == 0:  # the reference dent at a random depth, a lift, then holding still
+                up = rng.uniform(0.4, 0.5)
+                actions = [(x, rng.uniform(0.6, 0.7), 0, 0), (x, up, 0, 0), (x, up, 0, 0), (x, up, 0, 0)]
+            else:  # random moves of the closed gripper between lifts
+                actions = [
+                    (rng.uniform(0.2, 0.8), rng.uniform(0.45, 0.72), 0, 0),
+                    (x, 0.4, 0, 0),
+                    (rng.uniform(0.2, 0.8), rng.uniform(0.45, 0.72), 0, 0),
+                    (x, 0.4, 0, 0),
+                ]
+            for a in actions:
+                action = np.asarray(a, dtype=np.float32)
+                image, state = obs["pixels"], obs["agent_pos"]
+                obs, _, _, _, info = env.step(action)
+                rec.add_transition(image, state, action, info["iou"])
+            rec.end_episode(obs["pixels"], obs["agent_pos"], info["iou"])
+    env.close()
+    return root

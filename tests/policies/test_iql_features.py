@@ -3,6 +3,7 @@ a cache that is reused only when its settings match, and a policy that learns a 
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -10,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from iql_data import SMALL, encoder_file
 from lerobot.datasets import LeRobotDataset
 from lerobot.policies.factory import make_policy, make_pre_post_processors
-from safetensors.torch import save_file
 
 from lerobot_dough.policies.iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, random_shift
@@ -22,18 +23,6 @@ from lerobot_dough.policies.iql.modeling_iql import IMAGE_FEATURES
 from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
 
 REPO = "test/dough_like"
-SMALL = {"hidden_dims": (32, 32), "encoder_channels": (8, 8, 16, 16), "goal_hidden_dim": 16}
-
-
-def _encoder_file(path: Path, seed: int = 0, **kwargs) -> Path:
-    """A 'pre-trained' encoder (random weights, non-zero FiLM so the goal matters) as pretrain writes it."""
-    torch.manual_seed(seed)
-    enc = GoalConditionedEncoder(
-        (3, 128, 128), goal_dim=128, channels=SMALL["encoder_channels"], goal_hidden_dim=16, **kwargs
-    )
-    torch.nn.init.normal_(enc.film[-1].weight, std=0.1)
-    save_file({k: v.contiguous() for k, v in enc.state_dict().items()}, str(path))
-    return path
 
 
 def _policy(root: Path, encoder: Path, **kwargs):
@@ -62,7 +51,7 @@ def _train_cfg(root: Path, encoder: Path, out: Path, **kwargs) -> FastTrainConfi
 
 
 def test_cached_features_give_the_image_training_loss(dough_like_root: Path, tmp_path: Path) -> None:
-    enc = _encoder_file(tmp_path / "enc.safetensors")
+    enc = encoder_file(tmp_path / "enc.safetensors")
     policy, pre = _policy(dough_like_root, enc, random_shift_pad=0)
     ds = LeRobotDataset(REPO, root=dough_like_root)
     images = ReplayBuffer.from_dataset(ds, policy._input_keys(), pre, "cpu")
@@ -107,7 +96,7 @@ def test_shifted_views_are_the_encoder_on_shifted_images() -> None:
 def test_feature_cache_is_reused_and_refused_when_settings_differ(
     dough_like_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    enc = _encoder_file(tmp_path / "enc.safetensors")
+    enc = encoder_file(tmp_path / "enc.safetensors")
     cache = tmp_path / "features"
     train(_train_cfg(dough_like_root, enc, tmp_path / "a", feature_cache_dir=str(cache), feature_views=2))
     files = list(cache.glob("*.safetensors"))
@@ -127,13 +116,13 @@ def test_feature_cache_is_reused_and_refused_when_settings_differ(
         train(_train_cfg(dough_like_root, enc, tmp_path / "c", feature_cache_dir=str(cache), feature_views=3))
     # Another encoder's features are other features: they get their own file instead of the cached ones.
     monkeypatch.undo()
-    other = _encoder_file(tmp_path / "other.safetensors", seed=1)
+    other = encoder_file(tmp_path / "other.safetensors", seed=1)
     train(_train_cfg(dough_like_root, other, tmp_path / "d", feature_cache_dir=str(cache), feature_views=2))
     assert len(list(cache.glob("*.safetensors"))) == 2
 
 
 def test_features_need_a_frozen_encoder(dough_like_root: Path, tmp_path: Path) -> None:
-    enc = _encoder_file(tmp_path / "enc.safetensors")
+    enc = encoder_file(tmp_path / "enc.safetensors")
     cfg = _train_cfg(dough_like_root, enc, tmp_path / "a", cache_features=True)
     cfg.policy.freeze_encoder = False
     with pytest.raises(ValueError, match="frozen encoder"):
@@ -141,7 +130,7 @@ def test_features_need_a_frozen_encoder(dough_like_root: Path, tmp_path: Path) -
 
 
 def test_episode_selection_and_several_datasets(dough_like_root: Path, tmp_path: Path) -> None:
-    enc = _encoder_file(tmp_path / "enc.safetensors")
+    enc = encoder_file(tmp_path / "enc.safetensors")
     policy, pre = _policy(dough_like_root, enc)
     ds = LeRobotDataset(REPO, root=dough_like_root)
     cfg = _train_cfg(dough_like_root, enc, tmp_path / "x", feature_views=2)
@@ -166,9 +155,15 @@ def test_episode_selection_and_several_datasets(dough_like_root: Path, tmp_path:
 def test_feature_trained_checkpoint_acts_from_images_in_lerobot_eval(
     dough_like_root: Path, tmp_path: Path
 ) -> None:
-    enc = _encoder_file(tmp_path / "enc.safetensors", downsample=2)
+    enc = encoder_file(tmp_path / "enc.safetensors", downsample=2)
     ckpt = train(
-        _train_cfg(dough_like_root, enc, tmp_path / "run", steps=10, policy={"encoder_downsample": 2})
+        _train_cfg(
+            dough_like_root,
+            enc,
+            tmp_path / "run",
+            steps=10,
+            policy={"encoder_downsample": 2, "relief_input": True},
+        )
     )
     model = ckpt / "pretrained_model"
     eval_dir = tmp_path / "eval"
@@ -194,40 +189,10 @@ def test_feature_trained_checkpoint_acts_from_images_in_lerobot_eval(
     # The evaluated policy took images: its config keeps the image input and the encoder weights are inside.
     cfg = IQLConfig.from_pretrained(model)
     assert cfg.image_key == "observation.image" and cfg.encoder_downsample == 2
-
-
-@pytest.fixture(scope="module")
-def dent_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Mixed-quality data on the simulated Dent task: noisy scripted dents and random moves."""
-    from lerobot_dough.dataset.recorder import DoughRecorder
-    from lerobot_dough.envs.dough_env import DoughEnv
-
-    root = tmp_path_factory.mktemp("dent") / "ds"
-    rng = np.random.default_rng(0)
-    env = DoughEnv(task="dent", action_mode="absolute", render_mode=None, fidelity="fast")
-    with DoughRecorder.create("test/dent", root, resume=False) as rec:
-        for ep in range(16):
-            obs, info = env.reset(seed=ep)
-            rec.start_episode("dent", obs["environment_state"], "scripted", initial_iou=info["iou"])
-            x = 0.5 + rng.normal(0, 0.02)
-            if ep % 2 == 0:  # the reference dent at a random depth, a lift, then holding still
-                up = rng.uniform(0.4, 0.5)
-                actions = [(x, rng.uniform(0.6, 0.7), 0, 0), (x, up, 0, 0), (x, up, 0, 0), (x, up, 0, 0)]
-            else:  # random moves of the closed gripper between lifts
-                actions = [
-                    (rng.uniform(0.2, 0.8), rng.uniform(0.45, 0.72), 0, 0),
-                    (x, 0.4, 0, 0),
-                    (rng.uniform(0.2, 0.8), rng.uniform(0.45, 0.72), 0, 0),
-                    (x, 0.4, 0, 0),
-                ]
-            for a in actions:
-                action = np.asarray(a, dtype=np.float32)
-                image, state = obs["pixels"], obs["agent_pos"]
-                obs, _, _, _, info = env.step(action)
-                rec.add_transition(image, state, action, info["iou"])
-            rec.end_episode(obs["pixels"], obs["agent_pos"], info["iou"])
-    env.close()
-    return root
+    # ... and read the relief around the gripper through the saved pre-processor's own step.
+    assert cfg.relief_input and "observation.relief" in cfg.input_features
+    steps = json.loads((model / "policy_preprocessor.json").read_text())["steps"]
+    assert any(st.get("registry_name") == "dough_relief" and st["config"]["enabled"] for st in steps)
 
 
 def test_policy_on_cached_features_beats_random_on_a_sim_task(dent_data: Path, tmp_path: Path) -> None:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from safetensors.torch import load_file
 
 BIN = Path(sys.executable).parent
 
@@ -67,3 +69,36 @@ def test_lerobot_train_resume_then_lerobot_eval_on_dough(dough_like_root: Path, 
         tmp_path,
     )
     assert list(eval_out.rglob("eval_info.json"))
+
+
+def test_lerobot_train_with_the_relief_input(dent_data: Path, tmp_path: Path):
+    """The pre-processor's relief step also takes lerobot-train's [current, next] frames (B, 2, ...)."""
+    out = tmp_path / "run"
+    _run(
+        [
+            str(BIN / "lerobot-train"),
+            "--policy.type=iql",
+            "--policy.relief_input=true",
+            "--policy.relief_frame=gripper",
+            "--dataset.repo_id=test/dent",
+            f"--dataset.root={dent_data}",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--policy.encoder_channels=[8,8,8,8]",
+            "--policy.hidden_dims=[32,32]",
+            "--batch_size=4",
+            "--num_workers=0",
+            "--steps=2",
+            "--save_freq=2",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+        ],
+        tmp_path,
+    )
+    model = out / "checkpoints" / "000002" / "pretrained_model"
+    config = json.loads((model / "config.json").read_text())
+    assert config["relief_input"] and config["input_features"]["observation.relief"]["shape"] == [256]
+    # The heads' first layers take the relief: 256 inputs more than the encoder features and the state.
+    weights = load_file(str(model / "model.safetensors"))
+    first = weights["actor.body.0.0.weight"]
+    assert first.shape[1] == config["encoder_feature_dim"] + 4 + 256

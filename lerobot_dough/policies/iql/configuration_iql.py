@@ -35,10 +35,14 @@ from lerobot_dough.constants import (
     OBS_GOAL,
     OBS_IMAGE,
     OBS_IOU,
+    OBS_RELIEF,
 )
 
 #: Dataset bookkeeping columns that look like observations but are no policy input (envs do not provide them).
 NON_INPUT_KEYS: tuple[str, ...] = (OBS_IOU,)
+
+#: ``relief_frame`` values (``relief.py``): the image's columns, or a window centred on the gripper.
+RELIEF_FRAMES: tuple[str, ...] = ("image", "gripper")
 
 #: ``output_to`` values of the post-processor.
 OUTPUT_ABSOLUTE = "absolute"
@@ -103,6 +107,12 @@ class IQLConfig(PreTrainedConfig):
     goal_hidden_dim: int = 128
     # The encoder reads images at 1/N of their side (area average): 2 = 64 px from 128 px, about 4x cheaper.
     encoder_downsample: int = 1
+    # Also give the heads the dough's and the goal's reliefs around the gripper (``observation.relief``, read
+    # from the image by the reward's mask in the pre-processor; ``relief.py``): the dough's place and shape to
+    # a pixel, which the encoder's features are not.
+    relief_input: bool = False
+    # The relief's frame: "image" (the image's columns) or "gripper" (a window centred on the gripper's x).
+    relief_frame: str = "image"
     # Hidden layers of the actor / Q / V heads (on the encoder features + low-dim inputs).
     hidden_dims: tuple[int, ...] = (256, 256)
     # LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away.
@@ -152,6 +162,8 @@ class IQLConfig(PreTrainedConfig):
             raise ValueError(f"target_update_rate must lie in (0, 1], got {self.target_update_rate}.")
         if not 0.0 <= self.discount < 1.0:
             raise ValueError(f"discount must lie in [0, 1), got {self.discount}.")
+        if self.relief_frame not in RELIEF_FRAMES:
+            raise ValueError(f"relief_frame must be one of {RELIEF_FRAMES}, got {self.relief_frame!r}.")
         if self.beta < 0:
             raise ValueError(f"beta must be >= 0, got {self.beta}.")
         if self.output_to not in (OUTPUT_ABSOLUTE, OUTPUT_RELATIVE):
@@ -229,6 +241,13 @@ class IQLConfig(PreTrainedConfig):
             and key not in NON_INPUT_KEYS
         ]
 
+    def add_derived_features(self) -> None:
+        """Declare the inputs the pre-processor derives from the dataset's (``observation.relief``)."""
+        if self.relief_input and self.input_features and OBS_RELIEF not in self.input_features:
+            from lerobot_dough.policies.iql.relief import relief_feature
+
+            self.input_features[OBS_RELIEF] = relief_feature()
+
     def validate_features(self) -> None:
         if not self.input_features:
             raise ValueError("IQL needs input features (an image and/or state vectors); none were given.")
@@ -242,6 +261,11 @@ class IQLConfig(PreTrainedConfig):
                 raise ValueError(
                     f"IQL's encoder takes square (C, H, W) images, got {shape} for {self.image_key}."
                 )
+        if self.relief_input and (self.image_key is None or self.goal_key is None):
+            raise ValueError(
+                f"relief_input reads the dough from the camera image and compares it with the goal: it needs "
+                f"{OBS_IMAGE!r} and {OBS_GOAL!r} inputs, got {sorted(self.input_features)}."
+            )
         if self.dough_actions and self.action_feature.shape != (ACTION_DIM,):
             raise ValueError(
                 f"dough_actions expects {ACTION_DIM}-d actions, got {self.action_feature.shape}."

@@ -196,6 +196,7 @@ def _feature_settings(
         "views": cfg.feature_views,
         "shift_pad": pc.random_shift_pad,
         "view_seed": cfg.feature_seed,
+        "relief": pc.relief_frame if pc.relief_input else None,
         "preprocessing": {
             "dough_actions": bool(pc.dough_actions),
             "relative_actions": pc.relative_actions,

@@ -186,6 +186,7 @@ class IQLPolicy(PreTrainedPolicy):
         # LeRobot's make_policy passes dataset_stats / dataset_meta: normalisation lives in the processors.
         super().__init__(config)
         config.resolve_action_mode()
+        config.add_derived_features()
         config.validate_features()
         self.config = config
         action_dim = int(config.action_feature.shape[0])

@@ -1,7 +1,8 @@
 """Pre/post-processors of the IQL policy: relative dough actions and normalisation.
 
 Pre-processor: rename -> add batch dim -> absolute-to-relative dough actions (caches ``observation.state``)
--> relative rewards (``relative_rewards``, off by default) -> device -> normalise. Post-processor: unnormalise -> relative-to-absolute -> cpu. The relative-to-absolute
+-> relative rewards (``relative_rewards``, off by default) -> the dough relief around the gripper
+(``relief_input``, off by default; it needs the raw state) -> device -> normalise. Post-processor: unnormalise -> relative-to-absolute -> cpu. The relative-to-absolute
 step is off by default (``output_to="relative"``: the dough env's default action mode takes the relative
 action); with ``output_to="absolute"`` it adds ``observation.state`` back (absolute-mode env, robot).
 
@@ -26,6 +27,7 @@ from lerobot_dough.dataset.relative import (
     RelativeRewardProcessorStep,
 )
 from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, IQLConfig
+from lerobot_dough.policies.iql.relief import DoughReliefProcessorStep
 
 #: Smallest standard deviation used for mean/std normalisation. A feature that is constant in a small dataset
 #: (gamma always 0, a goal column that is always empty) would otherwise be divided by LeRobot's eps (1e-8),
@@ -79,6 +81,7 @@ def make_iql_pre_post_processors(
             s.add_batch_dim,
             rel_step,
             RelativeRewardProcessorStep(enabled=config.relative_rewards),
+            DoughReliefProcessorStep(enabled=config.relief_input, frame=config.relief_frame),
             s.to_device,
             s.normalize,
         ],

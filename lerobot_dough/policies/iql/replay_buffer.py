@@ -21,11 +21,14 @@ from lerobot.datasets import LeRobotDataset
 from torch import Tensor
 from tqdm import tqdm
 
-from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, REWARD
+from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, OBS_RELIEF, REWARD
 from lerobot_dough.policies.iql.features import FeatureEncoder
 from lerobot_dough.policies.iql.modeling_iql import IMAGE_FEATURES
 
 logger = logging.getLogger(__name__)
+
+#: Observations the policy's pre-processor adds (they are no dataset column).
+DERIVED_KEYS: tuple[str, ...] = (OBS_RELIEF,)
 
 
 def _frame_shaped(x: Tensor, feature: dict, n: int) -> Tensor:
@@ -180,7 +183,8 @@ class ReplayBuffer:
         """Decode every frame once (images included) and pre-process it in chunks.
 
         With ``feature_encoder``, ``image_key`` (and the goal ``goal_key`` that conditions it) are encoded per
-        chunk and replaced by the features.
+        chunk and replaced by the features. Observations the pre-processor derives (``DERIVED_KEYS``: the relief
+        around the gripper) are taken from its output, from the unshifted images.
         """
         if feature_encoder is not None and image_key not in obs_keys:
             raise ValueError(
@@ -188,11 +192,12 @@ class ReplayBuffer:
             )
         encoded = {image_key, goal_key} if feature_encoder is not None else set()
         kept_keys = [k for k in obs_keys if k not in encoded]
+        read_keys = [k for k in obs_keys if k not in DERIVED_KEYS]
         if dataset.delta_timestamps:
             raise ValueError(
                 "build the replay buffer from a dataset without delta_timestamps (one frame per item)."
             )
-        missing = [k for k in (*obs_keys, ACTION, REWARD) if k not in dataset.features]
+        missing = [k for k in (*read_keys, ACTION, REWARD) if k not in dataset.features]
         if missing:
             raise KeyError(
                 f"dataset {dataset.repo_id} lacks {missing}; IQL needs observations, actions and rewards."
@@ -205,7 +210,7 @@ class ReplayBuffer:
         for raw in tqdm(loader, desc=desc, unit="chunk", leave=False):
             n = raw[ACTION].shape[0]
             # LeRobot collates (1,)-shaped features to (n,): restore (n, *shape) before the processors.
-            batch = {k: _frame_shaped(raw[k], dataset.features[k], n) for k in obs_keys}
+            batch = {k: _frame_shaped(raw[k], dataset.features[k], n) for k in read_keys}
             batch[ACTION] = _frame_shaped(raw[ACTION], dataset.features[ACTION], n)
             batch[REWARD] = raw[REWARD].reshape(n).float()
             if OBS_IOU in raw:  # IoU(s_t), for the relative-reward step of the pre-processor
@@ -216,7 +221,8 @@ class ReplayBuffer:
                 goal = processed[goal_key].reshape(batch[goal_key].shape) if goal_key else None
                 parts.setdefault("features", []).append(feature_encoder(image, goal).to(device))
             for k in kept_keys:
-                parts.setdefault(k, []).append(processed[k].reshape(batch[k].shape).to(device))
+                shape = batch[k].shape if k in batch else (n, -1)
+                parts.setdefault(k, []).append(processed[k].reshape(shape).to(device))
             parts.setdefault(ACTION, []).append(processed[ACTION].reshape(batch[ACTION].shape).to(device))
             parts.setdefault(REWARD, []).append(processed[REWARD].reshape(n).float().to(device))
             done = raw[DONE].reshape(n).bool() if DONE in raw else torch.zeros(n, dtype=torch.bool)
