@@ -156,7 +156,7 @@ PRESETS: dict[str, Preset] = {
         n_attempts=1,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 5 min on 2 CPU cores (docs/results/quick: 4 min 24 s)",
+        expected_time="about 8 min on 2 CPU cores (docs/results/quick: 7 min 22 s)",
         collect_episodes=100,
         collect_max_steps=8,
         practice_episodes=96,
@@ -193,7 +193,7 @@ PRESETS: dict[str, Preset] = {
         n_attempts=3,
         device="cpu",
         eval_fidelity="fast",
-        expected_time="about 1 h on 2 CPU cores",
+        expected_time="about 72 min on 2 CPU cores (docs/results/study: 72 min 4 s)",
         collect_episodes=100,
         collect_max_steps=10,
         practice_episodes=360,
@@ -232,7 +232,7 @@ PRESETS: dict[str, Preset] = {
 @dataclass
 class ExperimentConfig:
     #: Experiment preset: quick | study | thesis (quick: every stage at demo size, minutes on a CPU; study:
-    #: the CPU study, about 46 min on 2 cores; thesis: the thesis's sizes, for a GPU).
+    #: the CPU study, about 72 min on 2 cores; thesis: the thesis's sizes, for a GPU).
     preset: str = "quick"
     #: Where datasets, models, checkpoints, the evaluation and report.md go.
     output_dir: Path = Path("outputs/experiment")
@@ -266,6 +266,38 @@ class _Stages:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.force = force
         self.timings: dict[str, float] = {}
+
+    def check_settings(self, settings: dict[str, Any]) -> None:
+        """Resume only what the same settings made: the stage records are refused when the preset differs.
+
+        The settings are kept next to the records (``stages/settings.json``); ``--force=true`` redoes every
+        stage with the new ones.
+        """
+        from lerobot_dough.utils.errors import DoughUserError
+        from lerobot_dough.utils.files import write_json_atomic
+
+        path = self.dir / "settings.json"
+        settings = json.loads(json.dumps(settings, default=str))  # as it reads back (tuples -> lists)
+        records = sorted(p.stem for p in self.dir.glob("*.json") if p != path)
+        if not self.force and records:
+            if not path.is_file():
+                raise DoughUserError(
+                    f"{self.dir} holds stage records ({', '.join(records[:3])}, ...) but no settings record, so "
+                    "it cannot tell whether they were made with this preset; pass another --output_dir, or "
+                    "--force=true to redo every stage."
+                )
+            stored = self._read(path, "settings")
+            differ = sorted(k for k in set(stored) | set(settings) if stored.get(k) != settings.get(k))
+            if differ:
+                detail = "; ".join(
+                    f"{k}: recorded {stored.get(k)!r}, now {settings.get(k)!r}" for k in differ[:4]
+                )
+                more = f" (and {len(differ) - 4} more)" if len(differ) > 4 else ""
+                raise DoughUserError(
+                    f"{self.dir.parent} was made with other settings ({detail}{more}); pass another "
+                    "--output_dir, or --force=true to redo every stage with these."
+                )
+        write_json_atomic(path, settings, indent=1)
 
     def run(self, name: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         from lerobot_dough.utils.files import write_json_atomic
@@ -598,6 +630,15 @@ def _stage_act(src: dict, preset: Preset, out: Path, device: str, seed: int) -> 
     return {"checkpoint": str(run_dir / "checkpoints" / "last" / "pretrained_model")}
 
 
+def resume_settings(cfg: ExperimentConfig, preset: Preset) -> dict[str, Any]:
+    """What the stage records depend on: the preset's sizes and the seed. Not the variants (a subset run's
+    records serve the full run), the device, the worker count or the expected time."""
+    from dataclasses import asdict
+
+    sizes = {k: v for k, v in asdict(preset).items() if k not in ("variants", "device", "expected_time")}
+    return {"preset": cfg.preset, "seed": cfg.seed, **sizes}
+
+
 def run_experiment(cfg: ExperimentConfig) -> Path:
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; choose one of {sorted(PRESETS)}")
@@ -614,6 +655,7 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
             )
     out = Path(cfg.output_dir)
     stages = _Stages(out, cfg.force)
+    stages.check_settings(resume_settings(cfg, preset))
     records: dict[str, Any] = {}
     log.info("experiment preset %s (%s) -> %s", cfg.preset, preset.expected_time, out)
 

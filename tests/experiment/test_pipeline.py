@@ -114,6 +114,31 @@ def test_rerun_resumes_without_redoing_stages(experiment: Path) -> None:
     assert {p: p.stat().st_mtime_ns for p in records} == records
 
 
+def test_rerun_with_other_settings_is_refused(
+    experiment: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A preset changed since the records were written (here its IQL steps) must not resume silently."""
+    import shutil
+    from dataclasses import replace
+
+    from lerobot_dough.utils.errors import DoughUserError
+
+    out = tmp_path / "changed"
+    shutil.copytree(experiment, out)
+    records = {p: p.read_bytes() for p in (out / "stages").glob("*.json")}
+    monkeypatch.setitem(pipeline.PRESETS, "tiny-test", replace(TINY, iql_steps=5))
+    with pytest.raises(
+        DoughUserError, match=r"other settings \(iql_steps: recorded 4, now 5\).*--force=true"
+    ):
+        pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
+    assert {p: p.read_bytes() for p in records} == records  # nothing rewritten
+    # Records from before settings were kept cannot be checked: refused too.
+    (out / "stages" / "settings.json").unlink()
+    monkeypatch.setitem(pipeline.PRESETS, "tiny-test", TINY)
+    with pytest.raises(DoughUserError, match="no settings record"):
+        pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
+
+
 def test_random_policy_replays_dataset_relative_actions() -> None:
     rel = np.array([[0.1, 0.0, 1.0, -0.5]], dtype=np.float32)
     policy = RandomDatasetPolicy(rel, seed=0)
