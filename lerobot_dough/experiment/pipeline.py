@@ -270,33 +270,37 @@ class _Stages:
     def check_settings(self, settings: dict[str, Any]) -> None:
         """Resume only what the same settings made: the stage records are refused when the preset differs.
 
-        The settings are kept next to the records (``stages/settings.json``); ``--force=true`` redoes every
-        stage with the new ones.
+        The settings are kept in ``<output_dir>/settings.json``; ``--force=true`` redoes every stage with the new
+        ones.
         """
         from lerobot_dough.utils.errors import DoughUserError
         from lerobot_dough.utils.files import write_json_atomic
 
-        path = self.dir / "settings.json"
+        path = self.dir.parent / "settings.json"
         settings = json.loads(json.dumps(settings, default=str))  # as it reads back (tuples -> lists)
-        records = sorted(p.stem for p in self.dir.glob("*.json") if p != path)
+        records = sorted(p.stem for p in self.dir.glob("*.json"))
+        if not self.force:
+            for name in records:  # a damaged record is named first: it is what the user must fix
+                self._read(self.dir / f"{name}.json", name)
         if not self.force and records:
             if not path.is_file():
                 raise DoughUserError(
-                    f"{self.dir} holds stage records ({', '.join(records[:3])}, ...) but no settings record, so "
+                    f"{self.dir} holds stage records ({', '.join(records[:3])}, ...) but no {path.name}, so "
                     "it cannot tell whether they were made with this preset; pass another --output_dir, or "
                     "--force=true to redo every stage."
                 )
             stored = self._read(path, "settings")
             differ = sorted(k for k in set(stored) | set(settings) if stored.get(k) != settings.get(k))
-            if differ:
-                detail = "; ".join(
-                    f"{k}: recorded {stored.get(k)!r}, now {settings.get(k)!r}" for k in differ[:4]
-                )
-                more = f" (and {len(differ) - 4} more)" if len(differ) > 4 else ""
-                raise DoughUserError(
-                    f"{self.dir.parent} was made with other settings ({detail}{more}); pass another "
-                    "--output_dir, or --force=true to redo every stage with these."
-                )
+            if not differ:
+                return  # the same settings: nothing to rewrite
+            detail = "; ".join(
+                f"{k}: recorded {stored.get(k)!r}, now {settings.get(k)!r}" for k in differ[:4]
+            )
+            more = f" (and {len(differ) - 4} more)" if len(differ) > 4 else ""
+            raise DoughUserError(
+                f"{self.dir.parent} was made with other settings ({detail}{more}); pass another "
+                "--output_dir, or --force=true to redo every stage with these."
+            )
         write_json_atomic(path, settings, indent=1)
 
     def run(self, name: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:

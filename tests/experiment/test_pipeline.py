@@ -133,9 +133,9 @@ def test_rerun_with_other_settings_is_refused(
         pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
     assert {p: p.read_bytes() for p in records} == records  # nothing rewritten
     # Records from before settings were kept cannot be checked: refused too.
-    (out / "stages" / "settings.json").unlink()
+    (out / "settings.json").unlink()
     monkeypatch.setitem(pipeline.PRESETS, "tiny-test", TINY)
-    with pytest.raises(DoughUserError, match="no settings record"):
+    with pytest.raises(DoughUserError, match=r"stage records .* but no settings\.json"):
         pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
 
 
