@@ -168,8 +168,11 @@ def test_readme_play_command_with_the_simulated_robot_records_a_click(tmp_path: 
             proc.wait()
     from lerobot_dough.dataset.schema import load_dough_dataset
 
-    ds = load_dough_dataset("local/dough_game", root=tmp_path / "outputs" / "dough_game" / "dataset")
+    root = tmp_path / "outputs" / "dough_game" / "dataset"
+    ds = load_dough_dataset("local/dough_game", root=root)
     assert ds.num_episodes == 1 and ds.meta.total_frames >= 2
+    # The game wrote the dataset card when it stopped.
+    assert "- episodes: 1, transitions:" in (root / "README.md").read_text()
 
 
 @pytest.mark.slow

@@ -47,6 +47,7 @@ from lerobot_dough.constants import (
     SOURCE_CODES,
 )
 from lerobot_dough.dataset.aggregate import aggregate_dough_datasets
+from lerobot_dough.dataset.hub import check_hub_push, push_dough_dataset, write_dataset_card
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
 from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.utils.cli import run_command
@@ -119,7 +120,8 @@ class AugmentConfig:
     merge_only: bool = False
     #: Seconds shard 0 waits for the other shards' parts before it gives up (a rerun resumes).
     merge_timeout_s: float = 3600.0
-    #: Push the merged dataset to the Hugging Face Hub.
+    #: Push the merged dataset to the Hugging Face Hub (repo id, offline mode and token are checked first,
+    #: before any episode is generated).
     push_to_hub: bool = False
 
     def validate(self) -> None:
@@ -377,6 +379,8 @@ def merge(cfg: AugmentConfig, n_parts: int) -> Path:
 def augment(cfg: AugmentConfig) -> Path:
     """Generate (this rank's share of) the augmented dataset; the merging rank returns the output root."""
     cfg.validate()
+    if cfg.push_to_hub:
+        check_hub_push(cfg.output_repo_id, "--output_repo_id")  # before any generation, not after it
     src_root, out_root, parts_root = _roots(cfg)
     if (out_root / DONE_FILE).is_file():
         logger.info("%s is already complete; nothing to do", out_root)
@@ -448,8 +452,11 @@ def augment(cfg: AugmentConfig) -> Path:
         time.sleep(1.0)
     out = merge(cfg, len(parts))
     shutil.rmtree(parts_root)
+    dataset = LeRobotDataset(cfg.output_repo_id, root=out)
     if cfg.push_to_hub:
-        LeRobotDataset(cfg.output_repo_id, root=out).push_to_hub()
+        push_dough_dataset(dataset)  # writes the card too
+    else:
+        write_dataset_card(dataset)
     logger.info("wrote %s: %d source + %d augmented episodes", out, src.meta.total_episodes, len(jobs))
     return out
 

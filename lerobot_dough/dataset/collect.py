@@ -79,7 +79,8 @@ class CollectConfig:
     use_videos: bool = DEFAULT_USE_VIDEOS
     #: Simulator fidelity: fast | default | high; default: the preset's.
     fidelity: str | None = None
-    #: Push the merged dataset to the Hugging Face Hub.
+    #: Push the merged dataset to the Hugging Face Hub (repo id, offline mode and token are checked first,
+    #: before any episode is played).
     push_to_hub: bool = False
     #: Make the pushed Hub dataset private.
     private: bool = False
@@ -518,9 +519,16 @@ def collect(cfg: CollectConfig) -> Path:
     """Run the collection; returns the merged dataset folder."""
     from lerobot.datasets import LeRobotDataset
 
-    from lerobot_dough.dataset.hub import push_dough_dataset, reward_histogram
+    from lerobot_dough.dataset.hub import (
+        check_hub_push,
+        push_dough_dataset,
+        reward_histogram,
+        write_dataset_card,
+    )
     from lerobot_dough.dataset.splits import make_splits
 
+    if cfg.push_to_hub:
+        check_hub_push(cfg.repo_id)  # before any episode is played, not after the collection
     root = cfg.dataset_root()
     check_resume(cfg, root)
     _write_settings(cfg, root)
@@ -560,7 +568,9 @@ def collect(cfg: CollectConfig) -> Path:
     logger.info("collection summary (%s):\n%s", root / SUMMARY_FILE, format_summary(summary))
     logger.info("reward histogram (20 bins over [0, 1]): %s -> %s", counts.tolist(), path)
     if cfg.push_to_hub:
-        push_dough_dataset(ds, cfg.repo_id, private=cfg.private)
+        push_dough_dataset(ds, cfg.repo_id, private=cfg.private)  # writes the card too
+    else:
+        write_dataset_card(ds)
     return root
 
 

@@ -1,13 +1,19 @@
 """Publishing dough datasets: a dataset card (schema, goals, reward, statistics, reward histogram) + LeRobot's push.
 
 The card is LeRobot's own (``create_lerobot_dataset_card``) with our description filled in, so the Hub page keeps
-the LeRobot badge/visualiser link and the ``meta/info.json`` block. The histogram image is written to
-``assets/reward_histogram.png`` inside the dataset folder, which ``push_to_hub`` uploads with the data.
+the LeRobot badge/visualiser link and the ``meta/info.json`` block. Every command that writes a dataset
+(``collect``, ``record``, ``play``, ``augment``) writes it to the folder's ``README.md``
+(:func:`write_dataset_card`), as a push would. The histogram image is written to ``assets/reward_histogram.png``
+inside the dataset folder, which ``push_to_hub`` uploads with the data.
+
+A push is checked first (:func:`check_hub_push`: repo id, offline mode, token, the token's namespaces), so that a
+command asked to push fails before it records anything, not after.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
@@ -16,16 +22,21 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from huggingface_hub import DatasetCard
+from huggingface_hub import DatasetCard, HfApi, constants, get_token
+from huggingface_hub.utils import HFValidationError, validate_repo_id
 from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.utils import create_lerobot_dataset_card
 
 from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD, SOURCE
 from lerobot_dough.dataset.schema import SOURCE_NAMES, dough_features, validate_dough_dataset
+from lerobot_dough.utils.errors import DoughUserError
+from lerobot_dough.utils.files import write_text_atomic
 
 logger = logging.getLogger(__name__)
 
 HISTOGRAM_FILE = "assets/reward_histogram.png"
+#: The dataset card inside the dataset folder (where the Hub shows it, and where LeRobot's push writes it).
+CARD_FILE = "README.md"
 #: What goes to the Hub: the LeRobot dataset files, the card and its image (never staging or lock files).
 UPLOAD_PATTERNS = ["data/**", "meta/**", "videos/**", "assets/**", "README.md"]
 
@@ -132,6 +143,68 @@ def build_card(
     )
 
 
+def write_dataset_card(
+    ds: LeRobotDataset, repo_id: str | None = None, license: str = "apache-2.0", tags: list[str] | None = None
+) -> Path:
+    """Write the card (and its histogram image) into the dataset folder: ``README.md``, as a push would."""
+    path = Path(ds.root) / CARD_FILE
+    write_text_atomic(path, str(build_card(ds, repo_id, license, tags)))
+    logger.info("dataset card: %s", path)
+    return path
+
+
+class HubPushError(DoughUserError):
+    """A push to the Hub cannot work: the message names the setting to fix (checked before any work)."""
+
+
+def _offline() -> bool:
+    # huggingface_hub reads HF_HUB_OFFLINE once, at import; a later change of the variable counts too.
+    value = os.environ.get("HF_HUB_OFFLINE", "").strip().upper()
+    return bool(constants.HF_HUB_OFFLINE) or value in {"1", "ON", "YES", "TRUE"}
+
+
+def check_hub_push(repo_id: str, flag: str = "--repo_id") -> str:
+    """Check that ``repo_id`` can be pushed to now; returns the token's user name, or raises :class:`HubPushError`.
+
+    In this order: the repo id's form, offline mode (``HF_HUB_OFFLINE``), a token (``HF_TOKEN`` or the one
+    ``hf auth login`` saved), then the Hub itself (``whoami``): the token is valid and ``repo_id``'s namespace is
+    its user or one of its organisations. Only the last step uses the network.
+    """
+    lead = f"cannot push {repo_id!r} to the Hub"
+    try:
+        validate_repo_id(repo_id)
+    except HFValidationError as err:
+        raise HubPushError(f"{lead}: {flag} is not a Hub repo id ({err})") from None
+    if "/" not in repo_id:
+        raise HubPushError(f"{lead}: {flag} must be <user or organisation>/<name>")
+    if _offline():
+        raise HubPushError(
+            f"{lead}: offline mode is on (HF_HUB_OFFLINE); unset it or leave out --push_to_hub"
+        )
+    token = get_token()
+    if not token:
+        raise HubPushError(
+            f"{lead}: no Hugging Face token (set HF_TOKEN or run 'hf auth login'), or leave out --push_to_hub"
+        )
+    try:
+        who = HfApi(token=token).whoami(cache=True)  # once per process: the endpoint is rate-limited
+    except Exception as err:
+        status = getattr(getattr(err, "response", None), "status_code", None)
+        if status == 401:
+            raise HubPushError(f"{lead}: the Hub rejects the token (HF_TOKEN or the saved login)") from None
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise HubPushError(f"{lead}: the Hub cannot be reached to check the token ({first})") from None
+    user = str(who.get("name", ""))
+    namespaces = {user, *(str(org.get("name", "")) for org in who.get("orgs", []) or [])}
+    namespace = repo_id.split("/", 1)[0]
+    if namespace not in namespaces:
+        raise HubPushError(
+            f"{lead}: the token belongs to {user!r}, who cannot write to {namespace!r} (choose {flag}="
+            f"{user}/{repo_id.split('/', 1)[1]})"
+        )
+    return user
+
+
 def push_dough_dataset(
     ds: LeRobotDataset,
     repo_id: str | None = None,
@@ -140,11 +213,14 @@ def push_dough_dataset(
     tags: list[str] | None = None,
     push_videos: bool = True,
 ) -> None:
-    """Push a dough dataset with LeRobot's ``push_to_hub`` and our card (written locally to ``README.md`` too)."""
+    """Push a dough dataset with LeRobot's ``push_to_hub`` and our card (written locally to ``README.md`` too).
+
+    Checks the push first (:func:`check_hub_push`); commands call that before their work as well.
+    """
+    check_hub_push(repo_id or ds.repo_id)
     if repo_id is not None and repo_id != ds.repo_id:
         ds = LeRobotDataset(repo_id, root=ds.root)  # push_to_hub uploads to the dataset's own repo id
-    card = build_card(ds, ds.repo_id, license, tags)
-    (Path(ds.root) / "README.md").write_text(str(card))
+    write_dataset_card(ds, ds.repo_id, license, tags)
     logger.info("pushing %s (%s) to the Hub", ds.root, "private" if private else "public")
     ds.push_to_hub(
         tags=["dough", "deformable-objects", "offline-rl", *(tags or [])],

@@ -249,7 +249,26 @@ def load_dough_dataset(
         raise
     validate_dough_dataset(meta, goal_width=goal_width)
     try:
-        return LeRobotDataset(repo_id, root=root, **kwargs)
+        ds = LeRobotDataset(repo_id, root=root, **kwargs)
     except Exception as err:
         raise_if_damaged(root, "data", err)
         raise
+    _restore_side_files(ds, kwargs)
+    return ds
+
+
+def _restore_side_files(ds: LeRobotDataset, kwargs: dict[str, Any]) -> None:
+    """Rebuild the dough side files a stock tool dropped (``side_files.py``), unless a live recorder writes."""
+    from lerobot_dough.dataset.recorder import _try_lock
+    from lerobot_dough.dataset.side_files import needs_restoring, restore_side_files
+
+    if not needs_restoring(ds):
+        return
+    with _try_lock(Path(ds.root)) as lock:
+        if lock is None:
+            return  # a live recorder is adding episodes (and their records)
+        full = LeRobotDataset(ds.repo_id, root=ds.root) if kwargs.get("episodes") is not None else ds
+        try:
+            restore_side_files(full)
+        except OSError as err:  # e.g. a read-only copy: the dataset itself loads all the same
+            logger.warning("could not rebuild the dough side files of %s: %s", ds.root, err)

@@ -52,6 +52,9 @@ class EvaluateConfig:
     robot: RobotConfig | None = None
     #: On a robot: wait for the operator (Enter) after writing each attempt's overlay.
     confirm_start: bool = True
+    #: Store each evaluated IQL checkpoint's results in its folder (dough_evaluation.json, for its weights) and
+    #: rewrite its model card (README.md) with the evaluation table; the experiment does this.
+    update_model_cards: bool = False
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,29 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
     paths = write_report_files(results, out)
     (out / "results.json").write_text(json.dumps([asdict(r) for r in results], indent=1))
     log.info("Wrote %s", ", ".join(str(p) for p in paths.values()))
+    if cfg.update_model_cards:
+        _update_model_cards(cfg, specs, results)
     return results
+
+
+def _update_model_cards(cfg: EvaluateConfig, specs: list[PolicySpec], results: list[AttemptResult]) -> None:
+    """Each IQL checkpoint's evaluation into its folder and model card (others are left as they are)."""
+    from lerobot_dough.policies.iql.model_card import evaluation_record, record_evaluation
+
+    randoms = [s.name for s in specs if s.path == "random"]
+    settings = {
+        "n_attempts": cfg.n_attempts,
+        "fidelity": cfg.fidelity,
+        "seed": cfg.seed,
+        "where": "the simulated cell" if cfg.robot is None else f"the robot {cfg.robot.type}",
+    }
+    for spec in specs:
+        config = Path(spec.path) / "config.json"
+        if not config.is_file() or json.loads(config.read_text()).get("type") != "iql":
+            continue
+        card = record_evaluation(spec.path, evaluation_record(results, spec.name, randoms, settings))
+        if card is not None:
+            log.info("Model card with the evaluation: %s", card)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -739,6 +739,7 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
                 output_dir=out / "evaluate",
                 workers=cfg.workers,
                 seed=preset.eval_seed + cfg.seed,
+                update_model_cards=True,  # each IQL / BC checkpoint's card gets its evaluation table
             )
         )
         return {"attempts": len(results)}

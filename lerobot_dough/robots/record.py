@@ -87,7 +87,8 @@ class RecordConfig:
     use_videos: bool = False
     # Player id stored with every episode (e.g. who teleoperated).
     player_id: str = ""
-    # Push the dataset to the Hugging Face Hub when done.
+    # Push the dataset to the Hugging Face Hub when done (repo id, offline mode and token are checked first,
+    # before the robot is connected).
     push_to_hub: bool = False
     # Make the pushed Hub dataset private.
     private: bool = False
@@ -293,8 +294,11 @@ def record(cfg: RecordConfig) -> Path:
     from lerobot.robots.utils import make_robot_from_config
     from lerobot.utils.constants import HF_LEROBOT_HOME
 
+    from lerobot_dough.dataset.hub import check_hub_push
     from lerobot_dough.dataset.recorder import DoughRecorder
 
+    if cfg.push_to_hub:
+        check_hub_push(cfg.repo_id)  # before the robot moves, not after the recording
     root = Path(cfg.root) if cfg.root is not None else HF_LEROBOT_HOME / cfg.repo_id
     robot = make_robot_from_config(cfg.robot)
     source = make_source(cfg, np.random.default_rng(cfg.seed + 1))
@@ -305,10 +309,15 @@ def record(cfg: RecordConfig) -> Path:
         ) as recorder:
             record_episodes(robot, source, cfg, recorder)
             logger.info("dataset at %s: %d episodes", root, recorder.num_episodes)
-        if cfg.push_to_hub:
-            from lerobot.datasets import LeRobotDataset
+        from lerobot.datasets import LeRobotDataset
 
-            LeRobotDataset(cfg.repo_id, root=root).push_to_hub(private=cfg.private)
+        from lerobot_dough.dataset.hub import push_dough_dataset, write_dataset_card
+
+        dataset = LeRobotDataset(cfg.repo_id, root=root)
+        if cfg.push_to_hub:
+            push_dough_dataset(dataset, private=cfg.private)  # writes the card too
+        else:
+            write_dataset_card(dataset)
     finally:
         source.close()
         if robot.is_connected:

@@ -91,6 +91,8 @@ def test_augment_all_writes_a_dough_dataset(toy_root, tiny_models, tmp_path) -> 
     assert records[3]["meta"]["method"] == "crop" and records[-1]["meta"]["method"] == "model"
     assert not out.with_name(out.name + ".parts").exists()
     np.testing.assert_array_equal(read_episode(ds, 0).images, read_episode(src, 0).images)  # source kept
+    card = (out / "README.md").read_text()  # the dataset card, written locally as a push would
+    assert "- episodes: 9, transitions:" in card and "crop: 15, model: 15" in card  # frames by source
 
 
 def test_augment_resumes_finished_parts(toy_root, tmp_path, monkeypatch) -> None:

@@ -8,13 +8,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 from huggingface_hub import DatasetCard, HfApi
+from huggingface_hub import constants as hub_constants
 
 from lerobot_dough.constants import DONE, OBS_IOU, REWARD
 from lerobot_dough.dataset.collect import CollectConfig, collect
-from lerobot_dough.dataset.hub import HISTOGRAM_FILE, UPLOAD_PATTERNS, build_card, push_dough_dataset
+from lerobot_dough.dataset.hub import (
+    CARD_FILE,
+    HISTOGRAM_FILE,
+    UPLOAD_PATTERNS,
+    build_card,
+    push_dough_dataset,
+)
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
 from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.dataset.splits import load_splits
+
+
+def skeleton(text: str) -> list[str]:
+    """A card's headings and table header rows: what any card of one generator shares."""
+    lines = text.splitlines()
+    return [
+        line
+        for i, line in enumerate(lines)
+        if line.startswith("#") or (i + 1 < len(lines) and lines[i + 1].startswith(("| ---", "|---")))
+    ]
 
 
 def test_collect_config_rejects_bad_values() -> None:
@@ -44,6 +61,13 @@ def test_tiny_collect_then_card_and_push(tmp_path: Path, monkeypatch: pytest.Mon
     sidecar = [json.loads(s) for s in (root / EPISODES_SIDECAR).read_text().splitlines()]
     assert [s["task"] for s in sidecar] == ["block", "dent"] and "goal_x_offset" in sidecar[0]["meta"]
     assert sorted(load_splits(root)["train"] + load_splits(root)["test"]) == [0, 1]
+    # The card is written locally by the collection itself (no push asked for).
+    local_card = DatasetCard.load(root / CARD_FILE)
+    assert local_card.data.task_categories == ["robotics"] and "LeRobot" in local_card.data.tags
+    assert "Reward distribution" in local_card.text and "episodes: 2, transitions:" in local_card.text
+    # The committed example (docs/examples/make_examples.py) is this generator's card.
+    example = (Path(__file__).parents[2] / "docs" / "examples" / "dataset_card.md").read_text()
+    assert skeleton(example) == skeleton(local_card.content)
 
     card = build_card(ds)
     text = str(card)
@@ -59,6 +83,11 @@ def test_tiny_collect_then_card_and_push(tmp_path: Path, monkeypatch: pytest.Mon
         assert needle in text
     assert DatasetCard(text).data.task_categories == ["robotics"]
 
+    # Online with a token whose user owns the namespace: the pre-flight check passes without the network.
+    monkeypatch.setattr(hub_constants, "HF_HUB_OFFLINE", False)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "0")
+    monkeypatch.setenv("HF_TOKEN", "hf_test_token")
+    monkeypatch.setattr(HfApi, "whoami", lambda self, token=None, cache=False: {"name": "someone"})
     calls: dict[str, dict] = {}
     monkeypatch.setattr(HfApi, "create_repo", lambda self, **kw: calls.setdefault("create_repo", kw))
     monkeypatch.setattr(HfApi, "upload_folder", lambda self, **kw: calls.setdefault("upload_folder", kw))

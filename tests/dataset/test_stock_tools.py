@@ -1,7 +1,9 @@
-"""LeRobot's own console scripts work on dough datasets and keep the goal and reward columns intact."""
+"""LeRobot's own console scripts work on dough datasets and keep the goal and reward columns intact; the dough
+side files they drop are rebuilt from those columns."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -11,7 +13,11 @@ import numpy as np
 from lerobot.datasets import LeRobotDataset
 
 from lerobot_dough.constants import OBS_GOAL, OBS_IMAGE, OBS_IOU, REWARD
+from lerobot_dough.dataset.collect import SUMMARY_FILE, collection_summary
+from lerobot_dough.dataset.hub import CARD_FILE, HISTOGRAM_FILE
+from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
 from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits, make_splits
 
 BIN = Path(sys.executable).parent
 
@@ -137,3 +143,55 @@ def test_dataset_viz_saves_a_recording(small_dataset: tuple[Path, list[dict]], t
     )
     rrd = tmp_path / "local_dough_test_episode_1.rrd"
     assert rrd.exists() and rrd.stat().st_size > 10_000
+
+
+def _records(root: Path) -> list[dict]:
+    return [json.loads(line) for line in (root / EPISODES_SIDECAR).read_text().splitlines()]
+
+
+def test_side_files_dropped_by_edit_dataset_are_rebuilt(
+    small_dataset: tuple[Path, list[dict]], tmp_path: Path
+) -> None:
+    """lerobot-edit-dataset writes LeRobot's files only; loading the result rebuilds the dough side files from
+    the columns it carried: the same episode records (re-indexed), a new split, the summary, histogram, card."""
+    root, _ = small_dataset
+    original = _records(root)
+    out = tmp_path / "del"
+    _run(
+        BIN / "lerobot-edit-dataset",
+        "--repo_id",
+        "local/dough_test",
+        "--root",
+        root,
+        "--new_repo_id",
+        "local/del",
+        "--new_root",
+        out,
+        "--operation.type",
+        "delete_episodes",
+        "--operation.episode_indices",
+        "[0, 2]",
+    )
+    side_files = (EPISODES_SIDECAR, SPLITS_FILE, SUMMARY_FILE, HISTOGRAM_FILE, CARD_FILE)
+    assert not any((out / name).exists() for name in side_files)  # what the stock tool leaves
+
+    ds = load_dough_dataset("local/del", root=out)
+    assert all((out / name).is_file() for name in side_files)
+    kept = [r for r in original if r["episode_index"] not in (0, 2)]
+    rebuilt = _records(out)
+    assert [r["episode_index"] for r in rebuilt] == list(range(8))
+    for new, old in zip(rebuilt, kept, strict=True):
+        for key in ("task", "source", "player_id", "session", "length", "keyframes"):
+            assert new[key] == old[key], (key, new, old)
+        assert new["meta"] == {"restored": True}
+    splits = load_splits(out)
+    assert sorted(splits["train"] + splits["test"]) == list(range(8)) and splits["test"]
+    assert splits == make_splits(ds, seed=0, write=False)
+    summary = json.loads((out / SUMMARY_FILE).read_text())
+    assert summary == json.loads(json.dumps(collection_summary(ds))) and summary["episodes"] == 8
+    assert "episodes: 8, transitions:" in (out / CARD_FILE).read_text()
+
+    # Only missing files are written: a second load leaves them as they are.
+    stamps = {name: (out / name).stat().st_mtime_ns for name in side_files}
+    load_dough_dataset("local/del", root=out)
+    assert {name: (out / name).stat().st_mtime_ns for name in side_files} == stamps

@@ -102,3 +102,8 @@ def test_lerobot_train_with_the_relief_input(dent_data: Path, tmp_path: Path):
     weights = load_file(str(model / "model.safetensors"))
     first = weights["actor.body.0.0.weight"]
     assert first.shape[1] == config["encoder_feature_dim"] + 4 + 256
+    # lerobot-train's checkpoint carries the dough model card, with the dataset make_policy handed over.
+    card = (model / "README.md").read_text()
+    assert "# Model Card for iql (dough shaping)" in card and "- **test/dent**:" in card
+    assert "`observation.relief` (ENV, `(256,)`) is not an input to supply" in card
+    assert f"--policy.path={model} --env.type=dough" in card and "lerobot-rollout" not in card

@@ -80,6 +80,8 @@ def test_record_command_writes_the_dough_schema(tmp_path: Path) -> None:
     )
     ds = LeRobotDataset("local/dough_sim_rec", root=root)
     assert ds.num_episodes == 2
+    card = (root / "README.md").read_text()  # the dataset card, written locally as a push would
+    assert "This dataset was created using [LeRobot]" in card and "- episodes: 2, transitions:" in card
     for key in (OBS_IMAGE, OBS_STATE, OBS_GOAL, ACTION, REWARD, DONE):
         assert key in ds.features, key
     assert ds.features[OBS_STATE]["names"] == ["x", "y", "gamma", "d"]
@@ -102,6 +104,7 @@ def test_record_command_writes_the_dough_schema(tmp_path: Path) -> None:
         )
     )
     assert LeRobotDataset("local/dough_sim_rec", root=root).num_episodes == 3
+    assert "- episodes: 3, transitions:" in (root / "README.md").read_text()
 
 
 def test_record_config_errors() -> None:  # configs only: no robot is built, nothing touches the disk

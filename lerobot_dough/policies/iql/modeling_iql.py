@@ -30,6 +30,7 @@ from safetensors.torch import load_file
 from torch import Tensor, nn
 
 from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, REWARD
+from lerobot_dough.policies.iql import model_card
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, random_shift
 
@@ -201,6 +202,9 @@ class IQLPolicy(PreTrainedPolicy):
         self.register_buffer("reward_abs_max", torch.zeros(()))
         if config.pretrained_encoder_path:
             self.load_pretrained_encoder(config.pretrained_encoder_path, freeze=config.freeze_encoder)
+        # The training dataset, for the model card (LeRobot's make_policy hands its metadata over).
+        meta = kwargs.get("dataset_meta")
+        self._card_datasets = [model_card.dataset_summary(meta)] if meta is not None else []
 
     # --- Construction helpers ------------------------------------------------------------------------------
     @classmethod
@@ -216,6 +220,43 @@ class IQLPolicy(PreTrainedPolicy):
         if encoder_path and config.freeze_encoder:
             policy.freeze_image_encoders()
         return policy
+
+    # --- Model card (model_card.py) -------------------------------------------------------------------------
+    def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+        """LeRobot's save (config + weights), then the dough model card beside them (``README.md``)."""
+        super()._save_pretrained(save_directory, state_dict=state_dict)
+        model_card.write_model_card(save_directory, self.config, datasets=self._card_datasets)
+
+    def generate_model_card(
+        self,
+        dataset_repo_id: str,
+        model_type: str,
+        license: str | None,
+        tags: list[str] | None,
+        cfg: Any = None,
+        dataset_meta: Any = None,
+    ) -> Any:
+        """The card ``push_model_to_hub`` uploads: the dough card with the Hub repo id in its commands."""
+        if not model_card.is_dough_policy(self.config):
+            return super().generate_model_card(dataset_repo_id, model_type, license, tags, cfg, dataset_meta)
+        if dataset_meta is not None:
+            datasets = [model_card.dataset_summary(dataset_meta)]
+        else:
+            datasets = self._card_datasets or [{"repo_id": dataset_repo_id, "episodes": None, "tasks": []}]
+        train = None
+        if cfg is not None:
+            train = {"trainer": "train_config.json", "steps": cfg.steps, "batch_size": cfg.batch_size}
+            train["seed"] = cfg.seed
+        card = model_card.build_model_card(
+            self.config,
+            policy_path=self.config.repo_id or "<hf_user>/<policy_repo_id>",
+            datasets=datasets,
+            train=train,
+            license=license,
+            tags=tags,
+        )
+        card.validate()  # as LeRobot's card: the Hub checks the metadata before the upload
+        return card
 
     def _networks(self) -> list[nn.Module]:
         return [self.actor, self.q1, self.q2, self.value, self.q1_target, self.q2_target]

@@ -5,7 +5,8 @@
     lerobot-dough play --policy_path=outputs/train/iql/checkpoints/last/pretrained_model   # correction mode
     lerobot-dough play --host=0.0.0.0 --token=<secret>      # reachable from other machines (token required)
 
-Every click is recorded into the dough dataset at ``--root`` (one episode per goal; crash-safe).
+Every click is recorded into the dough dataset at ``--root`` (one episode per goal; crash-safe); when the game
+stops, the dataset card is written to the folder's ``README.md``.
 """
 
 from __future__ import annotations
@@ -97,6 +98,20 @@ def play(cfg: PlayConfig) -> None:
         if recorder is not None:
             recorder.close()
             logger.info("dataset at %s holds %d episodes", cfg.root, recorder.num_episodes)
+            if recorder.num_episodes:
+                _write_card(cfg)
+
+
+def _write_card(cfg: PlayConfig) -> None:
+    """The dataset card in the folder's README.md; a failure is logged, not raised (the episodes are safe)."""
+    from lerobot.datasets import LeRobotDataset
+
+    from lerobot_dough.dataset.hub import write_dataset_card
+
+    try:
+        write_dataset_card(LeRobotDataset(cfg.repo_id, root=cfg.root))
+    except Exception as err:  # cleanup after the server stopped: must not hide why it stopped
+        logger.warning("could not write the dataset card of %s: %s", cfg.root, err)
 
 
 def main(argv: list[str] | None = None) -> None:
