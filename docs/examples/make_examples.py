@@ -6,8 +6,8 @@ In a temporary folder: a small scripted collection (``lerobot-dough collect``'s 
 simulator: one session of the five goals), a few hundred IQL steps with the fast trainer and a short evaluation
 (two tasks, one attempt, next to pi_random) that writes its table into the checkpoint's card. The dataset's
 ``README.md`` becomes ``dataset_card.md`` (with the histogram it shows, ``assets/reward_histogram.png``), the
-checkpoint's becomes ``model_card.md``. The numbers are those of a tiny run, not of a trained policy. About five
-minutes on two CPU cores.
+checkpoint's becomes ``model_card.md``. The numbers are those of a tiny run, not of a trained policy. It took
+6.5 minutes on a shared two-core CPU.
 """
 
 from __future__ import annotations

@@ -92,6 +92,13 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
     assert "| iql_src_s0 | 4 |" in report  # the critics' table covers every run
     assert (experiment / "evaluate" / "fig_6_8_improvement_over_time.png").stat().st_size > 0
     assert len(list((experiment / "evaluate" / "gifs").glob("*.gif"))) == len(results)
+    # Each IQL / BC checkpoint's model card holds its row of the evaluation, next to pi_random's.
+    for name in ("iql_src_s0", "bc_s1"):
+        record = json.loads((experiment / "stages" / f"{name}.json").read_text())
+        card = (Path(record["checkpoint"]) / "README.md").read_text()
+        ious = next(r["ious"] for r in results if r["policy"] == name)
+        row = f"| dent | 1 | {gains[name]:+.3f} | {max(ious) - ious[0]:+.3f} | {np.mean(pair):+.3f} |"
+        assert row in card, card.split("## Evaluation")[1][:800]
 
 
 def test_variants_are_prefixes_of_one_generated_dataset_per_method() -> None:
