@@ -49,3 +49,30 @@ def test_the_decoder_fallback_is_one_line_once_and_then_final(
     assert "Traceback" not in caplog.text
     # The choice is final: later datasets get pyav without trying to load torchcodec again.
     assert import_utils.get_safe_default_video_backend() == "pyav"
+
+
+def test_warp_start_up_drops_only_the_missing_driver_line(
+    monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+) -> None:
+    import os
+
+    from lerobot_dough.sim import kernels
+
+    def native_init() -> None:  # what Warp's C++ start-up writes, straight to file descriptor 2
+        os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver. GPU execution ...\n")
+        os.write(2, b"Warp error: something else\n")
+
+    monkeypatch.setattr(kernels.wp, "init", native_init)
+    kernels._init_warp()
+    err = capfd.readouterr().err
+    assert "NVIDIA CUDA driver" not in err
+    assert "Warp error: something else" in err
+
+
+def test_a_simulator_process_writes_nothing_to_stderr() -> None:
+    import subprocess
+
+    code = "from lerobot_dough.sim import DoughCell; c = DoughCell(); c.reset(seed=0); c.render()"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""

@@ -500,7 +500,9 @@ def _stage_pretrain(
     from lerobot_dough.policies.iql.configuration_iql import IQLConfig
     from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
 
-    iql = IQLConfig(**preset.iql_options)  # the encoder's sizes must be those of the policies that load it
+    # The encoder's sizes must be those of the policies that load it; a named device spares LeRobot's
+    # "no accelerated backend" warnings of a config without one.
+    iql = IQLConfig(**preset.iql_options, device=device)
     path = pretrain(
         PretrainConfig(
             dataset=_dataset_cfgs(datasets)[0],

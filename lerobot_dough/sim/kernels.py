@@ -15,6 +15,38 @@ import warp as wp
 # Warnings and errors only: no start-up greeting and no per-module load times (``log_level`` is what newer
 # Warp versions read instead of ``config.quiet``).
 wp.config.log_level = wp.LOG_WARNING
+
+
+def _init_warp() -> None:
+    """``wp.init()`` without the native driver probe's line on a machine with no NVIDIA driver.
+
+    Warp's C++ start-up writes "Could not find or load the NVIDIA CUDA driver" straight to file descriptor 2 in
+    every process that touches it (each worker of a command); the CPU simulator needs no driver, so that line
+    is dropped and anything else the start-up writes is passed on.
+    """
+    import os
+    import sys
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        text = captured.read().decode(errors="replace")
+    kept = [line for line in text.splitlines(keepends=True) if _NO_DRIVER not in line]
+    if kept:
+        sys.stderr.write("".join(kept))
+
+
+#: The one start-up line :func:`_init_warp` drops.
+_NO_DRIVER = "Could not find or load the NVIDIA CUDA driver"
+_init_warp()
 # the simulator needs no gradients: skipping the adjoint code halves the kernels' compile time
 wp.set_module_options({"enable_backward": False})
 

@@ -27,8 +27,8 @@ _BACKEND_MODULES = (
     "lerobot.datasets.lerobot_dataset",
     "lerobot.datasets.video_utils",
 )
-#: Loggers whose INFO lines are the library's own step-by-step progress.
-_CHATTY_LOGGERS = ("lerobot.datasets.aggregate", "lerobot.configs.video")
+#: Loggers whose INFO lines are the library's own step-by-step progress (and matplotlib's first-run font scan).
+_CHATTY_LOGGERS = ("lerobot.datasets.aggregate", "lerobot.configs.video", "matplotlib.font_manager")
 #: INFO lines logged on the root logger that only repeat what the command already knows.
 _ROOT_CHATTER = ("Imported third-party plugin",)
 
