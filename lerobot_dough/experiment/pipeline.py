@@ -538,6 +538,7 @@ def _train_cfg(run: IQLRun, preset: Preset, out: Path, device: str):
     options = dict(preset.iql_options)
     if run.bc:
         options["beta"] = 0.0  # exp(0 * advantage) = 1: the actor's loss is the plain log-likelihood (BC)
+        options["policy_extraction"] = "awr"  # (the DDPG+BC rule's Q term is no part of the BC baseline)
     data = _dataset_cfgs(list(run.datasets))
     steps = preset.bc_steps if run.bc else preset.iql_steps
     return FastTrainConfig(

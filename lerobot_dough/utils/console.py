@@ -29,6 +29,9 @@ _BACKEND_MODULES = (
 )
 #: Loggers whose INFO lines are the library's own step-by-step progress (and matplotlib's first-run font scan).
 _CHATTY_LOGGERS = ("lerobot.datasets.aggregate", "lerobot.configs.video", "matplotlib.font_manager")
+#: Loggers whose warnings say nothing a user can act on: torch's C++ extension builder notes, on every
+#: compiled IQL run of a CPU machine, that there is no CUDA runtime.
+_CPU_ONLY_NOTES = ("torch.utils.cpp_extension",)
 #: INFO lines logged on the root logger that only repeat what the command already knows.
 _ROOT_CHATTER = ("Imported third-party plugin",)
 
@@ -92,6 +95,8 @@ def _install_filters() -> None:
         root.addFilter(_RootChatterFilter())
     for name in _CHATTY_LOGGERS:
         logging.getLogger(name).setLevel(logging.WARNING)
+    for name in _CPU_ONLY_NOTES:
+        logging.getLogger(name).setLevel(logging.ERROR)
 
 
 def _disable_datasets_bars() -> None:

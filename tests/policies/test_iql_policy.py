@@ -43,6 +43,8 @@ def test_registered_and_found_by_lerobot():
         {"discount": 1.0},
         {"output_to": "sideways"},
         {"beta": -1},
+        {"policy_extraction": "argmax"},
+        {"ddpg_bc_alpha": -1.0},
     ],
 )
 def test_invalid_config_is_rejected(kwargs):
@@ -202,3 +204,45 @@ def test_relative_rewards_need_the_iou_column(point_mass_root):
     meta = LeRobotDataset(repo_id="test/point_mass", root=point_mass_root).meta
     with pytest.raises(ValueError, match=r"observation\.iou"):
         make_policy(IQLConfig(device="cpu", relative_rewards=True), ds_meta=meta)
+
+
+class _RisingQ(torch.nn.Module):
+    """A critic that prefers larger first action components: Q(s, a) = 10 * a_0."""
+
+    def forward(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
+        return 10.0 * action[:, 0]
+
+
+@pytest.mark.parametrize("alpha", [0.0, 2.5])
+def test_ddpg_bc_follows_the_critic_off_the_data(point_mass_root, alpha):
+    """The data's actions are all 0; the critic rises with a_0. Squared-error BC (alpha 0) stays at the data,
+    the Q term moves a_0 up (AWR could not: every data action is the same)."""
+    meta = LeRobotDataset(repo_id="test/point_mass", root=point_mass_root).meta
+    cfg = IQLConfig(device="cpu", hidden_dims=(32, 32), policy_extraction="ddpg_bc", ddpg_bc_alpha=alpha)
+    policy = make_policy(cfg, ds_meta=meta)
+    policy.q1_target, policy.q2_target = _RisingQ(), _RisingQ()
+    gen = torch.Generator().manual_seed(0)
+    obs = {OBS_STATE: torch.rand(64, 2, generator=gen) * 2 - 1}
+    action, reward, done = torch.zeros(64, 2), torch.zeros(64), torch.zeros(64)
+    opt = torch.optim.Adam(policy.actor.parameters(), lr=1e-2)
+    for _ in range(150):
+        opt.zero_grad()
+        policy.compute_loss(obs, obs, action, reward, done)[0].backward()
+        opt.step()
+    mean = policy.actor.act(obs)
+    if alpha == 0.0:
+        assert mean.abs().max() < 0.05
+    else:
+        assert mean[:, 0].mean() > 0.1 and mean[:, 1].abs().mean() < 0.05
+
+
+def test_ddpg_bc_q_term_reaches_the_actor_only(dough_like_root):
+    """The Q term is read on the target critics: its gradient moves the actor, never the online critics."""
+    policy, pre, _, dataset = _dough_setup(
+        dough_like_root, hidden_dims=(32, 32), encoder_channels=(8, 8, 8, 8), policy_extraction="ddpg_bc"
+    )
+    obs, _, action, _, _ = policy.split_batch(pre(next(iter(torch.utils.data.DataLoader(dataset, 4)))))
+    _, q_action, _ = policy.actor.ddpg_bc_terms(obs, action)
+    torch.minimum(policy.q1_target(obs, q_action), policy.q2_target(obs, q_action)).sum().backward()
+    assert all(p.grad is None for net in (policy.q1, policy.q2, policy.value) for p in net.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.actor.parameters())

@@ -62,11 +62,12 @@ def _flat(policy: IQLPolicy) -> torch.Tensor:
     return torch.cat([t.detach().flatten() for t in policy.state_dict().values()])
 
 
+@pytest.mark.parametrize("extraction", ["awr", "ddpg_bc"])
 @pytest.mark.parametrize("data", ["dough_like", "point_mass"])
-def test_functional_step_is_the_eager_step(data, request):
+def test_functional_step_is_the_eager_step(data, extraction, request):
     """Gradients from torch.func instead of the autograd engine: the same update, to float precision."""
     root = request.getfixturevalue(f"{data}_root")
-    kwargs = {"hidden_dims": (32, 32)}
+    kwargs = {"hidden_dims": (32, 32), "policy_extraction": extraction}
     if data == "dough_like":
         kwargs.update(encoder_channels=(8, 8, 8, 8), random_shift_pad=2)
     policy, batches = _setup(root, f"test/{data}", **kwargs)

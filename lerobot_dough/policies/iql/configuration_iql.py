@@ -43,6 +43,8 @@ NON_INPUT_KEYS: tuple[str, ...] = (OBS_IOU,)
 
 #: ``relief_frame`` values (``relief.py``): the image's columns, or a window centred on the gripper.
 RELIEF_FRAMES: tuple[str, ...] = ("image", "gripper")
+#: Policy extraction rules of ``IQLConfig.policy_extraction``.
+POLICY_EXTRACTIONS: tuple[str, ...] = ("awr", "ddpg_bc")
 
 #: ``output_to`` values of the post-processor.
 OUTPUT_ABSOLUTE = "absolute"
@@ -138,6 +140,14 @@ class IQLConfig(PreTrainedConfig):
     # Train on IoU *changes* r = IoU(s_{t+1}) - IoU(s_t) (thesis 5.1.3) instead of the stored IoU(s_{t+1}):
     # the pre-processor converts ``next.reward`` with the dataset's ``observation.iou``.
     relative_rewards: bool = False
+    # How the actor is read from the critics: "awr" (IQL's advantage-weighted regression, Eq. 2.10) or
+    # "ddpg_bc" (TD3+BC's rule on IQL's critics: maximise Q(s, mu(s)) / mean|Q| next to a squared-error pull
+    # to the data's action). AWR only re-weights the data's actions; DDPG+BC can follow the critic to actions
+    # near the data that the data does not hold (Park et al. 2024, "Is value learning really the main
+    # bottleneck in offline RL?").
+    policy_extraction: str = "awr"
+    # Weight alpha of the Q term with policy_extraction="ddpg_bc" (TD3+BC: 2.5; 0 = plain squared-error BC).
+    ddpg_bc_alpha: float = 2.5
     # Upper clip of exp(beta * advantage) (IQL, CORL and d3rlpy all use 100).
     max_exp_advantage: float = 100.0
     # DrQ random-shift padding in pixels for training images (0 = off); 4 px at 128 px as in DrQ-v2.
@@ -166,6 +176,12 @@ class IQLConfig(PreTrainedConfig):
             raise ValueError(f"relief_frame must be one of {RELIEF_FRAMES}, got {self.relief_frame!r}.")
         if self.beta < 0:
             raise ValueError(f"beta must be >= 0, got {self.beta}.")
+        if self.policy_extraction not in POLICY_EXTRACTIONS:
+            raise ValueError(
+                f"policy_extraction must be one of {POLICY_EXTRACTIONS}, got {self.policy_extraction!r}."
+            )
+        if self.ddpg_bc_alpha < 0:
+            raise ValueError(f"ddpg_bc_alpha must be >= 0, got {self.ddpg_bc_alpha}.")
         if self.output_to not in (OUTPUT_ABSOLUTE, OUTPUT_RELATIVE):
             raise ValueError(
                 f"output_to must be {OUTPUT_ABSOLUTE!r} or {OUTPUT_RELATIVE!r}, got {self.output_to!r}."

@@ -10,6 +10,8 @@ optimiser, with the right ``detach``es:
 * Actor (Eq. 2.10): advantage-weighted log-likelihood, weights exp(beta * (Q_target - V)) clipped at
   ``max_exp_advantage``; Gaussian head (tanh mean, state-independent std) for continuous dims and, for dough
   actions, a 3-way categorical head for the orientation gamma in {-1, 0, 1}.
+  ``policy_extraction="ddpg_bc"`` reads the actor from the same critics by TD3+BC's rule instead: the squared
+  error to the data's action minus alpha * Q_target(s, mu(s)) / mean|Q_target|.
 
 ``update()`` (called by lerobot-train on the unwrapped model after each optimiser step) moves the target
 critics towards the online ones; see ``IQLConfig`` for the one update-rate convention.
@@ -132,6 +134,26 @@ class Actor(nn.Module):
             target = gamma_to_class(action[:, self.gamma_index])
             logp = logp + torch.gather(F.log_softmax(logits, -1), 1, target[:, None]).squeeze(1)
         return logp, self._assemble(mean, logits)
+
+    def ddpg_bc_terms(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """TD3+BC's data term per sample, the actor's action for the critics and its deterministic action.
+
+        The data term is the squared error of the Gaussian mean (TD3+BC's pull to the data) plus the
+        orientation's cross-entropy; the std, which the rule does not use, keeps its log-likelihood with the
+        mean held fixed, so that sampled actions stay meaningful. The critics get the mean with the data's
+        orientation: the Q term moves the continuous dims, the categorical head is cloned.
+        """
+        mean, std, logits = self(obs)
+        cont = self._continuous(action)
+        data_term = (cont - mean).square().sum(-1)
+        data_term = data_term + (0.5 * ((cont - mean.detach()) / std).square() + std.log()).sum(-1)
+        g = self.gamma_index
+        if logits is None or g is None:
+            return data_term, mean, mean.detach()
+        target = gamma_to_class(action[:, g])
+        data_term = data_term + F.cross_entropy(logits, target, reduction="none")
+        q_action = torch.cat([mean[:, :g], action[:, g : g + 1], mean[:, g:]], dim=1)
+        return data_term, q_action, self._assemble(mean.detach(), logits)
 
     def act(self, obs: dict[str, Tensor]) -> Tensor:
         """Deterministic action: the Gaussian mean and the most likely orientation class."""
@@ -386,9 +408,18 @@ class IQLPolicy(PreTrainedPolicy):
         q_loss = F.mse_loss(q1, td_target) + F.mse_loss(q2, td_target)
 
         advantage = target_q - v.detach()
-        weight = torch.exp(cfg.beta * advantage).clamp(max=cfg.max_exp_advantage)
-        log_prob, pred_action = self.actor.log_prob(obs, action)
-        actor_loss = -(weight * log_prob).mean()
+        if cfg.policy_extraction == "ddpg_bc":
+            data_term, q_action, pred_action = self.actor.ddpg_bc_terms(obs, action)
+            # The target critics: their weights are no trainable parameters, so this term's gradient reaches
+            # the actor only (the online critics would be pulled by it through the one shared optimiser).
+            q_pi = torch.minimum(self.q1_target(obs, q_action), self.q2_target(obs, q_action))
+            scale = cfg.ddpg_bc_alpha / q_pi.detach().abs().mean().clamp(min=1e-6)
+            actor_loss = (data_term - scale * q_pi).mean()
+            weight = torch.ones_like(advantage)  # no advantage weights in this rule
+        else:
+            weight = torch.exp(cfg.beta * advantage).clamp(max=cfg.max_exp_advantage)
+            log_prob, pred_action = self.actor.log_prob(obs, action)
+            actor_loss = -(weight * log_prob).mean()
 
         loss = v_loss + q_loss + actor_loss
         q_min = torch.minimum(q1, q2).detach()
