@@ -111,11 +111,13 @@ def _settings(config: IQLConfig, train: dict[str, Any] | None) -> list[tuple[str
     )
     if config.pretrained_encoder_path:
         encoder += ", contrastively pre-trained" + (" (frozen)" if config.freeze_encoder else " (fine-tuned)")
+    if config.policy_extraction == "ddpg_bc":
+        extraction = f"DDPG+BC on IQL's critics (alpha {config.ddpg_bc_alpha})"
+    else:
+        extraction = f"AWR, beta {config.beta}" + (" (BC)" if config.beta == 0 else "")
     rows = [
-        (
-            "Expectile tau / AWR beta",
-            f"{config.expectile} / {config.beta}" + (" (BC)" if config.beta == 0 else ""),
-        ),
+        ("Expectile tau", str(config.expectile)),
+        ("Policy extraction", extraction),
         ("Discount", str(config.discount)),
         ("Actions learned", "relative to the state" if config.uses_relative_actions else "absolute"),
         ("Reward", "IoU change" if config.relative_rewards else "IoU of the next state"),
