@@ -24,7 +24,9 @@ HERE = Path(__file__).resolve().parent
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         # Offline, and a private LeRobot home: nothing is looked up on or written to the Hub or the user's home.
-        os.environ.update(HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(Path(tmp) / "lerobot_home"), MPLBACKEND="Agg")
+        os.environ.update(
+            HF_HUB_OFFLINE="1", HF_LEROBOT_HOME=str(Path(tmp) / "lerobot_home"), MPLBACKEND="Agg"
+        )
         os.chdir(tmp)  # relative paths, as a user types them, are what the cards show
         from lerobot_dough.dataset.collect import CollectConfig, collect
         from lerobot_dough.experiment.evaluate import EvaluateConfig, evaluate

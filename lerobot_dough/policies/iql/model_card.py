@@ -177,7 +177,7 @@ def run_commands(config: IQLConfig, policy_path: str) -> dict[str, str]:
             "import lerobot_dough.policies  # registers --policy.type=iql",
             "from lerobot.policies.factory import get_policy_class, make_pre_post_processors",
             "",
-            f"path = {policy_path!r}",
+            f"path = {json.dumps(policy_path)}",  # double quotes, as the code style has them
             'policy = get_policy_class("iql").from_pretrained(path)',
             "preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=path)",
         ]
