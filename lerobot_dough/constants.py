@@ -6,6 +6,9 @@ simulated and the real cell, the recorded data and the trained policies always a
 
 from __future__ import annotations
 
+from importlib import resources
+from pathlib import Path
+
 import numpy as np
 
 # --- Images -------------------------------------------------------------------------------------------------
@@ -93,3 +96,8 @@ SOURCE_CODES: dict[str, int] = {
     "policy": 4,
     "correction": 5,
 }
+
+# --- Packaged configs -------------------------------------------------------------------------------------------
+#: The ready configs and presets (YAML), inside the package so that an installed wheel has them too; a checkout's
+#: top-level ``configs/`` is a link to this folder (lerobot_dough/utils/configs.py loads them).
+CONFIGS_DIR: Path = Path(str(resources.files("lerobot_dough") / "configs"))

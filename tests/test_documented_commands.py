@@ -355,3 +355,176 @@ def test_documented_lerobot_eval_writes_the_dough_metrics_and_videos(collected: 
         out / "videos" / "dough_0" / "eval_episode_0.mp4"
     ).is_file()
     assert "dough metrics over 1 episodes" in proc.stderr
+
+
+# --- The README's ready configs (configs/), run through the stock scripts -------------------------------------
+
+README = Path(__file__).parents[1] / "README.md"
+#: The config files of the README's "Ready configs" commands that the tests below run.
+RUN_CONFIGS = (
+    "configs/train/iql.yaml",
+    "configs/train/act.yaml",
+    "configs/eval/dough.yaml",
+    "configs/experiment/quick.yaml",
+)
+#: Small sizes appended to the documented lerobot-train commands (the last of a repeated flag wins).
+SMALL_TRAIN = [
+    "--steps=2",
+    "--batch_size=4",
+    "--save_freq=2",
+    "--log_freq=1",
+    "--num_workers=0",
+    "--policy.device=cpu",
+]
+#: The tiny experiment of tests/experiment/test_pipeline.py, as flags over the documented quick config, plus
+#: two ACT steps (through configs/train/act.yaml).
+TINY_EXPERIMENT = {
+    "collect_episodes": 2,
+    "collect_max_steps": 2,
+    "practice_episodes": 0,
+    "pretrain_epochs": 1,
+    "iql_steps": 4,
+    "iql_batch": 8,
+    "iql_eval_freq": 0,
+    "bc_steps": 2,
+    "act_steps": 2,
+    "tasks": ("dent",),
+}
+
+
+def _readme_config_commands() -> dict[str, list[str]]:
+    """The README's "Ready configs" commands, split as a shell splits them, by their config file."""
+    text = README.read_text()
+    section = text[text.index("## Ready configs") :]
+    start = section.index("```bash\n") + len("```bash\n")
+    commands = {}
+    for line in section[start : section.index("```", start)].splitlines():
+        if words := shlex.split(line, comments=True):
+            (config,) = [w.removeprefix("--config_path=") for w in words if w.startswith("--config_path=")]
+            commands[config] = words
+    return commands
+
+
+def _config_file(name: str) -> dict:
+    import yaml
+
+    return yaml.safe_load((Path(__file__).parents[1] / name).read_text())
+
+
+def _checkout_like(cwd: Path, dataset: Path | None = None) -> Path:
+    """``cwd`` laid out as a checkout where the README's collect command ran: configs/ and the dataset."""
+    from lerobot_dough.constants import CONFIGS_DIR
+
+    (cwd / "configs").symlink_to(CONFIGS_DIR)
+    if dataset is not None:
+        (cwd / "outputs" / "data").mkdir(parents=True)
+        (cwd / "outputs" / "data" / "dough_src").symlink_to(dataset)
+    return cwd
+
+
+def _run_documented(words: list[str], extra: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """A documented command (its console script from this environment) with ``extra`` flags appended."""
+    if words[0] == "lerobot-dough":
+        return _ok(run_dough([*words[1:], *extra], cwd, timeout=600))
+    proc = subprocess.run(
+        [str(BIN / words[0]), *words[1:], *extra],
+        cwd=cwd,
+        env=_env(cwd),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    return _ok(proc)
+
+
+def test_every_readme_config_command_is_run_by_a_test() -> None:
+    commands = _readme_config_commands()
+    assert sorted(commands) == sorted(RUN_CONFIGS)
+    assert all((Path(__file__).parents[1] / name).is_file() for name in commands)
+
+
+def _policy_keys_kept(file: dict, model: Path) -> None:
+    """The checkpoint's policy config holds every policy setting of the config file."""
+    saved = json.loads((model / "config.json").read_text())
+    assert {k: saved[k] for k in file["policy"]} == file["policy"]
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_readme_iql_config_trains_with_lerobot_train_and_the_eval_config_runs_it(
+    collected: Path, tmp_path: Path
+) -> None:
+    cwd = _checkout_like(tmp_path, collected)
+    commands = _readme_config_commands()
+    train = _config_file("configs/train/iql.yaml")
+    _run_documented(commands["configs/train/iql.yaml"], SMALL_TRAIN, cwd)
+    model = cwd / train["output_dir"] / "checkpoints" / "last" / "pretrained_model"
+    _policy_keys_kept(train, model)
+    run = json.loads((model / "train_config.json").read_text())
+    assert run["dataset"] == {**run["dataset"], **train["dataset"]} and run["batch_size"] == 4
+
+    evaluation = _config_file("configs/eval/dough.yaml")
+    assert (cwd / evaluation["policy"]["path"]).resolve() == model.resolve()  # the checkpoint just trained
+    # No --policy.* flag: LeRobot takes them only beside --policy.path (the file's comment); the checkpoint's
+    # device is the CPU already.
+    small = ["--env.fidelity=fast", "--env.episode_length=2", "--eval.n_episodes=1"]
+    proc = _run_documented(commands["configs/eval/dough.yaml"], small, cwd)
+    out = cwd / evaluation["output_dir"]
+    metrics = json.loads((out / "dough_metrics.json").read_text())  # found through the config file
+    assert metrics["env"]["task"] == evaluation["env"]["task"] and metrics["aggregated"]["n_episodes"] == 1
+    assert (out / "eval_info.json").is_file() and list((out / "videos").rglob("*.mp4"))
+    assert "dough metrics over 1 episodes" in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme_dataset")
+def test_readme_act_config_trains_with_lerobot_train(collected: Path, tmp_path: Path) -> None:
+    cwd = _checkout_like(tmp_path, collected)
+    act = _config_file("configs/train/act.yaml")
+    _run_documented(_readme_config_commands()["configs/train/act.yaml"], SMALL_TRAIN, cwd)
+    model = cwd / act["output_dir"] / "checkpoints" / "last" / "pretrained_model"
+    _policy_keys_kept(act, model)
+    assert (model / "model.safetensors").is_file()
+
+
+@pytest.mark.slow
+def test_readme_experiment_config_runs_and_resumes_as_its_preset(tmp_path: Path) -> None:
+    """The documented --config_path run (tiny sizes as flags), then --preset=quick with the same flags resumes it:
+    the file and the preset name are one set of settings."""
+    from dataclasses import replace
+
+    from lerobot_dough.experiment import pipeline
+
+    cwd = _checkout_like(tmp_path)
+    flags = ["--workers=1", "--variants=[src]"]
+    flags += [
+        f"--settings.{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"
+        for k, v in TINY_EXPERIMENT.items()
+    ]
+    _run_documented(_readme_config_commands()["configs/experiment/quick.yaml"], flags, cwd)
+    out = cwd / "outputs" / "experiment"
+    stages = {p.stem: p.stat().st_mtime_ns for p in (out / "stages").glob("*.json")}
+    assert {"collect", "pretrain", "iql_src_s0", "bc_s0", "act", "evaluate"} <= set(stages)
+    results = json.loads((out / "evaluate" / "results.json").read_text())
+    assert {"iql_src_s0", "bc_s0", "act", "scripted"} <= {r["policy"] for r in results}
+    expected = pipeline.resume_settings(
+        pipeline.ExperimentConfig(preset="quick"), replace(pipeline.PRESETS["quick"], **TINY_EXPERIMENT)
+    )
+    assert json.loads((out / "settings.json").read_text()) == json.loads(json.dumps(expected))
+
+    proc = _ok(run_dough(["experiment", "--preset=quick", *flags], cwd, timeout=600))
+    assert {p.stem: p.stat().st_mtime_ns for p in (out / "stages").glob("*.json")} == stages
+    assert "stage collect: done earlier, skipped" in proc.stderr
+
+
+def test_readme_command_that_finds_the_configs_of_an_installed_package(tmp_path: Path) -> None:
+    from lerobot_dough.constants import CONFIGS_DIR
+
+    section = README.read_text()[README.read_text().index("## Ready configs") :]
+    command = shlex.split(section[section.index("`python -c") + 1 :].split("`", 1)[0])
+    proc = subprocess.run(
+        [sys.executable, *command[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert Path(proc.stdout.strip()) == CONFIGS_DIR and (CONFIGS_DIR / "train" / "iql.yaml").is_file()

@@ -32,18 +32,36 @@ from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
 from lerobot_dough.utils.cli import run_command
+from lerobot_dough.utils.configs import config_names, load_presets
 from lerobot_dough.utils.errors import CollectSettingsError
 from lerobot_dough.utils.files import write_json_atomic
 
 logger = logging.getLogger(__name__)
 
-#: Simulator fidelity presets of ``CellConfig.preset``.
-FIDELITIES: tuple[str, ...] = ("fast", "default", "high")
-#: preset -> (sessions, step limit per goal, simulator fidelity)
-PRESETS: dict[str, tuple[int, int, str]] = {
-    "quick": (1, 4, "fast"),
-    "thesis": (24, 100, "fast"),  # 120 episodes (thesis 116); 6908 transitions at seed 0 (thesis 7250)
-}
+#: Simulator fidelities: the presets of ``CellConfig.preset``, configs/sim/*.yaml.
+FIDELITIES: tuple[str, ...] = tuple(config_names("sim"))
+
+
+@dataclass(frozen=True)
+class CollectPreset:
+    """A collection size: the fields of ``configs/collect/<preset>.yaml``."""
+
+    #: Sessions played (5 goals each, one episode per goal).
+    sessions: int
+    #: Step limit per goal.
+    max_steps: int
+    #: Simulator fidelity: fast | default | high.
+    fidelity: str
+
+    def __post_init__(self) -> None:
+        if self.sessions < 1 or self.max_steps < 1:
+            raise ValueError(f"sessions and max_steps must be >= 1, got {self.sessions} and {self.max_steps}")
+        if self.fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+
+
+#: The collect presets, by name: configs/collect/*.yaml (lerobot_dough.utils.configs).
+PRESETS: dict[str, CollectPreset] = load_presets("collect", CollectPreset)
 
 
 @dataclass
@@ -109,11 +127,11 @@ class CollectConfig:
             return self.num_sessions
         if self.num_episodes is not None:
             return -(-self.num_episodes // len(self.goals))
-        return PRESETS[self.preset][0]
+        return PRESETS[self.preset].sessions
 
     @property
     def step_limit(self) -> int:
-        return self.max_steps if self.max_steps is not None else PRESETS[self.preset][1]
+        return self.max_steps if self.max_steps is not None else PRESETS[self.preset].max_steps
 
     def recording_settings(self) -> dict[str, Any]:
         """What decides the recorded episodes, so a resume must match it (the number of sessions may grow)."""
@@ -124,7 +142,7 @@ class CollectConfig:
             "max_steps": self.step_limit,
             "warmup": None if self.warmup else False,  # None: as recorded before the flag existed
             "practice_max_steps": self.practice_max_steps,
-            "fidelity": self.fidelity or PRESETS[self.preset][2],
+            "fidelity": self.fidelity or PRESETS[self.preset].fidelity,
             "use_videos": self.use_videos,
         }
 

@@ -175,21 +175,22 @@ class DoughEnvConfig(EnvConfig):
 
         The env never sees LeRobot's ``EvalPipelineConfig``; like LeRobot's own config (which re-reads
         ``--policy.path`` from the command line), the output folder and ``--eval.n_episodes`` are read from the
-        command line, and only from one that chose this env type.
+        command line or its ``--config_path`` file (e.g. configs/eval/dough.yaml), and only from one that chose
+        this env type.
         """
         from lerobot.configs.default import EvalConfig
 
         from lerobot_dough.envs.eval_metrics import METRICS_FILE, MetricsOutput
 
         args = list(sys.argv[1:] if argv is None else argv)
-        ours = _cli_value(args, "env.type") == self.type
+        ours = _setting(args, "env.type") == self.type
         path = Path(self.metrics_path) if self.metrics_path else None
-        if path is None and ours and (out := _cli_value(args, "output_dir")):
+        if path is None and ours and (out := _setting(args, "output_dir")):
             path = Path(out) / METRICS_FILE
         n_episodes = None
         if ours:
             # LeRobot runs whole batches and keeps the first n_episodes; its default applies when none is given.
-            value = _cli_value(args, "eval.n_episodes")
+            value = _setting(args, "eval.n_episodes")
             n_episodes = int(value) if value else EvalConfig.n_episodes
         env = {
             "task": self.task,
@@ -215,3 +216,22 @@ def _cli_value(args: Sequence[str], name: str) -> str | None:
         elif arg == option and i + 1 < len(args) and not args[i + 1].startswith("--"):
             value = args[i + 1]
     return value
+
+
+def _setting(args: Sequence[str], name: str) -> str | None:
+    """``--name`` from ``args``, else from their ``--config_path`` file: the command line wins, as in the parser."""
+    value = _cli_value(args, name)
+    config_path = _cli_value(args, "config_path")
+    if value is not None or not config_path:
+        return value
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(config_path).read_text())  # YAML or JSON (a subset of YAML)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None  # the parser reports what is wrong with the file
+    for key in name.split("."):
+        if not isinstance(data, dict) or key not in data:
+            return None
+        data = data[key]
+    return None if data is None or isinstance(data, dict | list) else str(data)

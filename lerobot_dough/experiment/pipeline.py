@@ -50,6 +50,8 @@ VARIANTS: dict[str, tuple[str | None, int]] = {
 
 @dataclass
 class Preset:
+    """The sizes and settings of one experiment: the ``settings:`` of ``configs/experiment/<preset>.yaml``."""
+
     #: Preset of `lerobot-dough collect` for D_src.
     collect_preset: str
     #: Dataset variants of Table 5.1 an IQL policy is trained on (keys of VARIANTS).
@@ -99,7 +101,8 @@ class Preset:
     practice_max_steps: int | None = None
     #: Evaluate on these task ids only (empty: all 8).
     tasks: tuple[str, ...] = ()
-    #: Training seeds of every IQL variant and of the BC baseline: the report gives mean and 95 % CI over them.
+    #: Training seeds of every IQL variant and of the BC baseline: the report gives their mean and 95 per cent
+    #: confidence interval.
     seeds: tuple[int, ...] = (0,)
     #: IQL on the cached features of the frozen pre-trained encoder (the CPU route) instead of on images.
     frozen_encoder: bool = False
@@ -124,116 +127,49 @@ class Preset:
     #: Start-state seeds of the evaluation begin here: far from every seed collection and training use.
     eval_seed: int = 1_000_000
 
+    def __post_init__(self) -> None:
+        if unknown := [v for v in self.variants if v not in VARIANTS]:
+            raise ValueError(f"variants {unknown} are not among {list(VARIANTS)}")
+        if self.pretrain_on not in ("src", "each"):
+            raise ValueError(f"pretrain_on must be 'src' or 'each', got {self.pretrain_on!r}")
+        if self.model_reproject not in ("none", "all", "outside_dough"):
+            raise ValueError(
+                f"model_reproject must be none | all | outside_dough, got {self.model_reproject!r}"
+            )
 
-#: IQL settings of the CPU presets: relative rewards (IoU changes, thesis 5.1.3) scaled so that advantages of a
-#: few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount (episodes are 4-10 steps). The frozen
-#: encoder gives 64 features, not the thesis's 16, and the heads also read the dough's relief from the image
-#: (``relief_input``); docs/results/README.md has the measurements behind both.
-_CPU_IQL = {
-    "relative_rewards": True,
-    "reward_scale": 30.0,
-    "discount": 0.9,
-    "encoder_feature_dim": 64,
-    "relief_input": True,
-}
 
-PRESETS: dict[str, Preset] = {
-    # Every stage runs and the policies learn, at sizes that fit 15 minutes on a 2-core CPU machine.
-    "quick": Preset(
-        collect_preset="quick",
-        variants=("src", "crop1", "model1", "all"),
-        all_factor=1,
-        world_model_steps=40,
-        diffusion_steps=40,
-        world_model_image_size=64,
-        world_model_batch=8,
-        world_model_channels=8,
-        diffusion_channels=8,
-        pretrain_epochs=3,
-        iql_steps=3000,
-        iql_batch=64,
-        iql_eval_freq=1000,
-        n_attempts=1,
-        device="cpu",
-        eval_fidelity="fast",
-        expected_time="about 8 min on 2 CPU cores (docs/results/quick: 7 min 22 s)",
-        collect_episodes=100,
-        collect_max_steps=8,
-        practice_episodes=96,
-        practice_max_steps=12,
-        seeds=(0,),
-        frozen_encoder=True,
-        pretrain_on="src",
-        encoder_downsample=2,
-        feature_views=2,
-        iql_options=_CPU_IQL,
-        bc_steps=3000,
-        model_k=0,
-        model_reproject="none",
-    ),
-    # The thesis's question on a CPU, within 2 h on 2 cores: 100 game episodes and 360 practice episodes from
-    # the evaluation tasks' start states (45 per task; about 6000 source transitions, near the thesis's 7000),
-    # the variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit in the time),
-    # 3 seeds each, 3 attempts per task.
-    "study": Preset(
-        collect_preset="thesis",
-        variants=("src", "crop1", "crop3", "crop9", "model1", "model3", "all"),
-        all_factor=3,
-        world_model_steps=2000,
-        diffusion_steps=0,
-        world_model_image_size=64,
-        world_model_batch=16,
-        world_model_time_budget_s=900.0,
-        world_model_channels=16,
-        diffusion_channels=16,
-        pretrain_epochs=10,
-        iql_steps=10000,
-        iql_batch=64,
-        iql_eval_freq=2500,
-        n_attempts=3,
-        device="cpu",
-        eval_fidelity="fast",
-        expected_time="about 72 min on 2 CPU cores (docs/results/study: 72 min 4 s)",
-        collect_episodes=100,
-        collect_max_steps=10,
-        practice_episodes=360,
-        practice_max_steps=20,
-        seeds=(0, 1, 2),
-        frozen_encoder=True,
-        pretrain_on="src",
-        encoder_downsample=2,
-        feature_views=2,
-        iql_options=_CPU_IQL,
-        iql_compile=True,
-        bc_steps=10000,
-        model_k=0,
-        model_reproject="none",
-    ),
-    # The thesis's sizes: 7250 source transitions, factors 1/3/9, 1M IQL steps. Meant for a GPU machine.
-    "thesis": Preset(
-        collect_preset="thesis",
-        variants=tuple(VARIANTS),
-        all_factor=9,
-        world_model_steps=193_000,
-        diffusion_steps=50_000,
-        world_model_channels=36,
-        diffusion_channels=26,
-        pretrain_epochs=250,
-        iql_steps=1_000_000,
-        iql_eval_freq=5000,
-        act_steps=100_000,
-        n_attempts=3,
-        device="cuda",
-        expected_time="unmeasured; for a GPU machine (eight 1M-step IQL runs dominate)",
-    ),
-}
+def _load_presets() -> dict[str, Preset]:
+    """configs/experiment/<name>.yaml: ``preset: <name>`` and the Preset's fields under ``settings:``."""
+    from lerobot_dough.utils.configs import config_file, config_names, decode_config, read_config
+    from lerobot_dough.utils.errors import DoughUserError
+
+    presets: dict[str, Preset] = {}
+    for name in config_names("experiment"):
+        path = config_file("experiment", name)
+        data = read_config(path)
+        if (
+            set(data) != {"preset", "settings"}
+            or data["preset"] != name
+            or not isinstance(data["settings"], dict)
+        ):
+            raise DoughUserError(f"{path} must hold 'preset: {name}' and a 'settings:' mapping, nothing else")
+        presets[name] = decode_config(Preset, data["settings"], path)
+    return presets
+
+
+#: The experiment presets, by name: configs/experiment/*.yaml (quick, study, thesis).
+PRESETS: dict[str, Preset] = _load_presets()
 
 
 @dataclass
 class ExperimentConfig:
     #: Experiment preset: quick | study | thesis (quick: every stage at demo size, minutes on a CPU; study:
-    #: the CPU study, about 72 min on 2 cores; thesis: the thesis's sizes, for a GPU).
+    #: the CPU study, about 72 min on 2 cores; thesis: the thesis's sizes, for a GPU); its settings are read
+    #: from configs/experiment/<preset>.yaml. With --config_path, only the name the records and the report give.
     preset: str = "quick"
+    #: The experiment's sizes and settings (default: those of --preset); one of them is changed with
+    #: --settings.<field>=<value>, e.g. --settings.iql_steps=500.
+    settings: Preset | None = None
     #: Where datasets, models, checkpoints, the evaluation and report.md go.
     output_dir: Path = Path("outputs/experiment")
     #: Redo every stage even if its record exists.
@@ -251,9 +187,11 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         # Here rather than only in run_experiment: a bad flag then ends in one line (see run_command).
-        if self.preset not in PRESETS:
-            raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
-        offered = PRESETS[self.preset].variants
+        if self.settings is None:
+            if self.preset not in PRESETS:
+                raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
+            self.settings = PRESETS[self.preset]
+        offered = self.settings.variants
         if unknown := [v for v in self.variants if v not in offered]:
             raise ValueError(f"--variants: {unknown} not among preset {self.preset!r}'s {list(offered)}")
 
@@ -601,29 +539,22 @@ def _stage_features(runs: list[IQLRun], preset: Preset, out: Path, device: str) 
 
 def _stage_act(src: dict, preset: Preset, out: Path, device: str, seed: int) -> dict:
     """ACT trained with the stock ``lerobot-train`` on D_src (absolute actions, no goal input)."""
+    from lerobot_dough.utils.configs import config_file
+
     run_dir = out / "train" / "act"
     steps = preset.act_steps
+    # The model's sizes are configs/train/act.yaml's; this run's data, folders, length and device are set here.
     cmd = [
         str(Path(sys.executable).parent / "lerobot-train"),
-        "--policy.type=act",
+        f"--config_path={config_file('train', 'act')}",
         f"--policy.device={device}",
-        "--policy.push_to_hub=false",
-        "--policy.chunk_size=1",
-        "--policy.n_action_steps=1",
-        "--policy.dim_model=128",
-        "--policy.dim_feedforward=512",
-        "--policy.n_encoder_layers=2",
-        "--policy.use_vae=false",
-        "--policy.pretrained_backbone_weights=null",
         f"--dataset.repo_id={src['repo_id']}",
         f"--dataset.root={src['root']}",
         f"--output_dir={run_dir}",
         f"--steps={steps}",
-        "--batch_size=16",
         f"--save_freq={steps}",
         f"--log_freq={max(1, steps // 5)}",
         "--num_workers=0",
-        "--wandb.enable=false",
         f"--seed={seed}",
     ]
     if run_dir.exists():  # an interrupted run of this stage: lerobot-train refuses an existing output dir
@@ -644,9 +575,7 @@ def resume_settings(cfg: ExperimentConfig, preset: Preset) -> dict[str, Any]:
 
 
 def run_experiment(cfg: ExperimentConfig) -> Path:
-    if cfg.preset not in PRESETS:
-        raise ValueError(f"unknown preset {cfg.preset!r}; choose one of {sorted(PRESETS)}")
-    preset = PRESETS[cfg.preset]
+    preset = cfg.settings or PRESETS[cfg.preset]  # set by ExperimentConfig from --preset unless given
     if cfg.variants:
         preset = replace(preset, variants=tuple(cfg.variants))
     device = cfg.device or preset.device
@@ -777,7 +706,26 @@ def _preset_notes(preset: Preset) -> list[str]:
     ]
 
 
+def preset_file_args(argv: list[str]) -> tuple[list[str], None]:
+    """``--preset=NAME`` reads configs/experiment/NAME.yaml as ``--config_path`` would, so that
+    ``--settings.<field>=`` changes one of its settings; an explicit ``--config_path`` is read instead."""
+    from lerobot_dough.utils.configs import config_file
+
+    if any(a == "--config_path" or a.startswith("--config_path=") for a in argv):
+        return argv, None
+    name = ExperimentConfig.preset
+    for i, arg in enumerate(argv):
+        if arg.startswith("--preset="):
+            name = arg.removeprefix("--preset=")
+        elif arg == "--preset" and i + 1 < len(argv):
+            name = argv[i + 1]
+    path = config_file("experiment", name)
+    if not path.is_file():  # an unknown preset: ExperimentConfig names the choices
+        return argv, None
+    return [f"--config_path={path}", *argv], None
+
+
 def main(argv: list[str] | None = None) -> None:
     from lerobot_dough.utils.cli import run_command
 
-    run_command(ExperimentConfig, run_experiment, argv)
+    run_command(ExperimentConfig, run_experiment, argv, rewrite_args=preset_file_args)

@@ -1,13 +1,15 @@
 """Configuration of the simulated dough cell: physics, workspace, gripper geometry, motion and rendering.
 
 All lengths are metres, times seconds, stresses pascal (2-D: per metre of depth), densities kg/m^3. The
-defaults are the "default" fidelity; :meth:`CellConfig.preset` gives the "fast" and "high" variants.
+defaults are the "default" fidelity; :meth:`CellConfig.preset` gives the "fast" and "high" variants, whose
+fields are in ``configs/sim/<fidelity>.yaml``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cache
 from typing import Literal
 
 from lerobot_dough.constants import TABLE_ROW_FRACTION
@@ -22,13 +24,6 @@ DOUGH_SMOOTHING: float = 0.6
 #: worked dough drift apart, the sampling leaves gaps that the material does not have.
 DOUGH_PORE_CLOSING: float = 1.6
 
-#: Per-preset overrides: grid cells across the field of view, particles per cell side, substep length.
-_PRESETS: dict[str, dict[str, float | int]] = {
-    "fast": {"grid_res": 48, "particles_per_cell_side": 2, "dt": 6e-4},
-    "default": {},
-    "high": {"grid_res": 96, "particles_per_cell_side": 3, "dt": 2.5e-4},
-}
-
 
 @dataclass
 class CellConfig:
@@ -42,7 +37,7 @@ class CellConfig:
     """
 
     #: Fidelity label: fast | default | high. Only CellConfig.preset applies a fidelity's grid_res,
-    #: particles_per_cell_side and dt (fast: 48, 2, 6e-4; high: 96, 3, 2.5e-4); here, set those flags.
+    #: particles_per_cell_side and dt (configs/sim/<fidelity>.yaml); here, set those flags.
     fidelity: Fidelity = "default"
 
     #: Physics: grid cells across the camera's horizontal field of view (sets dx and cost).
@@ -119,11 +114,8 @@ class CellConfig:
 
     @classmethod
     def preset(cls, fidelity: Fidelity, **overrides: object) -> CellConfig:
-        """A config at fidelity "fast", "default" or "high", with optional field overrides."""
-        if fidelity not in _PRESETS:
-            raise ValueError(f"unknown fidelity {fidelity!r}; choose one of {sorted(_PRESETS)}")
-        cfg = replace(cls(), fidelity=fidelity, **_PRESETS[fidelity])  # type: ignore[arg-type]
-        return replace(cfg, **overrides)  # type: ignore[arg-type]
+        """A config at fidelity "fast", "default" or "high" (configs/sim/<fidelity>.yaml), with field overrides."""
+        return replace(_fidelity_config(cls, fidelity), **overrides)  # type: ignore[arg-type]
 
     # --- derived quantities ---------------------------------------------------------------------------------
     @property
@@ -200,3 +192,17 @@ class CellConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise ValueError(f"CellConfig.device must be 'cpu' or 'cuda[:n]', got {self.device!r}")
         return self
+
+
+@cache
+def _fidelity_config(cls: type[CellConfig], fidelity: str) -> CellConfig:
+    """configs/sim/<fidelity>.yaml: the fields a fidelity changes (read once; callers get copies)."""
+    from lerobot_dough.utils.configs import config_file, config_names, decode_config, read_config
+
+    if fidelity not in config_names("sim"):
+        raise ValueError(f"unknown fidelity {fidelity!r}; choose one of {config_names('sim')}")
+    path = config_file("sim", fidelity)
+    cfg = decode_config(cls, read_config(path), path)
+    if cfg.fidelity != fidelity:
+        raise ValueError(f"{path} sets fidelity {cfg.fidelity!r}, not {fidelity!r}")
+    return cfg

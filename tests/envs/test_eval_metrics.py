@@ -92,6 +92,23 @@ def test_metrics_go_to_the_output_dir_of_the_command_line_that_chose_the_dough_e
     assert explicit.metrics_output([]).path == tmp_path / "m.json"
 
 
+def test_metrics_follow_a_config_file_that_chose_the_dough_env(tmp_path: Path) -> None:
+    """``lerobot-eval --config_path=configs/eval/dough.yaml``: env type, output folder and episodes from the file;
+    the command line wins over it, as in LeRobot's parser."""
+    from lerobot_dough.constants import CONFIGS_DIR
+
+    cfg = DoughEnvConfig(task="dent")
+    packaged = f"--config_path={CONFIGS_DIR / 'eval' / 'dough.yaml'}"
+    out = cfg.metrics_output([packaged])
+    assert out.path == Path("outputs/eval/dent") / METRICS_FILE and out.max_episodes == 3
+    out = cfg.metrics_output([packaged, f"--output_dir={tmp_path}", "--eval.n_episodes=1"])
+    assert out.path == tmp_path / METRICS_FILE and out.max_episodes == 1
+    other = tmp_path / "other.json"  # JSON, as a checkpoint's train_config.json; another env type
+    other.write_text('{"env": {"type": "pusht"}, "output_dir": "x"}')
+    assert cfg.metrics_output([f"--config_path={other}"]).path is None
+    assert cfg.metrics_output([f"--config_path={tmp_path / 'missing.yaml'}"]).path is None
+
+
 def test_recorder_follows_each_episode_in_lerobots_order(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
