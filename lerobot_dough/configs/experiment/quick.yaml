@@ -1,7 +1,8 @@
-# `lerobot-dough experiment --preset=quick` (what `make demo` runs), or --config_path=configs/experiment/quick.yaml.
+# `lerobot-dough experiment --preset=quick` (what `make demo` runs)
+# or --config_path=configs/experiment/quick.yaml.
 # Every stage runs and the policies learn, at sizes that fit 15 minutes on a 2-core CPU machine.
-# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning: `lerobot-dough experiment
-# --help`); override one on the command line with --settings.<field>=<value>.
+# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning:
+# `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: quick
 settings:
   expected_time: "about 8 min on 2 CPU cores (docs/results/quick: 7 min 22 s)"
@@ -33,10 +34,10 @@ settings:
   iql_steps: 3000
   iql_batch: 64
   iql_eval_freq: 1000
-  # The CPU presets' IQL settings (the same in study.yaml): relative rewards (IoU changes, thesis 5.1.3) scaled
-  # so that advantages of a few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount (episodes
-  # are 4-10 steps). The frozen encoder gives 64 features, not the thesis's 16, and the heads also read the
-  # dough's relief from the image; docs/results/README.md has the measurements behind both.
+  # The CPU presets' IQL settings (the same in study.yaml): relative rewards (IoU changes, thesis 5.1.3)
+  # scaled so that advantages of a few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount
+  # (episodes are 4-10 steps). The frozen encoder gives 64 features, not the thesis's 16, and the heads also
+  # read the dough's relief from the image; docs/results/README.md has the measurements behind both.
   iql_options:
     relative_rewards: true
     reward_scale: 30.0

@@ -3,8 +3,8 @@
 # evaluation tasks' start states (45 per task; about 6000 source transitions, near the thesis's 7000), the
 # variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit in the time), 3 seeds
 # each, 3 attempts per task.
-# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning: `lerobot-dough experiment
-# --help`); override one on the command line with --settings.<field>=<value>.
+# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning:
+# `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
   expected_time: "about 72 min on 2 CPU cores (docs/results/study: 72 min 4 s)"

@@ -1,7 +1,8 @@
 # `lerobot-dough experiment --preset=thesis`, or --config_path=configs/experiment/thesis.yaml.
 # The thesis's sizes: 7250 source transitions, factors 1/3/9, 1M IQL steps. Meant for a GPU machine.
-# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning: `lerobot-dough experiment
-# --help`); a field left out keeps the Preset's default. Override one with --settings.<field>=<value>.
+# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning:
+# `lerobot-dough experiment --help`); a field left out keeps the Preset's default. Override one with
+# --settings.<field>=<value>.
 preset: thesis
 settings:
   expected_time: "unmeasured; for a GPU machine (eight 1M-step IQL runs dominate)"

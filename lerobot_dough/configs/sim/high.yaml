@@ -1,4 +1,5 @@
-# CellConfig.preset("high") (--fidelity=high): a finer grid, more particles and shorter substeps (docs/simulator.md).
+# CellConfig.preset("high") (--fidelity=high): a finer grid, more particles and shorter substeps
+# (docs/simulator.md).
 # A sim file holds the fields of lerobot_dough.sim.config.CellConfig that its fidelity changes.
 fidelity: high
 grid_res: 96

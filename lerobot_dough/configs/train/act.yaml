@@ -1,7 +1,7 @@
 # lerobot-train --config_path=configs/train/act.yaml
-# The experiment's ACT baseline (docs/experiment.md): stock ACT on the dataset that the README's collect command
-# writes, at the sizes `lerobot-dough experiment` trains it with (this file is what its `act` stage reads). ACT
-# sees the image and the state, not the goal (it has no input for one).
+# The experiment's ACT baseline (docs/experiment.md): stock ACT on the dataset that the README's collect
+# command writes, at the sizes `lerobot-dough experiment` trains it with (this file is what its `act` stage
+# reads). ACT sees the image and the state, not the goal (it has no input for one).
 dataset:
   repo_id: local/dough_src
   root: outputs/data/dough_src

@@ -1,7 +1,7 @@
 # lerobot-train --config_path=configs/train/iql.yaml
-# Goal-conditioned image IQL (--policy.type=iql, docs/policy.md) with the thesis's settings, on the dataset that
-# the README's collect command writes. Any key can be changed on the command line after --config_path, e.g.
-# --dataset.root=... --steps=1000000 (the thesis's length) --policy.device=cuda.
+# Goal-conditioned image IQL (--policy.type=iql, docs/policy.md) with the thesis's settings, on the dataset
+# that the README's collect command writes. Any key can be changed on the command line after --config_path,
+# e.g. --dataset.root=... --steps=1000000 (the thesis's length) --policy.device=cuda.
 dataset:
   repo_id: local/dough_src
   root: outputs/data/dough_src
