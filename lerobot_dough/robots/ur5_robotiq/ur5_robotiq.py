@@ -13,17 +13,14 @@ absolute state. ``send_action``:
    stops, then waits for the fingers.
 
 Nothing moves before ``connect()`` succeeded and the camera calibration is loaded. ``emergency_stop()`` stops arm
-and fingers and latches until ``reset_emergency_stop()``. Ctrl-C during a move stops the arm; ``disconnect()``
-(also from ``with robot:``) defers SIGINT/SIGTERM until the arm is stopped and every link is closed.
+and fingers and latches until ``reset_emergency_stop()``. Ctrl-C during a move stops the arm, also in a process
+started with SIGINT ignored (``signals.SigintWhileConnected``); ``disconnect()`` (also from ``with robot:``) defers
+SIGINT/SIGTERM until the arm is stopped and every link is closed.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import signal
-import threading
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -65,6 +62,7 @@ from lerobot_dough.robots.geometry import (
 from lerobot_dough.robots.ur5_robotiq.arm import ArmBackend, RTDEArmBackend, URArm
 from lerobot_dough.robots.ur5_robotiq.config_ur5_robotiq import UR5RobotiqConfig
 from lerobot_dough.robots.ur5_robotiq.robotiq_modbus import GripperMode, Robotiq3FGripper
+from lerobot_dough.robots.ur5_robotiq.signals import SigintWhileConnected, deferred_signals
 
 logger = logging.getLogger(__name__)
 
@@ -79,27 +77,6 @@ class CommandReport:
     gripper_position: int  # the finger position commanded (0 open .. 255 closed)
     clamped: bool
     reasons: list[str] = field(default_factory=list)
-
-
-@contextlib.contextmanager
-def deferred_signals() -> Iterator[None]:
-    """Hold SIGINT/SIGTERM until the block finishes (cleanup must not be cut in half), then re-deliver."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    received: list[int] = []
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    for sig in previous:
-        signal.signal(sig, lambda signum, _frame: received.append(signum))
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if received:
-            if received[0] == signal.SIGINT:
-                raise KeyboardInterrupt
-            signal.raise_signal(received[0])
 
 
 class UR5Robotiq(Robot):
@@ -159,6 +136,7 @@ class UR5Robotiq(Robot):
         self.T_ee_tag = make_transform(rotvec_to_matrix(config.tag_rotvec), config.tag_offset_m)
         self._connected = False
         self._estopped = False
+        self._sigint = SigintWhileConnected()
         self.last_command: CommandReport | None = None
         if self.camera_calibration is not None:
             self._build_mapper()
@@ -212,6 +190,7 @@ class UR5Robotiq(Robot):
     def connect(self, calibrate: bool = True) -> None:
         if self._connected:
             raise DeviceAlreadyConnectedError(f"{self} is already connected")
+        self._sigint.enable()  # before anything moves (the calibration moves too)
         try:
             self.arm.connect()
             self.gripper.connect()
@@ -240,29 +219,32 @@ class UR5Robotiq(Robot):
     def disconnect(self) -> None:
         if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected")
-        with deferred_signals():
-            errors: list[str] = []
-            if self.arm.connected:
-                try:
-                    self.arm.stop()
-                except Exception as exc:  # keep closing the rest
-                    errors.append(f"stopL: {exc}")
-            for what, fn in (("gripper", self.gripper.disconnect), ("arm", self.arm.disconnect)):
-                try:
-                    fn()
-                except Exception as exc:
-                    errors.append(f"{what}: {exc}")
-            for key, cam in self.cameras.items():
-                try:
-                    if cam.is_connected:
-                        cam.disconnect()
-                except Exception as exc:
-                    errors.append(f"camera {key}: {exc}")
-            self._connected = False
-            if errors:
-                logger.warning("%s disconnected with errors: %s", self, "; ".join(errors))
-            else:
-                logger.info("%s disconnected", self)
+        try:
+            with deferred_signals():
+                errors: list[str] = []
+                if self.arm.connected:
+                    try:
+                        self.arm.stop()
+                    except Exception as exc:  # keep closing the rest
+                        errors.append(f"stopL: {exc}")
+                for what, fn in (("gripper", self.gripper.disconnect), ("arm", self.arm.disconnect)):
+                    try:
+                        fn()
+                    except Exception as exc:
+                        errors.append(f"{what}: {exc}")
+                for key, cam in self.cameras.items():
+                    try:
+                        if cam.is_connected:
+                            cam.disconnect()
+                    except Exception as exc:
+                        errors.append(f"camera {key}: {exc}")
+                self._connected = False
+                if errors:
+                    logger.warning("%s disconnected with errors: %s", self, "; ".join(errors))
+                else:
+                    logger.info("%s disconnected", self)
+        finally:
+            self._sigint.restore()
 
     # --- calibration procedure --------------------------------------------------------------------------------
     def calibration_poses(self) -> list[list[float]]:
