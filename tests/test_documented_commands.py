@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import shlex
 import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import pytest
+from process_output import OutputLines
 
 BIN = Path(sys.executable).parent
 DOUGH = str(BIN / "lerobot-dough")
@@ -97,27 +95,6 @@ def test_readme_collect_writes_a_dough_dataset_and_a_readable_console(
     assert "collection summary" in out and out.count("\n") < 40, out  # lines, as wc -l counts them
 
 
-def _read_until(proc: subprocess.Popen[str], needle: str, timeout: float) -> str:
-    """Lines of ``proc``'s merged output until one contains ``needle`` (fails with the output so far)."""
-    assert proc.stdout is not None
-    lines: queue.Queue[str] = queue.Queue()
-    # A thread reads: select() on a buffered text pipe misses lines already in Python's buffer.
-    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
-    seen: list[str] = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            line = lines.get(timeout=1.0)
-        except queue.Empty:
-            if proc.poll() is not None and lines.empty():
-                break
-            continue
-        seen.append(line)
-        if needle in line:
-            return line
-    raise AssertionError(f"{needle!r} never printed (exit {proc.poll()}):\n{''.join(seen)[-5000:]}")
-
-
 def _play_one_click(url: str) -> None:
     """Start a game over the page's WebSocket, click once, wait for the result, stop (commits the episode)."""
     from websockets.sync.client import connect
@@ -157,7 +134,7 @@ def test_readme_play_command_with_the_simulated_robot_records_a_click(tmp_path: 
         text=True,
     )
     try:
-        line = _read_until(proc, "The dough game is running: open ", timeout=240)
+        line = OutputLines(proc).until("The dough game is running: open ", timeout=240)
         url = line.split("open ", 1)[1].split()[0]
         _play_one_click(url)
         proc.send_signal(signal.SIGINT)  # Ctrl+C, as the start-up line says

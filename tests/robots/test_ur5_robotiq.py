@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.errors import DeviceNotConnectedError
+from process_output import OutputLines
 from robot_cell import INTRINSICS, T_BASE_CAM_TRUE
 
 from lerobot_dough.constants import DISPLAY_IMAGE_HW
@@ -204,13 +208,45 @@ def test_context_manager_stops_and_disconnects_on_ctrl_c(ur5_parts) -> None:
     assert not robot.gripper.is_connected
 
 
-def test_real_sigint_during_motion_stops_and_disconnects(tmp_path) -> None:
+@pytest.mark.parametrize("inherited", ["ignored", "own_handler"])
+def test_sigint_is_live_while_connected_and_given_back_after(ur5_parts, inherited) -> None:
+    """An inherited "ignore SIGINT" is lifted while connected and put back after; a deliberate handler is kept."""
+    robot = ur5_parts["robot"]
+    _true_calibration(robot)
+
+    def own(signum, frame) -> None:  # a handler installed on purpose, e.g. LeRobot's
+        pass
+
+    at_start = signal.SIG_IGN if inherited == "ignored" else own
+    before = signal.signal(signal.SIGINT, at_start)
+    try:
+        robot.connect()
+        try:
+            expected = signal.default_int_handler if inherited == "ignored" else own
+            assert signal.getsignal(signal.SIGINT) is expected
+        finally:
+            robot.disconnect()
+        assert signal.getsignal(signal.SIGINT) is at_start
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+# How the process moving the robot was started: from a terminal, or as a background job of a non-interactive shell
+# (`cmd &`; also nohup and some CI runners), which starts it with SIGINT ignored. Set explicitly, so the test does
+# not depend on how pytest itself was launched (a child inherits an ignored SIGINT).
+_SIGINT_AT_START = {"terminal": "SIG_DFL", "background_job": "SIG_IGN"}
+
+
+@pytest.mark.parametrize("started_as", sorted(_SIGINT_AT_START))
+def test_real_sigint_during_motion_stops_and_disconnects(tmp_path, started_as) -> None:
     """A real SIGINT to a process moving the robot: the arm is stopped and every link is closed."""
     script = tmp_path / "run_robot.py"
     script.write_text(
         textwrap.dedent(
             f"""
-            import sys
+            import atexit, sys
+            # Registered first, so it runs last: after Python joined every thread (the arm's worker too).
+            atexit.register(print, "EXITED", flush=True)
             sys.path.insert(0, {str(HERE)!r})
             from pathlib import Path
             import numpy as np
@@ -237,21 +273,29 @@ def test_real_sigint_during_motion_stops_and_disconnects(tmp_path) -> None:
             """
         )
     )
-    env = {**os.environ, "PYTHONPATH": str(HERE)}
-    proc = subprocess.Popen(
-        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    # The script imports this module, which imports from tests/ too.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(HERE.parent)])}
+    # The disposition survives exec, exactly as a shell passes it on.
+    launcher = (
+        f"import os, signal, sys; signal.signal(signal.SIGINT, signal.{_SIGINT_AT_START[started_as]}); "
+        f"os.execv(sys.executable, [sys.executable, {str(script)!r}])"
     )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", launcher], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
+    lines = OutputLines(proc)
     try:
-        assert proc.stdout.readline().strip() == "moving"
-        import signal
-        import time
-
+        lines.until("moving", timeout=300)  # start-up (imports) is slow on a loaded machine
         time.sleep(0.5)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        stopped = lines.until("STOPPED", timeout=60)
+        # Not the process's end: the kernel then frees its large (torch) address space, which can take minutes on
+        # a starved machine and says nothing about the robot.
+        lines.until("EXITED", timeout=60)
     finally:
         proc.kill()
-    assert "STOPPED ['stopL', 'disconnect'] False False" in out, err[-2000:]
+        threading.Thread(target=proc.wait, daemon=True).start()  # reaped once the kernel is done
+    assert "STOPPED ['stopL', 'disconnect'] False False" in stopped, "".join(lines.seen)[-2000:]
 
 
 def test_calibration_from_views_matches_robot_procedure_inputs(ur5_parts) -> None:
