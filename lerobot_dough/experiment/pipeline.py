@@ -500,7 +500,9 @@ def _stage_pretrain(
     from lerobot_dough.policies.iql.configuration_iql import IQLConfig
     from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
 
-    iql = IQLConfig(**preset.iql_options)  # the encoder's sizes must be those of the policies that load it
+    # The encoder's sizes must be those of the policies that load it; a named device spares LeRobot's
+    # "no accelerated backend" warnings of a config without one.
+    iql = IQLConfig(**preset.iql_options, device=device)
     path = pretrain(
         PretrainConfig(
             dataset=_dataset_cfgs(datasets)[0],
@@ -536,6 +538,7 @@ def _train_cfg(run: IQLRun, preset: Preset, out: Path, device: str):
     options = dict(preset.iql_options)
     if run.bc:
         options["beta"] = 0.0  # exp(0 * advantage) = 1: the actor's loss is the plain log-likelihood (BC)
+        options["policy_extraction"] = "awr"  # (the DDPG+BC rule's Q term is no part of the BC baseline)
     data = _dataset_cfgs(list(run.datasets))
     steps = preset.bc_steps if run.bc else preset.iql_steps
     return FastTrainConfig(
