@@ -195,3 +195,23 @@ def dent_dataset(root: Path, repo_id: str = "test/dent") -> Path:
             rec.end_episode(obs["pixels"], obs["agent_pos"], info["iou"])
     env.close()
     return root
+
+
+def tiny_checkpoint(root: Path, out: Path, steps: int = 3, **policy: object) -> Path:
+    """A few fast-trainer steps of a small image IQL on the dough-like dataset -> its ``pretrained_model``."""
+    from lerobot_dough.policies.iql.configuration_iql import IQLConfig
+    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+
+    ckpt = train(
+        FastTrainConfig(
+            dataset=FastDatasetConfig(repo_id="test/dough_like", root=str(root)),
+            policy=IQLConfig(device="cpu", hidden_dims=(32, 32), encoder_channels=(8, 8, 16, 16), **policy),
+            output_dir=str(out),
+            steps=steps,
+            batch_size=8,
+            log_freq=steps,
+            eval_freq=0,
+            seed=0,
+        )
+    )
+    return Path(ckpt) / "pretrained_model"

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from iql_data import tiny_checkpoint
 
 from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
@@ -20,26 +21,11 @@ from lerobot_dough.constants import (
     OBS_IMAGE,
     OBS_STATE,
 )
-from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
 
 
 @pytest.fixture(scope="module")
 def checkpoint(dough_like_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("iql_ckpt") / "run"
-    ckpt = train(
-        FastTrainConfig(
-            dataset=FastDatasetConfig(repo_id="test/dough_like", root=str(dough_like_root)),
-            policy=IQLConfig(device="cpu", hidden_dims=(32, 32), encoder_channels=(8, 8, 16, 16)),
-            output_dir=str(out),
-            steps=5,
-            batch_size=8,
-            log_freq=5,
-            eval_freq=0,
-            seed=0,
-        )
-    )
-    return Path(ckpt) / "pretrained_model"
+    return tiny_checkpoint(dough_like_root, tmp_path_factory.mktemp("iql_ckpt") / "run", steps=5)
 
 
 def _check(action: np.ndarray) -> None:

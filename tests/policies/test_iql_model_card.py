@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 import torch
 from huggingface_hub import HfApi, ModelCard
+from iql_data import tiny_checkpoint
 
 from lerobot_dough.experiment.metrics import AttemptResult
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
 from lerobot_dough.policies.iql.model_card import (
     CARD_FILE,
     EVALUATION_FILE,
@@ -27,22 +27,6 @@ from lerobot_dough.policies.iql.model_card import (
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 
 BIN = Path(sys.executable).parent
-
-
-def _checkpoint(root: Path, out: Path, **policy: object) -> Path:
-    ckpt = train(
-        FastTrainConfig(
-            dataset=FastDatasetConfig(repo_id="test/dough_like", root=str(root)),
-            policy=IQLConfig(device="cpu", hidden_dims=(32, 32), encoder_channels=(8, 8, 16, 16), **policy),
-            output_dir=str(out),
-            steps=3,
-            batch_size=8,
-            log_freq=3,
-            eval_freq=0,
-            seed=0,
-        )
-    )
-    return Path(ckpt) / "pretrained_model"
 
 
 def _rows(text: str, section: str) -> list[str]:
@@ -66,7 +50,7 @@ def _blocks(text: str, language: str) -> list[str]:
 
 
 def test_every_checkpoint_carries_the_dough_card(dough_like_root: Path, tmp_path: Path) -> None:
-    model = _checkpoint(dough_like_root, tmp_path / "run", relief_input=True)
+    model = tiny_checkpoint(dough_like_root, tmp_path / "run", relief_input=True)
     card = ModelCard.load(model / CARD_FILE)
     assert card.data.library_name == "lerobot" and card.data.pipeline_tag == "robotics"
     assert card.data.datasets == ["test/dough_like"] and "iql" in card.data.tags
@@ -90,7 +74,7 @@ def test_every_checkpoint_carries_the_dough_card(dough_like_root: Path, tmp_path
 
 
 def test_an_evaluation_belongs_to_the_weights_it_measured(dough_like_root: Path, tmp_path: Path) -> None:
-    model = _checkpoint(dough_like_root, tmp_path / "run")
+    model = tiny_checkpoint(dough_like_root, tmp_path / "run")
     results = [
         AttemptResult("iql", "dent", 0, (0.2, 0.5, 0.4)),
         AttemptResult("iql", "dent", 1, (0.3, 0.3, 0.3)),
@@ -173,7 +157,7 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
 def test_the_cards_commands_run_as_documented(dough_like_root: Path, tmp_path: Path) -> None:
     """The card's lerobot-eval, lerobot-dough evaluate and Python lines, run as a user copies them (sizes made
     small: the last of a repeated flag wins), on a checkpoint with absolute actions (the env flag it adds)."""
-    model = _checkpoint(dough_like_root, tmp_path / "run", output_to="absolute")
+    model = tiny_checkpoint(dough_like_root, tmp_path / "run", output_to="absolute")
     text = (model / CARD_FILE).read_text()
     lerobot_eval, dough_evaluate = (shlex.split(b.replace("\\\n", " ")) for b in _blocks(text, "bash"))
     assert lerobot_eval[0] == "lerobot-eval" and dough_evaluate[:2] == ["lerobot-dough", "evaluate"]
