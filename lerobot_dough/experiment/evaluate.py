@@ -20,6 +20,7 @@ from tqdm import tqdm
 from lerobot_dough.experiment.metrics import AttemptResult
 from lerobot_dough.experiment.policies import PolicySpec, load_policy
 from lerobot_dough.experiment.report import write_report_files
+from lerobot_dough.planning.spec import ORACLE, PlannerSpec
 from lerobot_dough.utils.errors import DoughUserError
 
 log = logging.getLogger(__name__)
@@ -27,7 +28,9 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class EvaluateConfig:
-    #: Policies as NAME=PATH, PATH a LeRobot ``pretrained_model`` folder or ``random`` for pi_random.
+    #: Policies as NAME=PATH, PATH a LeRobot ``pretrained_model`` folder, ``random`` (pi_random), ``scripted``
+    #: (the tasks' reference scripts), ``oracle`` (the simulator planner) or ``wm_mpc:MODELS_DIR`` (the
+    #: world-model planner); planners take ``:budget=CxHxI`` (docs/planning.md).
     policies: list[str] = field(default_factory=lambda: ["random=random"])
     #: Evaluation task ids (default: all 8 of Table 6.2).
     tasks: list[str] = field(default_factory=list)
@@ -88,6 +91,9 @@ def _run_attempt(job: _Job) -> AttemptResult:
     )
     try:
         obs, info = env.reset(seed=job.seed)
+        if getattr(policy, "needs_simulator", False):
+            # The oracle reads copies of the cell's state and plans on its own cell; it never steps this one.
+            policy.attach(env.cell.cfg, env.cell.snapshot)  # type: ignore[attr-defined]
         policy.reset()
         ious = [float(info["iou"])]
         frames = [env.render()] if job.gif_path else []
@@ -151,6 +157,9 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
     specs = [PolicySpec.parse(p) for p in cfg.policies]
     if len({s.name for s in specs}) != len(specs):
         raise DoughUserError(f"policy names must be unique: {[s.name for s in specs]}")
+    planners = {s.name: PlannerSpec.parse(s.path) for s in specs if PlannerSpec.is_planner(s.path)}
+    if cfg.robot is not None and any(p.kind == ORACLE for p in planners.values()):
+        raise DoughUserError("the oracle plans on the simulator's state: evaluate it without --robot")
     tasks = cfg.tasks or list(EVAL_TASKS)
     unknown = [t for t in tasks if t not in EVAL_TASKS]
     if unknown:

@@ -1,5 +1,6 @@
-"""Policies the evaluation can run: any LeRobot checkpoint, pi_random (thesis 6.3) and each task's reference
-script (``scripted``, a ceiling for the tables).
+"""Policies the evaluation can run: any LeRobot checkpoint, pi_random (thesis 6.3), each task's reference
+script (``scripted``, a ceiling for the tables) and the planners of ``lerobot_dough.planning`` (``oracle``, the
+simulator oracle, another ceiling, and ``wm_mpc:MODELS_DIR``, the world-model planner).
 
 Every policy here maps one raw env observation to one *absolute* action <x, y, gamma, d>, the interface the
 simulated cell and the real robot both take.
@@ -29,7 +30,8 @@ class EvalPolicy(Protocol):
 @dataclass
 class PolicySpec:
     """``name=path`` on the command line; the path ``random`` selects pi_random, ``scripted`` the task's
-    reference script."""
+    reference script, ``oracle[:OPTIONS]`` and ``wm_mpc:MODELS_DIR[:OPTIONS]`` the planners
+    (``lerobot_dough.planning.spec``)."""
 
     name: str
     path: str
@@ -39,7 +41,8 @@ class PolicySpec:
         name, sep, path = text.partition("=")
         if not sep or not name or not path:
             raise ValueError(
-                "a policy is given as NAME=PATH (PATH = checkpoint dir, 'random' or 'scripted'), got "
+                "a policy is given as NAME=PATH (PATH = checkpoint dir, 'random', 'scripted', 'oracle' or "
+                "'wm_mpc:MODELS_DIR'), got "
                 f"{text!r}"
             )
         return cls(name=name.strip(), path=path.strip())
@@ -184,4 +187,8 @@ def load_policy(spec: PolicySpec, random_source: tuple[str, str] | None, seed: i
         return RandomDatasetPolicy.from_dataset(*random_source, seed=salted, name=spec.name)
     if spec.path == "scripted":
         return ScriptedTaskPolicy(name=spec.name)
+    from lerobot_dough.planning.spec import PlannerSpec, make_planner
+
+    if PlannerSpec.is_planner(spec.path):
+        return make_planner(spec.name, spec.path)  # type: ignore[return-value]
     return LeRobotCheckpointPolicy(name=spec.name, path=Path(spec.path))

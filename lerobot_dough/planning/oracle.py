@@ -1,0 +1,90 @@
+"""The simulator oracle: model-predictive control with the simulator itself as the model.
+
+At every decision the oracle reads an exact copy of the evaluated cell's state (``DoughCell.snapshot``), tries
+the CEM's candidate action sequences on copies of it in a planning cell of its own (one
+:class:`~lerobot_dough.sim.BatchedDoughCell` environment per candidate, restored from the copy), scores each
+sequence by the IoU of the rendered outcome against the goal (``planning.objective``) and returns the first
+action of the best one. The evaluated cell is only read: it moves by the actions the oracle returns and nothing
+else. The simulator is deterministic given its state (the copy holds the random generators too), so the outcome
+of the chosen first action is exactly the one the planner saw.
+
+Receding horizon: the plan never reaches past the episode's end (the last decision looks one step ahead, so the
+last state is the best the budget finds), the previous plan, shifted by one step, seeds the next search, and
+"hold still" is always among the candidates. The oracle knows the task (its start state and goal come from the
+simulator), so its rows are a ceiling, like the reference script's, not a competitor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from lerobot_dough.constants import POLICY_IMAGE_SIZE
+from lerobot_dough.planning.cem import CEMConfig
+from lerobot_dough.planning.receding import RecedingHorizon
+from lerobot_dough.sim import BatchedDoughCell, CellConfig
+from lerobot_dough.sim.cell import CellState
+
+#: Default search budget: 12 candidates x 2 steps x 2 iterations (docs/planning.md has its cost).
+ORACLE_BUDGET = CEMConfig(candidates=12, horizon=2, iterations=2, elites=3)
+
+
+class SimulatorOracle:
+    """An evaluation policy (``EvalPolicy``) that plans on copies of the simulator's state.
+
+    ``attach(config, snapshot)`` must be called once the evaluated env exists: ``config`` is its cell's
+    ``CellConfig`` and ``snapshot`` a callable returning a copy of its current ``CellState``.
+    """
+
+    #: ``lerobot-dough evaluate`` attaches the simulator to policies that say so.
+    needs_simulator = True
+
+    def __init__(self, name: str = "oracle", config: CEMConfig | None = None, seed: int = 0) -> None:
+        self.name = name
+        self.config = (config or ORACLE_BUDGET).validate()
+        self._seed = seed
+        self._snapshot: Callable[[], CellState] | None = None
+        self._cell_config: CellConfig | None = None
+        self._cell: BatchedDoughCell | None = None
+        self._receding = RecedingHorizon(self.config)
+        self._rng = np.random.default_rng(seed)
+
+    def attach(self, config: CellConfig, snapshot: Callable[[], CellState]) -> None:
+        """Plan on ``config``'s physics from the states ``snapshot()`` returns (the evaluated cell's)."""
+        if self._cell is None or self._cell_config != config:
+            self._cell = BatchedDoughCell(self.config.candidates, replace(config))
+            self._cell_config = config
+        self._snapshot = snapshot
+
+    def reset(self) -> None:
+        self._receding.reset()
+        self._rng = np.random.default_rng(self._seed)
+
+    def act(self, observation: dict[str, np.ndarray], task: str) -> np.ndarray:
+        if self._snapshot is None or self._cell is None:
+            raise RuntimeError(
+                "the oracle plans on the simulator's state: attach() it to the evaluated env first "
+                "(it runs in the simulator only, not on a robot)"
+            )
+        state = self._snapshot()
+        goal = np.asarray(observation["environment_state"], dtype=np.float32)
+        current = np.asarray(state.gripper, dtype=np.float64)
+        return self._receding.decide(task, current, goal, lambda seqs: self.simulate(state, seqs), self._rng)
+
+    @property
+    def last_outcome(self) -> np.ndarray | None:
+        """The simulated camera image at the end of the last decision's chosen sequence."""
+        return self._receding.last_outcome
+
+    def simulate(self, state: CellState, sequences: np.ndarray) -> np.ndarray:
+        """Each (horizon, 4) sequence played from ``state`` in its own planning env: the camera images of the
+        outcomes, (n, 128, 128, 3) uint8, rendered as the env renders its observations."""
+        cell = self._cell
+        assert cell is not None
+        for env in range(len(sequences)):
+            cell.restore(state, env)
+        for t in range(sequences.shape[1]):
+            cell.step(sequences[:, t])
+        return cell.render(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)

@@ -1,0 +1,56 @@
+"""Shared pieces of the planner tests: pi_random's action pool and a runner for short sim attempts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_dough.augment.world_model import WorldModel
+from lerobot_dough.dataset.relative import to_relative_action
+from lerobot_dough.envs.dough_env import DoughEnv
+from lerobot_dough.envs.tasks import EVAL_TASKS
+from lerobot_dough.experiment.policies import RandomDatasetPolicy
+
+#: Evaluation fidelity of the experiment presets (and of these tests).
+FIDELITY = "fast"
+#: A 32 px U_theta of a few thousand parameters, as tests/augment makes them.
+TINY = {"image_size": 32, "base_channels": 8, "channel_mults": (1, 2)}
+
+
+def save_world_model(world: WorldModel, folder: Path) -> Path:
+    """``folder/world_model.pt`` as ``lerobot-dough train-world-model`` writes it; returns the folder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.save(world.checkpoint(), folder / "world_model.pt")
+    return folder
+
+
+@pytest.fixture(scope="session")
+def random_policy() -> RandomDatasetPolicy:
+    """pi_random over the relative actions of the eight reference scripts (scripted demonstrations, as D_src)."""
+    relative = []
+    for task in EVAL_TASKS.values():
+        actions = np.asarray(task.script, dtype=np.float32)
+        states = np.vstack([np.asarray(task.gripper, dtype=np.float32)[None], actions[:-1]])
+        relative.append(to_relative_action(actions, states))
+    return RandomDatasetPolicy(np.concatenate(relative), seed=0)
+
+
+def run_attempts(policy, task: str, seeds: tuple[int, ...], steps: int) -> list[float]:
+    """Last-state IoU improvement of ``policy`` on ``task`` episodes of ``steps`` actions, one per seed."""
+    out = []
+    for seed in seeds:
+        env = DoughEnv(
+            task=task, action_mode="absolute", render_mode=None, fidelity=FIDELITY, episode_length=steps
+        )
+        obs, info = env.reset(seed=seed)
+        if getattr(policy, "needs_simulator", False):
+            policy.attach(env.cell.cfg, env.cell.snapshot)
+        policy.reset()
+        start = info["iou"]
+        for _ in range(steps):
+            obs, _, _, _, info = env.step(policy.act(obs, task))
+        out.append(info["iou"] - start)
+    return out

@@ -1,0 +1,123 @@
+"""The world-model planner: from a saved U_theta checkpoint, on the camera image, gripper state and goal only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_dough.augment.imaging import to_model
+from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
+from lerobot_dough.constants import GAMMA_INDEX
+from lerobot_dough.envs.dough_env import DoughEnv
+from lerobot_dough.planning import outcome_score, planning_bounds
+from lerobot_dough.planning.spec import make_planner
+from lerobot_dough.planning.world_model_mpc import WorldModelPlanner
+from lerobot_dough.utils.errors import DoughUserError
+
+from .conftest import FIDELITY, TINY, run_attempts, save_world_model
+
+
+@pytest.fixture(scope="session")
+def dent_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny U_theta trained for a few seconds on simulated transitions from the dent task's start state."""
+    rng = np.random.default_rng(0)
+    env = DoughEnv(task="dent", action_mode="absolute", render_mode=None, fidelity=FIDELITY)
+    images, actions, states, nexts = [], [], [], []
+    for episode in range(4):
+        obs, _ = env.reset(seed=episode)
+        for _ in range(4):
+            action = np.array(
+                [rng.uniform(0.35, 0.65), rng.uniform(0.45, 0.72), 0, rng.uniform(0, 1)], np.float32
+            )
+            images.append(obs["pixels"])
+            states.append(obs["agent_pos"])
+            obs, *_ = env.step(action)
+            actions.append(action)
+            nexts.append(obs["pixels"])
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(**TINY))
+    s, s2 = to_model(np.stack(images), 32), to_model(np.stack(nexts), 32)
+    a, st = torch.as_tensor(np.stack(actions)), torch.as_tensor(np.stack(states))
+    opt = torch.optim.Adam(world.parameters(), lr=3e-3)
+    for _ in range(80):
+        loss = world.loss(s, a, st, s2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return save_world_model(world.eval(), tmp_path_factory.mktemp("dent_models"))
+
+
+def test_the_planner_runs_from_a_saved_checkpoint_on_images_alone(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(**TINY))
+    for p in world.parameters():  # give the zero-initialised conditioning a say: outcomes differ per action
+        torch.nn.init.normal_(p, std=0.05)
+    folder = save_world_model(world, tmp_path / "models")
+    planner = make_planner("wm", f"wm_mpc:{folder}:budget=6x2x2")
+    assert isinstance(planner, WorldModelPlanner)
+    env = DoughEnv(task="dent", action_mode="absolute", render_mode=None, fidelity=FIDELITY)
+    obs, _ = env.reset(seed=0)
+    # Only what a camera, the arm's joint readings and the task give; no simulator anywhere near.
+    observation = {k: obs[k].copy() for k in ("pixels", "agent_pos", "environment_state")}
+    del env
+    planner.reset()
+    action = planner.act(observation, "dent")
+    low, high = planning_bounds()
+    assert action.shape == (4,) and np.all(action >= low) and np.all(action <= high)
+    assert action[GAMMA_INDEX] in (-1.0, 0.0, 1.0)
+    # The decision is U_theta's: the chosen plan's predicted outcome is the best-scored one.
+    plan = planner._receding.plan
+    assert plan is not None and plan.shape == (2, 4)
+    np.testing.assert_array_equal(plan[0], action)
+    predicted = planner.predict(observation["pixels"], observation["agent_pos"], plan[None])[0]
+    np.testing.assert_array_equal(predicted, planner.last_outcome)
+    assert outcome_score(predicted, observation["environment_state"]) == pytest.approx(planner.last_score)
+    other = planner.predict(
+        observation["pixels"], observation["agent_pos"], (plan + 0.2).clip(low, high)[None]
+    )
+    assert not np.array_equal(other[0], predicted)  # another plan, another predicted outcome
+
+
+def test_missing_checkpoint_is_named(tmp_path: Path) -> None:
+    with pytest.raises(DoughUserError, match=r"no world_model\.pt"):
+        make_planner("wm", f"wm_mpc:{tmp_path}")
+    save_world_model(WorldModel(WorldModelConfig(**TINY)), tmp_path)
+    with pytest.raises(DoughUserError, match=r"needs diffusion\.pt"):
+        make_planner("wm", f"wm_mpc:{tmp_path}:reproject=outside_dough")
+
+
+def test_the_world_model_planner_beats_pi_random(dent_models: Path, random_policy) -> None:
+    planner = make_planner("wm", f"wm_mpc:{dent_models}:budget=6x1x2")
+    seeds = (11, 12)
+    planned = run_attempts(planner, "dent", seeds, steps=3)
+    rand = run_attempts(random_policy, "dent", seeds, steps=3)
+    assert np.mean(planned) > np.mean(rand)
+    assert min(planned) > -0.02  # it does not wreck the dough
+
+
+def test_the_planner_runs_on_the_simulated_robot(tmp_path: Path) -> None:
+    from lerobot_dough.experiment.robot_eval import RobotEvaluation
+    from lerobot_dough.robots import DoughSim, DoughSimConfig
+
+    torch.manual_seed(0)
+    folder = save_world_model(WorldModel(WorldModelConfig(**TINY)), tmp_path / "models")
+    planner = make_planner("wm", f"wm_mpc:{folder}:budget=4x1x1")
+    robot = DoughSim(DoughSimConfig(fidelity=FIDELITY))
+    robot.connect()
+    try:
+        result = RobotEvaluation(robot, tmp_path / "eval").run(planner, "dent", attempt=0, seed=0)
+    finally:
+        robot.disconnect()
+    assert result.policy == "wm" and len(result.ious) == 11
+
+
+def test_the_oracle_is_refused_on_a_robot(tmp_path: Path) -> None:
+    from lerobot_dough.experiment.evaluate import EvaluateConfig, evaluate
+    from lerobot_dough.robots import DoughSimConfig
+
+    cfg = EvaluateConfig(policies=["oracle=oracle"], robot=DoughSimConfig(), output_dir=tmp_path)
+    with pytest.raises(DoughUserError, match="without --robot"):
+        evaluate(cfg)
