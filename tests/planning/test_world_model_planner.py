@@ -121,3 +121,29 @@ def test_the_oracle_is_refused_on_a_robot(tmp_path: Path) -> None:
     cfg = EvaluateConfig(policies=["oracle=oracle"], robot=DoughSimConfig(), output_dir=tmp_path)
     with pytest.raises(DoughUserError, match="without --robot"):
         evaluate(cfg)
+
+
+def test_the_planner_proposes_in_the_games_correction_mode(tmp_path: Path) -> None:
+    from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend
+    from lerobot_dough.teleoperators.dough_game.play import PlayConfig, build_game
+
+    torch.manual_seed(0)
+    folder = save_world_model(WorldModel(WorldModelConfig(**TINY)), tmp_path / "models")
+    cfg = PlayConfig(
+        record=False,
+        db_path=tmp_path / "game.sqlite",
+        port=0,
+        policy_path=Path(f"wm_mpc:{folder}:budget=4x1x1"),
+    )
+    game, _ = build_game(cfg, backend=SimCellBackend(seed=0))
+    game.connect()
+    try:
+        game.start("Ann", "correction")
+        low, high = planning_bounds()
+        assert game.proposal is not None and np.all(game.proposal >= low) and np.all(game.proposal <= high)
+    finally:
+        game.backend.disconnect()
+    with pytest.raises(DoughUserError, match="oracle"):
+        build_game(
+            PlayConfig(record=False, db_path=tmp_path / "g2.sqlite", port=0, policy_path=Path("oracle"))
+        )

@@ -35,7 +35,8 @@ class PlayConfig(ServerSettings):
     root: Path = Path("outputs/dough_game/dataset")
     #: Record the played episodes into the dataset (false: play without recording).
     record: bool = True
-    #: A LeRobot policy checkpoint: enables correction mode (the policy proposes, the player corrects).
+    #: A LeRobot policy checkpoint, or the world-model planner as wm_mpc:MODELS_DIR (docs/planning.md): enables
+    #: correction mode (the policy proposes, the player corrects).
     policy_path: Path | None = None
     #: Seed of the goal offsets and of the simulated dough.
     seed: int = 0
@@ -62,9 +63,16 @@ def build_game(cfg: PlayConfig, backend: Any = None, proposer: Any = None) -> tu
 
         recorder = DoughRecorder.create(cfg.repo_id, cfg.root)
     if proposer is None and cfg.policy_path is not None:
-        from lerobot_dough.teleoperators.dough_game.correction import PolicyProposer
+        from lerobot_dough.planning.spec import PlannerSpec
 
-        proposer = PolicyProposer(cfg.policy_path)
+        if PlannerSpec.is_planner(str(cfg.policy_path)):
+            from lerobot_dough.planning.proposer import PlannerProposer
+
+            proposer = PlannerProposer(str(cfg.policy_path))
+        else:
+            from lerobot_dough.teleoperators.dough_game.correction import PolicyProposer
+
+            proposer = PolicyProposer(cfg.policy_path)
     game = GameController(
         backend if backend is not None else build_backend(cfg),
         GameStore(cfg.db_path),
