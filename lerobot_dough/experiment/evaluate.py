@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -96,10 +97,13 @@ def _run_attempt(job: _Job) -> AttemptResult:
             policy.attach(env.cell.cfg, env.cell.snapshot)  # type: ignore[attr-defined]
         policy.reset()
         ious = [float(info["iou"])]
+        seconds: list[float] = []
         frames = [env.render()] if job.gif_path else []
         terminated = truncated = False
         while not (terminated or truncated):
+            start = time.perf_counter()
             action = policy.act(obs, job.task)
+            seconds.append(time.perf_counter() - start)
             obs, _reward, terminated, truncated, info = env.step(action)
             ious.append(float(info["iou"]))
             if job.gif_path:
@@ -108,7 +112,13 @@ def _run_attempt(job: _Job) -> AttemptResult:
         env.close()
     if job.gif_path:
         _save_gif(frames, Path(job.gif_path))
-    return AttemptResult(policy=job.spec.name, task=job.task, attempt=job.attempt, ious=tuple(ious))
+    return AttemptResult(
+        policy=job.spec.name,
+        task=job.task,
+        attempt=job.attempt,
+        ious=tuple(ious),
+        decision_seconds=tuple(seconds),
+    )
 
 
 def _save_gif(frames: list[np.ndarray], path: Path) -> None:

@@ -38,6 +38,8 @@ class AttemptResult:
     task: str
     attempt: int
     ious: tuple[float, ...]
+    #: Wall time of each of the policy's decisions (seconds; empty where not measured).
+    decision_seconds: tuple[float, ...] = ()
 
     @property
     def last(self) -> float:

@@ -57,9 +57,20 @@ def write_attempts_csv(results: Sequence[AttemptResult], path: Path) -> None:
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(
-            ["policy", "task", "attempt", "iou_s0", "iou_last", "last_improvement", "best_improvement"]
+            [
+                "policy",
+                "task",
+                "attempt",
+                "iou_s0",
+                "iou_last",
+                "last_improvement",
+                "best_improvement",
+                "decisions",
+                "seconds_per_decision",
+            ]
         )
         for r in results:
+            times = r.decision_seconds
             writer.writerow(
                 [
                     r.policy,
@@ -69,6 +80,8 @@ def write_attempts_csv(results: Sequence[AttemptResult], path: Path) -> None:
                     f"{r.ious[-1]:.6f}",
                     f"{r.last:.6f}",
                     f"{r.best:.6f}",
+                    len(times),
+                    f"{sum(times) / len(times):.4f}" if times else "",
                 ]
             )
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -99,12 +100,21 @@ class RobotEvaluation:
             cv2.imwrite(str(ref_path), cv2.cvtColor(display, cv2.COLOR_RGB2BGR))
         policy.reset()
         ious = [compute_reward(obs["pixels"], goal).iou]
+        seconds: list[float] = []
         for _ in range(task.horizon):
+            start = time.perf_counter()
             action = policy.act(obs, task_id)
+            seconds.append(time.perf_counter() - start)
             self.robot.send_action(array_to_action(np.asarray(action, dtype=np.float32)))
             obs, display = self._observe(goal)
             ious.append(compute_reward(obs["pixels"], goal).iou)
-        return AttemptResult(policy=policy.name, task=task_id, attempt=attempt, ious=tuple(ious))
+        return AttemptResult(
+            policy=policy.name,
+            task=task_id,
+            attempt=attempt,
+            ious=tuple(ious),
+            decision_seconds=tuple(seconds),
+        )
 
     def write_start_state_report(self) -> Path:
         """Fig. 6.7 (box plot per task) and the per-attempt errors as CSV."""

@@ -6,6 +6,7 @@ made small, and the world model is a tiny untrained one.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -59,6 +60,10 @@ def test_documented_evaluate_runs_both_planners(tmp_path: Path) -> None:
     assert all(len(r["ious"]) == 11 for r in results)  # s_0 and the 10 steps of the dent task
     oracle = next(r for r in results if r["policy"] == "oracle")
     assert oracle["ious"][-1] > oracle["ious"][0]
+    assert all(len(r["decision_seconds"]) == 10 for r in results)
+    with (out / "attempts.csv").open() as f:
+        rows = {r["policy"]: r for r in csv.DictReader(f)}
+    assert rows["oracle"]["decisions"] == "10" and float(rows["oracle"]["seconds_per_decision"]) > 0
     table = (out / "table_6_3_last_state.md").read_text()
     assert "| oracle |" in table and "| wm_mpc |" in table
 
