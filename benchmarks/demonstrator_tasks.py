@@ -9,7 +9,10 @@ the collection (``PlayerProfile.sample``), next to the task's reference script (
 - ``warm-up 6-21``: the profiles as sampled for the thesis game's 100-action goals: a player first hovers over
   a goal the dough does not touch for 6-21 moves (as people do after a goal switch);
 - ``warm-up capped``: ``PlayerProfile.sample(rng, step_limit=10)``, the study collection's 10-action episodes;
-- ``no warm-up``: the practice episodes' player (collect ``--practice_episodes``).
+- ``no warm-up``: the practice episodes' player (collect ``--practice_episodes``) who always lifts the gripper
+  to the travel height first;
+- ``no warm-up, shortcut``: the same player coming straight down when the gripper already hangs over the spot
+  (``PlayerProfile.shortcuts``; half of the collection's players).
 
 Columns: the IoU improvement of the last state and of the best state over the horizon (the player may press
 "Next goal" earlier: the state then stays), mean over ``--players`` profiles. It takes about a minute.
@@ -27,13 +30,14 @@ from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrat
 from lerobot_dough.envs.dough_env import DoughEnv
 from lerobot_dough.envs.tasks import EVAL_TASKS, scripted_rollout
 
-SETTINGS = ("warm-up 6-21", "warm-up capped", "no warm-up")
+SETTINGS = ("warm-up 6-21", "warm-up capped", "no warm-up", "no warm-up, shortcut")
 
 
 def profile_for(setting: str, rng: np.random.Generator) -> PlayerProfile:
+    shortcuts = setting.endswith("shortcut")
     if setting == "warm-up 6-21":
-        return PlayerProfile.sample(rng)
-    profile = PlayerProfile.sample(rng, step_limit=10)
+        return dataclasses.replace(PlayerProfile.sample(rng), shortcuts=False)
+    profile = dataclasses.replace(PlayerProfile.sample(rng, step_limit=10), shortcuts=shortcuts)
     return profile if setting == "warm-up capped" else dataclasses.replace(profile, warmup_moves=0)
 
 

@@ -225,6 +225,8 @@ def play_sessions(
             profile = PlayerProfile.sample(rng, step_limit)
             if practice or not cfg.warmup:  # practice: the gripper starts next to the dough
                 profile = replace(profile, warmup_moves=0)
+            if start is not None:
+                profile = replace(profile, shortcuts=start.shortcuts)
             player = f"scripted-{session:03d}"
             cell = DoughCell(CellConfig.preset(fidelity).validate(), seed=int(rng.integers(2**31)))
             demo = ScriptedDemonstrator(profile, rng)

@@ -81,6 +81,10 @@ MIN_BAR: float = 0.6
 SETTLE_MARGIN: float = 0.02
 #: ... if that best is at most this far below the score the player hoped for.
 SETTLE_BELOW_SATISFIED: float = 0.15
+#: The gripper hangs "over the spot" when it is at most this far from it sideways (a click's error) ...
+SHORTCUT_X: float = 0.02
+#: ... and at least this far above the dough's top there (room for the fingertips to come down).
+SHORTCUT_ABOVE: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -100,6 +104,10 @@ class PlayerProfile:
     #: Exploratory moves right after a goal switch while the dough does not overlap the new goal: the player
     #: first moves the gripper over the goal and tries orientation and opening, touching nothing (near-0 scores).
     warmup_moves: int = 0
+    #: Whether the player comes straight down when the gripper already hangs over the spot a manipulation starts
+    #: at, instead of first lifting it to the travel height (``SAFE_Y``). Half of the practice episodes
+    #: (``lerobot_dough.dataset.practice``); the game's players lift first.
+    shortcuts: bool = False
 
     @classmethod
     def sample(cls, rng: np.random.Generator, step_limit: int | None = None) -> PlayerProfile:
@@ -259,9 +267,27 @@ class ScriptedDemonstrator:
     def next_action(self, image: np.ndarray, goal: np.ndarray, gripper: np.ndarray) -> PlannedAction:
         if not self._queue:
             self._queue = self._plan(image, goal)
+            if self.profile.shortcuts and self._over_the_spot(image, gripper):
+                self._queue.pop(0)
         planned = self._queue.pop(0)
         planned.action = self._noisy(planned.action)
         return planned
+
+    def _over_the_spot(self, image: np.ndarray, gripper: np.ndarray) -> bool:
+        """Whether the plan's first action only lifts the gripper to the travel height above where it already
+        hangs, clear of the dough: then the next action (the descent) can follow at once."""
+        if len(self._queue) < 2:
+            return False
+        first, then = self._queue[0].action, self._queue[1].action
+        gripper = np.asarray(gripper, dtype=np.float64)
+        if first[1] != SAFE_Y or then[0] != first[0] or then[1] <= SAFE_Y or gripper[1] <= SAFE_Y:
+            return False
+        if abs(float(gripper[0]) - float(first[0])) > SHORTCUT_X:
+            return False
+        relief = relief_from_mask(dough_mask(image))
+        column = int(np.clip(round(float(gripper[0]) * len(relief) - 0.5), 0, len(relief) - 1))
+        top = TABLE_ROW_FRACTION - float(relief[column])  # image y of the dough's top below the gripper
+        return float(gripper[1]) <= top - SHORTCUT_ABOVE
 
     # -- planning --------------------------------------------------------------------------------------------
 

@@ -5,7 +5,10 @@ last goal left it. The evaluation tasks (thesis Table 6.2) start instead from a 
 gripper, one key action away from the goal. A collection of game sessions alone hardly visits such states, so a
 policy trained on it meets them for the first time at evaluation. A practice episode is a task's start state
 with the whole scene (dough, gripper and goal) shifted sideways by a random amount and the gripper's height
-jittered, played by the same demonstrator. The evaluation itself keeps the tasks' exact, unshifted start states
+jittered, played by the same demonstrator. Every other round of the 8 tasks the player comes straight down
+when the gripper already hangs over the dough (``PlayerProfile.shortcuts``) instead of lifting it first: the
+tasks start that way, and a critic trained on both can tell which pays, where AWR can only re-weight actions the
+data holds (docs/results, "Where the policies fail at Place R"). The evaluation itself keeps the tasks' exact, unshifted start states
 and start-state seeds no collection uses.
 """
 
@@ -37,6 +40,7 @@ class PracticeStart:
     layout: DoughLayout
     gripper: np.ndarray  #: absolute <x, y, gamma, d>
     goal_offset: float
+    shortcuts: bool = False  #: the player comes straight down from the start (``PlayerProfile.shortcuts``)
 
     def goal(self, width: int = GOAL_WIDTH) -> np.ndarray:
         return make_goal(self.task.goal_name, width, self.goal_offset)
@@ -69,4 +73,5 @@ def practice_start(index: int, rng: np.random.Generator) -> PracticeStart:
     gripper[0] += shift
     gripper[1] += float(rng.uniform(-MAX_LIFT, MAX_LIFT))
     gripper = np.clip(gripper, ABS_ACTION_LOW, ABS_ACTION_HIGH)
-    return PracticeStart(task, shift, layout, gripper, task.goal_offset + shift)
+    shortcuts = (index // len(EVAL_TASKS)) % 2 == 1
+    return PracticeStart(task, shift, layout, gripper, task.goal_offset + shift, shortcuts)

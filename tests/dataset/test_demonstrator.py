@@ -292,3 +292,31 @@ def test_raise_squeezes_a_wide_slab_up_into_the_snail_shell() -> None:
     image = cell.render()
     assert relief_from_mask(dough_mask(image))[shell].max() > height0 + 0.02
     assert compute_reward(image, goal).iou > iou0 + 0.05
+
+
+@pytest.mark.parametrize("shortcuts", [False, True])
+def test_shortcut_player_comes_straight_down_from_place_r_start(shortcuts: bool) -> None:
+    """From Place R's start the gripper hangs right over the block: a player with ``shortcuts`` comes straight
+    down to grip it, the others lift to the travel height first; both carry the block onto the goal."""
+    from lerobot_dough.envs.tasks import EVAL_TASKS
+    from lerobot_dough.sim import CellConfig, DoughCell
+
+    task = EVAL_TASKS["place_r"]
+    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
+    cell.reset(task.layout, seed=2, gripper=task.gripper)
+    goal = task.goal()
+    demo = ScriptedDemonstrator(_profile(shortcuts=shortcuts), np.random.default_rng(0))
+    image = cell.render()
+    start_y = float(cell.gripper_state[1])
+    first = demo.next_action(image, goal, cell.gripper_state).action
+    if shortcuts:
+        assert first[1] > start_y + 0.2, first  # down to the block's foot
+    else:
+        assert first[1] == pytest.approx(SAFE_Y, abs=0.03), first
+    cell.step(first)
+    for _ in range(task.horizon - 1):
+        image = cell.render()
+        if demo.wants_next_goal(compute_reward(image, goal).iou):
+            break
+        cell.step(demo.next_action(image, goal, cell.gripper_state).action)
+    assert compute_reward(cell.render(), goal).iou > 0.5

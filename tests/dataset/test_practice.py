@@ -34,6 +34,12 @@ def test_practice_cycles_through_the_tasks_and_shifts_the_whole_scene() -> None:
     assert again.shift == practice_start(5, np.random.default_rng(5)).shift
 
 
+def test_every_other_round_of_the_tasks_takes_the_shortcut_down() -> None:
+    n = len(EVAL_TASKS)
+    flags = [practice_start(p, np.random.default_rng(p)).shortcuts for p in range(4 * n)]
+    assert flags == [False] * n + [True] * n + [False] * n + [True] * n  # each task both ways, in turn
+
+
 def test_warmup_moves_shrink_with_the_step_limit() -> None:
     full = [PlayerProfile.sample(np.random.default_rng(s)) for s in range(20)]
     short = [PlayerProfile.sample(np.random.default_rng(s), step_limit=10) for s in range(20)]
