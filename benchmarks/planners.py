@@ -3,7 +3,9 @@
 For each planner: its budget (candidates x horizon x iterations), the wall time per decision on this machine
 (mean and largest), the last-state IoU improvement over s_0 per task (Table 6.3's metric; mean over attempts),
 their sum, the wall time of the whole run, and the time a 3-attempt evaluation of the same tasks would take on
-``--workers`` processes at each task's measured time per decision. The tasks' reference scripts (``scripted``) are printed alongside.
+``--workers`` processes at each task's measured time per decision: at the wall time measured here ("3-attempt
+est.") and at the CPU time ("idle est.", what it takes on as many otherwise idle cores; the planners run on one
+thread). The tasks' reference scripts (``scripted``) are printed alongside.
 The load average is printed before and after: the timings are only comparable at similar load.
 
     python benchmarks/planners.py [--planners oracle,wm_mpc --models-dir DIR] [--attempts 1] [--workers 2]
@@ -24,8 +26,8 @@ import numpy as np
 FULL_EVALUATION_ATTEMPTS = 3
 
 
-def _attempt(job: tuple[str, str, str, int, str]) -> tuple[str, str, list[float], list[float]]:
-    """One attempt: (policy name, task, IoU sequence, seconds per decision)."""
+def _attempt(job: tuple[str, str, str, int, str]) -> tuple[str, str, list[float], list[float], list[float]]:
+    """One attempt: (policy name, task, IoU sequence, wall seconds and CPU seconds per decision)."""
     import torch
 
     from lerobot_dough.envs.dough_env import DoughEnv
@@ -39,16 +41,30 @@ def _attempt(job: tuple[str, str, str, int, str]) -> tuple[str, str, list[float]
     if getattr(policy, "needs_simulator", False):
         policy.attach(env.cell.cfg, env.cell.snapshot)  # type: ignore[attr-defined]
     policy.reset()
-    ious, times = [float(info["iou"])], []
+    ious, times, cpu = [float(info["iou"])], [], []
     truncated = False
     while not truncated:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         action = policy.act(obs, task)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         obs, _, _, truncated, info = env.step(action)
         ious.append(float(info["iou"]))
     env.close()
-    return name, task, ious, times
+    return name, task, ious, times, cpu
+
+
+def _estimate(results: list, tasks: list[str], column: int, workers: int) -> float:
+    """Minutes of a 3-attempt evaluation of ``tasks`` on ``workers`` processes: each task's mean seconds per
+    decision (wall time: ``column`` 3, CPU time: 4) times its decisions. The CPU-time figure is what the run takes
+    on as many otherwise idle cores (the planners use one thread)."""
+    from lerobot_dough.envs.tasks import EVAL_TASKS
+
+    total = 0.0
+    for task in tasks:
+        seconds = np.concatenate([r[column] for r in results if r[1] == task])
+        total += float(seconds.mean()) * FULL_EVALUATION_ATTEMPTS * EVAL_TASKS[task].horizon
+    return total / max(workers, 1) / 60
 
 
 def main() -> None:
@@ -112,21 +128,29 @@ def main() -> None:
         f"wall time {wall:.0f} s; load average (1/5/15 min) before {load_before[0]:.1f}/{load_before[1]:.1f}/"
         f"{load_before[2]:.1f}, after {load_after[0]:.1f}/{load_after[1]:.1f}/{load_after[2]:.1f}\n"
     )
-    header = ["planner", "budget (C x H x I)", "s/decision mean", "max", *tasks, "sum", "3-attempt est."]
+    header = [
+        "planner",
+        "budget (C x H x I)",
+        "s/decision mean",
+        "max",
+        "CPU s/decision",
+        *tasks,
+        "sum",
+        "3-attempt est.",
+        "idle est.",
+    ]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for name in paths:
         mine = [r for r in results if r[0] == name]
         times = np.concatenate([r[3] for r in mine])
         per_task = [np.mean([r[2][-1] - r[2][0] for r in mine if r[1] == t]) for t in tasks]
-        # the measured time per decision of each task times the decisions of 3 attempts, spread over the workers
-        task_time = [np.mean(np.concatenate([r[3] for r in mine if r[1] == t])) for t in tasks]
-        decisions = [FULL_EVALUATION_ATTEMPTS * EVAL_TASKS[t].horizon for t in tasks]
-        estimate = float(np.dot(task_time, decisions)) / max(args.workers, 1)
+        wall_est, idle_est = (_estimate(mine, tasks, col, args.workers) for col in (3, 4))
+        cpu = np.concatenate([r[4] for r in mine])
         print(
-            f"| {name} | {budgets[name]} | {times.mean():.3f} | {times.max():.3f} | "
+            f"| {name} | {budgets[name]} | {times.mean():.3f} | {times.max():.3f} | {cpu.mean():.3f} | "
             + " | ".join(f"{v:+.3f}" for v in per_task)
-            + f" | {sum(per_task):+.3f} | {estimate / 60:.1f} min |"
+            + f" | {sum(per_task):+.3f} | {wall_est:.1f} min | {idle_est:.1f} min |"
         )
 
 

@@ -41,14 +41,16 @@ class SimulatorOracle:
     #: ``lerobot-dough evaluate`` attaches the simulator to policies that say so.
     needs_simulator = True
 
-    def __init__(self, name: str = "oracle", config: CEMConfig | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, name: str = "oracle", config: CEMConfig | None = None, seed: int = 0, min_gain: float = 0.0
+    ) -> None:
         self.name = name
         self.config = (config or ORACLE_BUDGET).validate()
         self._seed = seed
         self._snapshot: Callable[[], CellState] | None = None
         self._cell_config: CellConfig | None = None
         self._cell: BatchedDoughCell | None = None
-        self._receding = RecedingHorizon(self.config)
+        self._receding = RecedingHorizon(self.config, min_gain)
         self._rng = np.random.default_rng(seed)
 
     def attach(self, config: CellConfig, snapshot: Callable[[], CellState]) -> None:

@@ -4,7 +4,9 @@ The search never plans past the episode's end: with ``r`` steps left it optimise
 so the last decision picks the best single action for the last state, the one Table 6.3 scores. The previous
 plan, shifted by one step (its last action repeated), is the next search's mean and one of its candidates, and
 "hold still" (every action = the current state) is always another: a search that finds nothing better keeps
-the dough as it is.
+the dough as it is. With ``min_gain`` > 0 the plan must beat holding still by that much, else the planner
+holds: a learned model's errors are gains too (a cut it does not predict looks like a small improvement), and
+this keeps the planner from acting on gains within its error.
 """
 
 from __future__ import annotations
@@ -33,8 +35,11 @@ def steps_left(task: str, steps_taken: int) -> int | None:
 class RecedingHorizon:
     """Per-episode planning state: the steps taken and the last plan (see the module docstring)."""
 
-    def __init__(self, config: CEMConfig) -> None:
+    def __init__(self, config: CEMConfig, min_gain: float = 0.0) -> None:
+        if min_gain < 0:
+            raise ValueError(f"min_gain must be >= 0, got {min_gain}")
         self.config = config.validate()
+        self.min_gain = float(min_gain)
         self._cems: dict[int, CEM] = {}
         self.reset()
 
@@ -73,8 +78,12 @@ class RecedingHorizon:
             return outcome_scores(outs, goal)
 
         result = self._cem(horizon).plan(score, mean, rng, seeds=seeds)
-        self.plan = result.actions
-        self.last_score = result.score
-        self.last_outcome = images[result.actions.tobytes()]
+        plan, best = result.actions, result.score
+        hold_score = float(result.scores[len(seeds) - 1])  # hold is the last seed, scored first
+        if best < hold_score + self.min_gain:
+            plan, best = hold, hold_score
+        self.plan = plan
+        self.last_score = best
+        self.last_outcome = images[plan.tobytes()]
         self.steps += 1
-        return result.actions[0].astype(np.float32)
+        return plan[0].astype(np.float32)

@@ -4,6 +4,8 @@ OPTIONS are ``:``-separated ``key=value`` pairs after the kind (and the models f
 
 - ``budget=CxHxI``: candidates x horizon x iterations of the CEM (elites: a quarter of the candidates, at
   least 2);
+- ``min_gain=G``: the plan must beat holding still by G (IoU) or the planner holds (oracle default 0: its
+  outcomes are exact; world-model planner default 0.02);
 - ``reproject=none|all|outside_dough`` and ``k=K`` (world-model planner only): U_psi re-projection of every
   predicted image, as f_model does (``diffusion.pt`` must be in the models folder).
 
@@ -24,7 +26,7 @@ ORACLE = "oracle"
 WORLD_MODEL = "wm_mpc"
 PLANNER_KINDS = (ORACLE, WORLD_MODEL)
 _BUDGET = re.compile(r"^(\d+)x(\d+)x(\d+)$")
-_OPTION = re.compile(r"^(budget|reproject|k)=(.+)$")
+_OPTION = re.compile(r"^(budget|min_gain|reproject|k)=(.+)$")
 
 
 def parse_budget(text: str, base: CEMConfig) -> CEMConfig:
@@ -39,6 +41,16 @@ def parse_budget(text: str, base: CEMConfig) -> CEMConfig:
         return replace(base, candidates=c, horizon=h, iterations=i, elites=max(2, c // 4)).validate()
     except ValueError as exc:
         raise DoughUserError(f"planning budget {text!r}: {exc}") from None
+
+
+def _min_gain(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0:
+        raise DoughUserError(f"min_gain is an IoU gain >= 0, got {text!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -70,8 +82,9 @@ class PlannerSpec:
             raise DoughUserError(
                 "the world-model planner needs its models folder: wm_mpc:MODELS_DIR (world_model.pt inside)"
             )
-        if kind == ORACLE and set(options) - {"budget"}:
-            raise DoughUserError(f"'oracle' has no option(s) {sorted(set(options) - {'budget'})}")
+        extra = set(options) - {"budget", "min_gain"}
+        if kind == ORACLE and extra:
+            raise DoughUserError(f"'oracle' has no option(s) {sorted(extra)}")
         return cls(kind=kind, models_dir=models_dir, options=options)
 
 
@@ -83,11 +96,12 @@ def make_planner(name: str, path: str) -> object:
     """
     spec = PlannerSpec.parse(path)
     seed = zlib.crc32(name.encode())
+    gain = {"min_gain": _min_gain(spec.options["min_gain"])} if "min_gain" in spec.options else {}
     if spec.kind == ORACLE:
         from lerobot_dough.planning.oracle import ORACLE_BUDGET, SimulatorOracle
 
         budget = parse_budget(spec.options["budget"], ORACLE_BUDGET) if "budget" in spec.options else None
-        return SimulatorOracle(name=name, config=budget, seed=seed)
+        return SimulatorOracle(name=name, config=budget, seed=seed, **gain)
     from lerobot_dough.planning.world_model_mpc import WORLD_MODEL_BUDGET, WorldModelPlanner
 
     budget = parse_budget(spec.options["budget"], WORLD_MODEL_BUDGET) if "budget" in spec.options else None
@@ -97,7 +111,13 @@ def make_planner(name: str, path: str) -> object:
     reproject = spec.options.get("reproject", "none")
     try:
         return WorldModelPlanner.from_models_dir(
-            spec.models_dir or "", reproject=reproject, name=name, config=budget, k=int(k_text), seed=seed
+            spec.models_dir or "",
+            reproject=reproject,
+            name=name,
+            config=budget,
+            k=int(k_text),
+            seed=seed,
+            **gain,
         )
     except (FileNotFoundError, ValueError) as exc:
         raise DoughUserError(f"policy {name!r}: {exc}") from None

@@ -30,6 +30,9 @@ from lerobot_dough.planning.receding import RecedingHorizon
 
 #: Default search budget: 24 candidates x 2 steps x 2 iterations (docs/planning.md has its cost).
 WORLD_MODEL_BUDGET = CEMConfig(candidates=24, horizon=2, iterations=2, elites=4)
+#: Predicted IoU gain over holding still below which the planner holds (``RecedingHorizon.min_gain``): the
+#: size of the gains a U_theta predicts for contacts it gets wrong (docs/planning.md, "Measured").
+WORLD_MODEL_MIN_GAIN = 0.02
 #: File names written by ``lerobot-dough train-world-model``.
 WORLD_MODEL_FILE = "world_model.pt"
 DIFFUSION_FILE = "diffusion.pt"
@@ -67,6 +70,7 @@ class WorldModelPlanner:
         config: CEMConfig | None = None,
         reproject: str = "none",
         k: int = 10,
+        min_gain: float = WORLD_MODEL_MIN_GAIN,
         device: str = "cpu",
         seed: int = 0,
     ) -> None:
@@ -75,7 +79,7 @@ class WorldModelPlanner:
         aug = ModelAugConfig(reproject=reproject, k=k, batch_size=self.config.candidates)  # type: ignore[arg-type]
         self.augmenter = ModelAugmenter(world, diffusion, aug, device=device)
         self._seed = seed
-        self._receding = RecedingHorizon(self.config)
+        self._receding = RecedingHorizon(self.config, min_gain)
         self.reset()
 
     @classmethod

@@ -7,7 +7,7 @@ import pytest
 
 from lerobot_dough.constants import GAMMA_INDEX, TABLE_ROW_FRACTION
 from lerobot_dough.planning import CEM, CEMConfig, planning_bounds
-from lerobot_dough.planning.spec import PlannerSpec, parse_budget
+from lerobot_dough.planning.spec import PlannerSpec, make_planner, parse_budget
 from lerobot_dough.utils.errors import DoughUserError
 
 #: The known best sequence of the toy objective: a different orientation at each step.
@@ -66,6 +66,7 @@ def test_planner_entries_parse() -> None:
     spec = PlannerSpec.parse("wm_mpc:out/run:1/models:budget=16x1x2:reproject=outside_dough:k=5")
     assert spec.models_dir == "out/run:1/models"
     assert spec.options == {"budget": "16x1x2", "reproject": "outside_dough", "k": "5"}
+    assert PlannerSpec.parse("oracle:min_gain=0.01").options == {"min_gain": "0.01"}
     budget = parse_budget("16x1x2", CEMConfig())
     assert (budget.candidates, budget.horizon, budget.iterations, budget.elites) == (16, 1, 2, 4)
     assert not PlannerSpec.is_planner("outputs/train/iql/pretrained_model")
@@ -78,3 +79,34 @@ def test_planner_entries_parse() -> None:
             PlannerSpec.parse(bad)
     with pytest.raises(DoughUserError, match="CANDIDATESxHORIZONxITERATIONS"):
         parse_budget("16x2", CEMConfig())
+    with pytest.raises(DoughUserError, match="min_gain"):
+        make_planner("oracle", "oracle:min_gain=-1")
+
+
+def test_the_receding_horizon_holds_unless_the_plan_gains_min_gain(monkeypatch) -> None:
+    import lerobot_dough.planning.receding as receding
+
+    # Outcome "images" whose score is the last action's x (scaled): moving right gains up to 0.05 over holding.
+    def outcomes(seqs: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(
+            np.round(seqs[:, -1, 0] * 100)[:, None, None, None], (len(seqs), 2, 2, 3)
+        ).copy()
+
+    monkeypatch.setattr(receding, "outcome_scores", lambda images, goal: images[:, 0, 0, 0] / 1000.0)
+    current = np.array([0.5, 0.4, 0.0, 1.0])
+    goal = np.zeros(8, np.float32)
+    config = CEMConfig(candidates=16, horizon=2, iterations=3, elites=4)
+    moving = receding.RecedingHorizon(config, min_gain=0.01)
+    action = moving.decide("dent", current, goal, outcomes, np.random.default_rng(0))
+    assert moving.plan is not None and moving.plan.shape == (2, 4)
+    np.testing.assert_array_equal(action, moving.plan[0].astype(np.float32))
+    assert moving.plan[-1, 0] > 0.6 and moving.last_score > 0.06
+    cautious = receding.RecedingHorizon(config, min_gain=0.2)
+    action = cautious.decide("dent", current, goal, outcomes, np.random.default_rng(0))
+    np.testing.assert_array_equal(action, current.astype(np.float32))  # no plan gains 0.2: hold still
+    assert cautious.last_score == pytest.approx(0.05)
+    # The last decision of an episode plans a single step.
+    late = receding.RecedingHorizon(config)
+    late.steps = 9
+    late.decide("dent", current, goal, outcomes, np.random.default_rng(0))
+    assert late.plan is not None and late.plan.shape == (1, 4)
