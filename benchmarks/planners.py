@@ -9,7 +9,7 @@ thread). The tasks' reference scripts (``scripted``) are printed alongside.
 The load average is printed before and after: the timings are only comparable at similar load.
 
     python benchmarks/planners.py [--planners oracle,wm_mpc --models-dir DIR] [--attempts 1] [--workers 2]
-        [--tasks place_r,cut] [--oracle-budget 12x2x2] [--wm-budget 24x2x2] [--fidelity fast]
+        [--tasks place_r,cut] [--oracle-budget 24x3x2] [--wm-budget 24x2x2] [--fidelity fast]
 """
 
 from __future__ import annotations

@@ -14,8 +14,9 @@ Stages, each skipped when its record in ``<output_dir>/stages/`` exists (delete 
 6. ``iql_<v>_s<k>``    one IQL policy per variant and training seed (fast trainer, LeRobot checkpoint format)
 7. ``bc_s<k>``         the goal-conditioned behaviour-cloning baseline: IQL's actor with beta = 0 (plain
                        likelihood) on the same encoder and data as iql_src; ``act``: stock ACT via lerobot-train
-8. ``evaluate``        every policy, pi_random and the tasks' reference scripts on the 8 tasks, from start-state
-                       seeds no training run used; Tables 6.3 / 6.4, Fig. 6.8, GIFs
+8. ``evaluate``        every policy, pi_random, the tasks' reference scripts and the preset's planners (the
+                       simulator oracle, the world-model planner) on the 8 tasks, from start-state seeds no
+                       training run used; Tables 6.3 / 6.4, Fig. 6.8, GIFs
 9. ``report``          ``<output_dir>/report.md`` with mean and 95 % confidence intervals over seeds
 """
 
@@ -46,6 +47,8 @@ VARIANTS: dict[str, tuple[str | None, int]] = {
     "model9": ("model", 9),
     "all": ("all", 9),
 }
+#: The reference planners a preset may evaluate (``Preset.planners``; lerobot_dough.planning).
+PLANNERS: tuple[str, ...] = ("oracle", "wm_mpc")
 
 
 @dataclass
@@ -126,6 +129,10 @@ class Preset:
     model_reproject: str = "outside_dough"
     #: Start-state seeds of the evaluation begin here: far from every seed collection and training use.
     eval_seed: int = 1_000_000
+    #: Reference planners evaluated next to the policies (docs/planning.md): ``oracle`` (CEM on copies of the
+    #: simulator, the ceiling) and ``wm_mpc`` (the same search on this run's U_theta, from images alone), each
+    #: optionally with its ``--policies`` options, e.g. ``oracle:budget=4x1x1``.
+    planners: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if unknown := [v for v in self.variants if v not in VARIANTS]:
@@ -136,6 +143,8 @@ class Preset:
             raise ValueError(
                 f"model_reproject must be none | all | outside_dough, got {self.model_reproject!r}"
             )
+        if unknown := [p for p in self.planners if p.split(":")[0] not in PLANNERS]:
+            raise ValueError(f"planners {unknown} are not among {list(PLANNERS)}")
 
 
 def _load_presets() -> dict[str, Preset]:
@@ -574,6 +583,8 @@ def resume_settings(cfg: ExperimentConfig, preset: Preset) -> dict[str, Any]:
     from dataclasses import asdict
 
     sizes = {k: v for k, v in asdict(preset).items() if k not in ("variants", "device", "expected_time")}
+    if not preset.planners:  # a later field: folders recorded before it keep resuming
+        del sizes["planners"]
     return {"preset": cfg.preset, "seed": cfg.seed, **sizes}
 
 
@@ -598,7 +609,8 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
     src = records["src"] = stages.run("collect", lambda: _stage_collect(cfg, preset, out))
     factors = augment_factors(preset)
     models_dir = ""
-    if "model" in factors:
+    planners = {p.split(":")[0]: p.partition(":")[2] for p in preset.planners}
+    if "model" in factors or "wm_mpc" in planners:
         records["world_models"] = stages.run(
             "world_models", lambda: _stage_world_models(cfg, preset, src, out, device)
         )
@@ -656,6 +668,9 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
         act = stages.run("act", lambda: _stage_act(src, preset, out, device, cfg.seed))
         policies.append(f"act={act['checkpoint']}")
     policies += [f"random_s{k}=random" for k in preset.seeds] + ["scripted=scripted"]
+    for kind, options in planners.items():
+        spec = "oracle" if kind == "oracle" else f"wm_mpc:{models_dir}"
+        policies.append(f"{kind}={spec}" + (f":{options}" if options else ""))
 
     def _evaluate() -> dict:
         from lerobot_dough.experiment.evaluate import EvaluateConfig, evaluate

@@ -21,6 +21,9 @@ _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2
         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
         2.045, 2.042)  # fmt: skip
 _SEED = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
+#: Rows that are references, not learned policies: the tasks' scripts and the simulator oracle (it plans on the
+#: simulator's state). They get no bold and no sentence of their own.
+REFERENCES: tuple[str, ...] = ("scripted", "oracle")
 
 
 def ci95(values: list[float]) -> tuple[float, float]:
@@ -78,7 +81,7 @@ def markdown_seed_table(rows: list[dict], metric: str, caption: str) -> str:
     tasks, table = seed_table(rows, metric)
     header = ["Policy", *tasks, "Sum"]
     lines = [caption, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    learned = [g for g in table if g != "scripted"]
+    learned = [g for g in table if g not in REFERENCES]
     best = {c: max(table[g][c][0] for g in learned) for c in [*tasks, "Sum"]} if learned else {}
     for group, cells in table.items():
         row = [group]
@@ -160,7 +163,7 @@ def reading(rows: list[dict]) -> list[str]:
 
     refs = {k: last[k]["Sum"] for k in last if k in ("iql_src", "bc", "random")}
     for group, cells in last.items():
-        if not group.startswith("iql_"):
+        if not (group.startswith("iql_") or group == "wm_mpc"):
             continue
         s = cells["Sum"]
         parts = [f"**{group}**: last-state sum {_fmt(*s)}, best-state sum {_fmt(*best[group]['Sum'])}"]
@@ -171,7 +174,35 @@ def reading(rows: list[dict]) -> list[str]:
         moved = sum(1 for t, c in cells.items() if t != "Sum" and abs(c[0]) > 1e-3)
         parts.append(f"moves the IoU on {moved} of {len(cells) - 1} tasks")
         sentences.append("- " + "; ".join(parts) + ".")
+    if "oracle" in last:
+        gaps = [
+            f"{group} {last[group]['Sum'][0] - last['oracle']['Sum'][0]:+.3f}"
+            for group in last
+            if group not in REFERENCES
+        ]
+        sentences.append(
+            f"- The oracle's last-state sum {_fmt(*last['oracle']['Sum'])} is what the tasks allow within their "
+            f"horizons at its budget; the gap of each policy to it: {', '.join(gaps)}."
+        )
     return sentences
+
+
+def decision_costs(rows: list[dict]) -> list[str]:
+    """Markdown rows of the wall time per decision of each group: mean over all its decisions, and the largest
+    attempt mean (``seconds_per_decision`` of attempts.csv)."""
+    per_group: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    for r in rows:
+        if r.get("seconds_per_decision"):
+            per_group[group_of(r["policy"])].append((int(r["decisions"]), float(r["seconds_per_decision"])))
+    lines = [
+        "| policy | decisions | seconds per decision (mean) | largest attempt mean |",
+        "|---|---|---|---|",
+    ]
+    for group, attempts in per_group.items():
+        n = sum(d for d, _ in attempts)
+        mean = sum(d * sec for d, sec in attempts) / max(n, 1)
+        lines.append(f"| {group} | {n} | {mean:.4f} | {max(sec for _, sec in attempts):.4f} |")
+    return lines
 
 
 def write_report(
@@ -231,6 +262,14 @@ def write_report(
             *critic_lines,
             "",
         ]
+    lines += [
+        "## Cost per decision",
+        "",
+        "Wall time of one `act` call in the evaluation (the evaluation's workers share the machine's cores).",
+        "",
+        *decision_costs(rows),
+        "",
+    ]
     lines += ["## Stage timings", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {name} | {sec:.0f} |" for name, sec in timings.items()]
     lines.append(f"| sum (the IQL runs overlap in parallel workers) | {sum(timings.values()):.0f} |")

@@ -27,8 +27,9 @@ from lerobot_dough.planning.receding import RecedingHorizon
 from lerobot_dough.sim import BatchedDoughCell, CellConfig
 from lerobot_dough.sim.cell import CellState
 
-#: Default search budget: 12 candidates x 2 steps x 2 iterations (docs/planning.md has its cost).
-ORACLE_BUDGET = CEMConfig(candidates=12, horizon=2, iterations=2, elites=3)
+#: Default search budget: 24 candidates x 3 steps x 2 iterations, elites a quarter of the candidates (an 8-task x
+#: 3-attempt evaluation in about 8.5 min of CPU time on 2 cores; docs/planning.md).
+ORACLE_BUDGET = CEMConfig(candidates=24, horizon=3, iterations=2, elites=6)
 
 
 class SimulatorOracle:

@@ -34,7 +34,7 @@ def parse_budget(text: str, base: CEMConfig) -> CEMConfig:
     match = _BUDGET.match(text.strip())
     if not match:
         raise DoughUserError(
-            f"a planning budget is CANDIDATESxHORIZONxITERATIONS (e.g. 12x2x2), got {text!r}"
+            f"a planning budget is CANDIDATESxHORIZONxITERATIONS (e.g. 24x3x2), got {text!r}"
         )
     c, h, i = (int(g) for g in match.groups())
     try:

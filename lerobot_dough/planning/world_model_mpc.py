@@ -28,8 +28,9 @@ from lerobot_dough.constants import POLICY_IMAGE_SIZE
 from lerobot_dough.planning.cem import CEMConfig
 from lerobot_dough.planning.receding import RecedingHorizon
 
-#: Default search budget: 24 candidates x 2 steps x 2 iterations (docs/planning.md has its cost).
-WORLD_MODEL_BUDGET = CEMConfig(candidates=24, horizon=2, iterations=2, elites=4)
+#: Default search budget: 24 candidates x 2 steps x 2 iterations, elites a quarter of the candidates (an 8-task x
+#: 3-attempt evaluation in about 6.5 min of CPU time on 2 cores with the study's 64 px U_theta; docs/planning.md).
+WORLD_MODEL_BUDGET = CEMConfig(candidates=24, horizon=2, iterations=2, elites=6)
 #: Predicted IoU gain over holding still below which the planner holds (``RecedingHorizon.min_gain``): the
 #: size of the gains a U_theta predicts for contacts it gets wrong (docs/planning.md, "Measured").
 WORLD_MODEL_MIN_GAIN = 0.02

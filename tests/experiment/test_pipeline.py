@@ -38,6 +38,7 @@ TINY = pipeline.Preset(
     pretrain_on="src",
     encoder_downsample=2,
     feature_views=2,
+    planners=("oracle:budget=2x1x1", "wm_mpc:budget=2x1x1"),
 )
 
 
@@ -65,6 +66,7 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
         "iql_src_s0",
         "iql_src_s1",
         "pretrain",
+        "world_models",  # for the world-model planner
     ]
     report = (experiment / "report.md").read_text()
     sizes = {
@@ -75,7 +77,7 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
     assert sizes["D_crop1"] > sizes["D_src"]  # the source plus augmented copies of its training episodes
     results = json.loads((experiment / "evaluate" / "results.json").read_text())
     names = {"iql_src_s0", "iql_src_s1", "iql_crop1_s0", "iql_crop1_s1", "bc_s0", "bc_s1", "random_s0"}
-    assert {r["policy"] for r in results} == names | {"random_s1", "scripted"}
+    assert {r["policy"] for r in results} == names | {"random_s1", "scripted", "oracle", "wm_mpc"}
     for r in results:
         assert len(r["ious"]) == 11  # s_0 and the 10 steps of the Dent task
         assert all(0.0 <= v <= 1.0 for v in r["ious"])
@@ -88,6 +90,18 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
     scripted = next(line for line in report.splitlines() if line.startswith("| scripted |"))
     assert f"{gains['scripted']:+.3f}" in scripted
     assert gains["scripted"] > 0.02  # the ceiling: the reference script dents the block
+    # The planners' rows, the oracle as a reference (never bold), and every policy's cost per decision.
+    oracle = next(line for line in report.splitlines() if line.startswith("| oracle |"))
+    assert f"{gains['oracle']:+.3f}" in oracle and "**" not in oracle
+    assert next(line for line in report.splitlines() if line.startswith("| wm_mpc |"))
+    costs = report.split("## Cost per decision")[1].split("##")[0]
+    assert {line.split("|")[1].strip() for line in costs.splitlines() if line.startswith("| ")} >= {
+        "oracle",
+        "wm_mpc",
+        "iql_src",
+        "scripted",
+    }
+    assert "gap of each policy to it" in report
     assert (experiment / "critic_curves.png").stat().st_size > 0
     assert "| iql_src_s0 | 4 |" in report  # the critics' table covers every run
     assert (experiment / "evaluate" / "fig_6_8_improvement_over_time.png").stat().st_size > 0

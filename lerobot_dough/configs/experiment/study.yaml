@@ -1,13 +1,14 @@
 # `lerobot-dough experiment --preset=study`, or --config_path=configs/experiment/study.yaml.
 # The thesis's question on a CPU, within 2 h on 2 cores: 100 game episodes and 360 practice episodes from the
 # evaluation tasks' start states (45 per task; about 6000 source transitions, near the thesis's 7000), the
-# variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit in the time), 3 seeds
-# each, 3 attempts per task.
+# variants of Table 5.1 up to factor 9 for crop and 3 for f_model (D_model9 does not fit in the time), 5 seeds
+# each (3 left BC's interval wider than any difference measured), 3 attempts per task, and the two reference
+# planners of docs/planning.md next to the policies.
 # `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning:
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 72 min on 2 CPU cores (docs/results/study: 72 min 4 s)"
+  expected_time: "about 100 min on 2 CPU cores (3 seeds, no planners: 72 min 4 s)"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
@@ -43,6 +44,8 @@ settings:
     encoder_feature_dim: 64
     relief_input: true
   bc_steps: 10000
-  seeds: [0, 1, 2]
+  seeds: [0, 1, 2, 3, 4]
   n_attempts: 3
   eval_fidelity: fast
+  # the simulator oracle (ceiling) and the world-model planner on this run's U_theta, at their default budgets
+  planners: [oracle, wm_mpc]
