@@ -10,11 +10,9 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
-from lerobot.datasets import LeRobotDataset
 from tqdm import tqdm
 
-from lerobot_dough.constants import ACTION, DONE, OBS_STATE, REWARD
+from lerobot_dough.dataset.arrays import dataset_from_arrays
 
 REPO_ID = "bench/pendulum_mixed"
 ACTION_LOW, ACTION_HIGH = np.array([-2.0], np.float32), np.array([2.0], np.float32)
@@ -54,38 +52,32 @@ def collect(episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
     return out
 
 
+def _timeouts(eps: list[dict[str, np.ndarray]]) -> np.ndarray:
+    """True at each episode's last frame."""
+    return np.concatenate([np.arange(len(e["reward"])) == len(e["reward"]) - 1 for e in eps])
+
+
 def write_datasets(root: Path, episodes: int = 20, seed: int = 0) -> tuple[Path, Path]:
     """Write the LeRobot dataset (``root/lerobot``) and the d3rlpy arrays (``root/d3rlpy.npz``)."""
     eps = collect(episodes, seed)
     ds_root = root / "lerobot"
     if not ds_root.exists():
-        features = {
-            OBS_STATE: {"dtype": "float32", "shape": (3,), "names": ["cos", "sin", "dtheta"]},
-            ACTION: {"dtype": "float32", "shape": (1,), "names": ["torque"]},
-            REWARD: {"dtype": "float32", "shape": (1,), "names": None},
-            DONE: {"dtype": "bool", "shape": (1,), "names": None},
-        }
-        ds = LeRobotDataset.create(REPO_ID, fps=20, root=ds_root, features=features, use_videos=False)
-        for ep in eps:
-            n = len(ep["reward"])
-            for t in range(n):
-                ds.add_frame(
-                    {
-                        OBS_STATE: ep["obs"][t],
-                        ACTION: ep["action"][t],
-                        REWARD: np.array([ep["reward"][t]], np.float32),
-                        # Truncated, not terminal: like d3rlpy's timeouts (the fast path never bootstraps past an
-                        # episode's last frame either way).
-                        DONE: np.array([False]),
-                        "task": "pendulum",
-                    }
-                )
-            ds.save_episode()
-        ds.finalize()
+        # Truncated, not terminal: like d3rlpy's timeouts (the fast path never bootstraps past an episode's last
+        # frame either way).
+        dataset_from_arrays(
+            REPO_ID,
+            ds_root,
+            observations=np.concatenate([e["obs"] for e in eps]),
+            actions=np.concatenate([e["action"] for e in eps]),
+            rewards=np.concatenate([e["reward"] for e in eps]),
+            timeouts=_timeouts(eps),
+            fps=20,
+            task="pendulum",
+            state_names=["cos", "sin", "dtheta"],
+            action_names=["torque"],
+        )
     npz = root / "d3rlpy.npz"
-    timeouts = np.concatenate([np.eye(1, len(e["reward"]), len(e["reward"]) - 1)[0] for e in eps]).astype(
-        bool
-    )
+    timeouts = _timeouts(eps)
     np.savez(
         npz,
         observations=np.concatenate([e["obs"] for e in eps]),
@@ -100,24 +92,13 @@ def write_datasets(root: Path, episodes: int = 20, seed: int = 0) -> tuple[Path,
 
 
 def evaluate_checkpoint(pretrained_dir: Path, episodes: int = 5) -> float:
-    """Average Pendulum-v1 return of a saved IQL checkpoint (deterministic actions)."""
+    """Average Pendulum-v1 return of a saved IQL checkpoint (deterministic actions), as ``train --eval_env``
+    measures it."""
     from lerobot.policies.factory import make_pre_post_processors
 
+    from lerobot_dough.policies.iql.gym_eval import env_returns
     from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 
     policy = IQLPolicy.from_pretrained(pretrained_dir)
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(pretrained_dir))
-    env = gym.make("Pendulum-v1")
-    total = 0.0
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=10_000 + ep)
-        done = False
-        while not done:
-            with torch.no_grad():
-                action = post(
-                    policy.select_action(pre({OBS_STATE: torch.as_tensor(obs, dtype=torch.float32)}))
-                )
-            obs, r, term, trunc, _ = env.step(action[0].numpy())
-            total += float(r)
-            done = term or trunc
-    return total / episodes
+    return float(np.mean(env_returns(policy, pre, post, gym.make("Pendulum-v1"), episodes, seed=10_000)))

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from process_output import OutputLines
 
@@ -508,3 +509,62 @@ def test_readme_command_that_finds_the_configs_of_an_installed_package(tmp_path:
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert Path(proc.stdout.strip()) == CONFIGS_DIR and (CONFIGS_DIR / "train" / "iql.yaml").is_file()
+
+
+def _documented_block(doc: str, heading: str) -> list[list[str]]:
+    """The commands of the first ``bash`` block after ``heading`` in ``docs/<doc>``, split as a shell splits them."""
+    text = (Path(__file__).parents[1] / "docs" / doc).read_text()
+    section = text[text.index(heading) :]
+    start = section.index("```bash\n") + len("```bash\n")
+    block = section[start : section.index("```", start)].replace("\\\n", " ")
+    return [shlex.split(line) for line in block.splitlines() if line.strip()]
+
+
+def _small(command: list[str], **sizes: int) -> list[str]:
+    """``command`` with the size flags in ``sizes`` set to small values (the other flags as documented)."""
+    out = [a for a in command if a.split("=")[0].lstrip("-") not in sizes]
+    assert len(command) - len(out) == len(sizes), (command, sizes)
+    return out + [f"--{k}={v}" for k, v in sizes.items()]
+
+
+def test_documented_import_arrays_then_train_with_eval_env_and_cache(tmp_path: Path) -> None:
+    """docs/dataset.md's own-data block: Pendulum arrays -> import-arrays -> train with --eval_env and
+    --cache_dir; a second training start reads the cached buffer."""
+    import gymnasium as gym
+
+    env, rng = gym.make("Pendulum-v1"), np.random.default_rng(0)
+    rows: dict[str, list] = {k: [] for k in ("observations", "actions", "rewards", "timeouts")}
+    for episode in range(2):
+        obs, _ = env.reset(seed=episode)
+        for t in range(200):
+            action = rng.uniform(-2, 2, size=1).astype(np.float32)
+            nxt, reward, *_ = env.step(action)
+            for key, value in zip(rows, (obs, action, reward, t == 199), strict=True):
+                rows[key].append(value)
+            obs = nxt
+    np.savez(tmp_path / "pendulum.npz", **{k: np.asarray(v) for k, v in rows.items()})
+
+    imports, train = _documented_block("dataset.md", "## Your own data: from arrays")
+    assert imports[:2] == ["lerobot-dough", "import-arrays"] and train[:2] == ["lerobot-dough", "train"]
+    out = _ok(run_dough(imports[1:], tmp_path))
+    assert "400 frames, 2 episodes" in out.stdout
+    first = _ok(run_dough(_small(train[1:], steps=20, eval_freq=10), tmp_path))
+    returns = (tmp_path / "outputs" / "pendulum_iql" / "eval_env.csv").read_text().splitlines()
+    assert returns[0] == "step,return_mean,return_std" and [r.split(",")[0] for r in returns[1:]] == [
+        "10",
+        "20",
+    ]
+    assert all(-2000 < float(r.split(",")[1]) < 0 for r in returns[1:])  # Pendulum's returns: 200 steps <= 0
+    assert "Cache written" in first.stderr and len(list((tmp_path / "outputs" / "buffers").iterdir())) == 1
+    base = [a for a in train[1:] if not a.startswith(("--output_dir", "--eval_env"))]
+    second = _ok(run_dough(_small([*base, "--output_dir=outputs/again"], steps=2, eval_freq=0), tmp_path))
+    assert "Cache reused" in second.stderr, second.stderr[-2000:]
+    # An env that does not fit the data, or an id gymnasium does not know, is named in one line.
+    for env_id, message in [
+        ("CartPole-v1", "CartPole-v1: its observations have shape (4,), the dataset's (3,)"),
+        ("Pendulum-v2", "Did you mean Pendulum-v1"),
+    ]:
+        args = [*base, f"--output_dir=outputs/{env_id}", f"--eval_env={env_id}"]
+        proc = run_dough(_small(args, steps=2, eval_freq=0), tmp_path)
+        assert proc.returncode == 2 and message in proc.stderr, proc.stderr[-1500:]
+        assert "Traceback" not in proc.stderr

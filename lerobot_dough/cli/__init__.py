@@ -33,6 +33,11 @@ COMMANDS: dict[str, Command] = {
         "Record scripted demonstrations in the simulated cell.",
         config="CollectConfig",
     ),
+    "import-arrays": Command(
+        "lerobot_dough.dataset.arrays",
+        "A LeRobot dataset from offline-RL arrays (.npz: observations, actions, rewards, terminals).",
+        config="ImportArraysConfig",
+    ),
     "augment": Command(
         "lerobot_dough.augment.generate",
         "Turn a dough dataset into an augmented one (crop/model).",

@@ -507,7 +507,7 @@ def _train_cfg(run: IQLRun, preset: Preset, out: Path, device: str):
         seed=run.seed,
         compile=preset.iql_compile,
         feature_views=preset.feature_views,
-        feature_cache_dir=str(out / "features") if preset.frozen_encoder else "",
+        cache_dir=str(out / "features") if preset.frozen_encoder else "",
     )
 
 

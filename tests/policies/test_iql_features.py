@@ -98,7 +98,7 @@ def test_feature_cache_is_reused_and_refused_when_settings_differ(
 ) -> None:
     enc = encoder_file(tmp_path / "enc.safetensors")
     cache = tmp_path / "features"
-    train(_train_cfg(dough_like_root, enc, tmp_path / "a", feature_cache_dir=str(cache), feature_views=2))
+    train(_train_cfg(dough_like_root, enc, tmp_path / "a", cache_dir=str(cache), feature_views=2))
     files = list(cache.glob("*.safetensors"))
     assert len(files) == 1
 
@@ -107,18 +107,30 @@ def test_feature_cache_is_reused_and_refused_when_settings_differ(
 
     monkeypatch.setattr(FeatureEncoder, "__call__", no_encoding)
     ckpt = train(
-        _train_cfg(
-            dough_like_root, enc, tmp_path / "b", feature_cache_dir=str(cache), feature_views=2, seed=5
-        )
+        _train_cfg(dough_like_root, enc, tmp_path / "b", cache_dir=str(cache), feature_views=2, seed=5)
     )
     assert (ckpt / "pretrained_model" / "model.safetensors").is_file()
     with pytest.raises(ValueError, match="views: cached 2, now 3"):
-        train(_train_cfg(dough_like_root, enc, tmp_path / "c", feature_cache_dir=str(cache), feature_views=3))
+        train(_train_cfg(dough_like_root, enc, tmp_path / "c", cache_dir=str(cache), feature_views=3))
     # Another encoder's features are other features: they get their own file instead of the cached ones.
     monkeypatch.undo()
     other = encoder_file(tmp_path / "other.safetensors", seed=1)
-    train(_train_cfg(dough_like_root, other, tmp_path / "d", feature_cache_dir=str(cache), feature_views=2))
+    train(_train_cfg(dough_like_root, other, tmp_path / "d", cache_dir=str(cache), feature_views=2))
     assert len(list(cache.glob("*.safetensors"))) == 2
+
+
+def test_a_cache_of_a_dataset_changed_since_is_refused(dough_like_root: Path, tmp_path: Path) -> None:
+    import shutil
+
+    root = tmp_path / "dataset"
+    shutil.copytree(dough_like_root, root)
+    enc = encoder_file(tmp_path / "enc.safetensors")
+    cache = tmp_path / "features"
+    train(_train_cfg(root, enc, tmp_path / "a", cache_dir=str(cache), feature_views=2))
+    info = root / "meta" / "info.json"
+    info.write_text(info.read_text().replace('"fps": ', '"fps":  '))  # re-written: other bytes, same frames
+    with pytest.raises(ValueError, match="files: cached"):
+        train(_train_cfg(root, enc, tmp_path / "b", cache_dir=str(cache), feature_views=2))
 
 
 def test_features_need_a_frozen_encoder(dough_like_root: Path, tmp_path: Path) -> None:

@@ -1,7 +1,7 @@
 """Configuration of the goal-conditioned IQL policy (``--policy.type=iql``).
 
 Implicit Q-Learning (thesis 2.3, Eqs. 2.7-2.10) with the thesis's defaults (expectile ``tau`` 0.9, AWR inverse
-temperature ``beta`` 5, batch 64) and the stabilisers the thesis's runs lacked (its critics diverged): reward
+temperature ``beta`` 5, batch 64; not the IQL paper's 0.7 / 3 on locomotion, docs/policy.md) and the stabilisers the thesis's runs lacked (its critics diverged): reward
 scaling, a clipped exponentiated advantage, LayerNorm critics, a slow target network with done masking and
 DrQ-style random shifts.
 
@@ -117,7 +117,8 @@ class IQLConfig(PreTrainedConfig):
     relief_frame: str = "image"
     # Hidden layers of the actor / Q / V heads (on the encoder features + low-dim inputs).
     hidden_dims: tuple[int, ...] = (256, 256)
-    # LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away.
+    # LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away (the
+    # thesis's runs diverged without; the IQL paper has none: false).
     critic_layer_norm: bool = True
     # Lower bound of the Gaussian head's state-independent log-std.
     log_std_min: float = -5.0
@@ -126,9 +127,10 @@ class IQLConfig(PreTrainedConfig):
 
     # IQL discount factor gamma of the TD target (thesis 2.3).
     discount: float = 0.99
-    # Expectile of the V regression on the target Q (Eq. 2.7).
+    # Expectile of the V regression on the target Q (Eq. 2.7). 0.9 is the thesis's; the IQL paper uses 0.7 on
+    # locomotion and 0.9 on AntMaze.
     expectile: float = 0.9
-    # AWR inverse temperature (Eq. 2.10).
+    # AWR inverse temperature (Eq. 2.10). 5 is the thesis's; the IQL paper uses 3 on locomotion, 10 on AntMaze.
     beta: float = 5.0
     # Rate of the soft target update, weighing the online network (see the module docstring).
     target_update_rate: float = 0.005
@@ -161,7 +163,7 @@ class IQLConfig(PreTrainedConfig):
 
     # Learning rate of the one Adam over actor, twin Q and V.
     optimizer_lr: float = 3e-4
-    # Gradient-norm clip of that Adam step.
+    # Gradient-norm clip of that Adam step (10, the thesis's; the IQL paper clips nothing: 0 turns it off).
     optimizer_grad_clip_norm: float = 10.0
 
     def __post_init__(self) -> None:

@@ -12,13 +12,17 @@ tensors). ``--compile=true`` compiles the whole gradient step (see ``train_step.
 
 Frozen pre-trained encoder (``--policy.pretrained_encoder_path=... --policy.freeze_encoder=true``): the encoder's
 features are computed once per frame and per random-shift view (``--feature_views``) and IQL trains its heads on
-them, at the speed of a state-only MLP policy (``features.py``); ``--feature_cache=<file>`` keeps them for the next
+them, at the speed of a state-only MLP policy (``features.py``); ``--cache_dir=<folder>`` keeps them for the next
 run. The checkpoint is the same image policy (the encoder is inside it). ``--cache_features=false`` trains on
 the images instead, as ``lerobot-train`` does.
 
 Held-out evaluation (thesis Fig. 5.11): every ``eval_freq`` steps the per-dimension mean absolute error of the
 deterministic actions on the test episodes (and on the ``keyframes``) is logged and appended to
-``<output_dir>/eval_mae.csv``; the training metrics go to ``<output_dir>/train_metrics.csv``.
+``<output_dir>/eval_mae.csv``; the training metrics go to ``<output_dir>/train_metrics.csv``. A state-only
+policy can also be run in a gymnasium env at each evaluation (``--eval_env=<id>``, returns in ``eval_env.csv``).
+
+Decoding a dataset into the buffer takes about a minute per 100k frames; ``--cache_dir=<folder>`` keeps the
+decoded buffer (and, with a frozen encoder, its features) for the next run on the same dataset and settings.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
+import numpy as np
 import torch
 from lerobot.common.train_utils import (
     get_step_checkpoint_dir,
@@ -118,9 +123,18 @@ class FastTrainConfig:
     feature_views: int = 4
     #: Seed of the cached views' shifts (apart from ``seed``, so that training seeds can share one cache).
     feature_seed: int = 0
-    #: Folder keeping each dataset's cached features for later runs (reused when the dataset, the encoder and the
-    #: views match, refused when they don't); "" = compute them in memory each run.
-    feature_cache_dir: str = ""
+    #: Folder keeping each dataset's decoded buffer for later runs: a state-only dataset's pre-processed frames,
+    #: an image dataset's features with a frozen encoder (reused when the dataset, the encoder and the views
+    #: match, refused with the difference named when they don't); "" = decode each run.
+    cache_dir: str = ""
+    #: A gymnasium env id (e.g. Pendulum-v1) to run the policy in at every evaluation, for a state-only dataset
+    #: whose observation.state is the env's observation: its returns go to <output_dir>/eval_env.csv.
+    #: "" = no env (dough policies: lerobot-dough evaluate).
+    eval_env: str = ""
+    #: Episodes per evaluation in --eval_env (deterministic actions).
+    eval_episodes: int = 5
+    #: Reset seed of the first --eval_env episode (the next ones count up).
+    eval_env_seed: int = 10_000
     #: More datasets trained on together with ``dataset`` (its statistics normalise them all; their episodes are
     #: numbered after its own, so ``test_episodes`` refer to ``dataset``'s).
     extra_datasets: list[FastDatasetConfig] = field(default_factory=list)
@@ -136,6 +150,8 @@ class FastTrainConfig:
             raise ValueError(f"--log_freq must be >= 1, got {self.log_freq}.")
         if self.save_freq < 0 or self.eval_freq < 0:
             raise ValueError("--save_freq and --eval_freq must be >= 0 (0 = only at the end).")
+        if self.eval_episodes < 1:
+            raise ValueError(f"--eval_episodes must be >= 1, got {self.eval_episodes}.")
         if self.feature_views < 1:
             raise ValueError(f"--feature_views must be >= 1 (the unshifted image), got {self.feature_views}.")
 
@@ -192,6 +208,7 @@ def _feature_settings(
         "dataset": data.repo_id,
         "root": str(Path(data.root).resolve()) if data.root else None,
         "frames": int(dataset.meta.total_frames),
+        "files": dataset_fingerprint(dataset.root),
         "encoder_sha256": digest,
         "views": cfg.feature_views,
         "shift_pad": pc.random_shift_pad,
@@ -206,13 +223,58 @@ def _feature_settings(
     }
 
 
+def dataset_fingerprint(root: str | Path) -> str:
+    """What a cached buffer of the dataset at ``root`` depends on in its files: ``meta/info.json`` and the name
+    and size of every data file (a dataset written again with other frames has other ones)."""
+    root = Path(root)
+    h = hashlib.sha256((root / "meta" / "info.json").read_bytes())
+    for path in sorted((root / "data").rglob("*.parquet")):
+        h.update(f"{path.relative_to(root)}:{path.stat().st_size}".encode())
+    return h.hexdigest()[:16]
+
+
 def _cache_path(cfg: FastTrainConfig, data: FastDatasetConfig, digest: str) -> Path | None:
-    """One file per dataset folder and encoder: ``<repo>-<folder hash>-<encoder hash>.safetensors``."""
-    if not cfg.feature_cache_dir:
+    """One file per dataset folder and encoder: ``<repo>-<folder hash>-<encoder hash>.safetensors`` (a
+    state-only buffer: ``...-buffer.safetensors``)."""
+    if not cfg.cache_dir:
         return None
     where = str(Path(data.root).resolve()) if data.root else data.repo_id
     tag = hashlib.sha256(where.encode()).hexdigest()[:10]
-    return Path(cfg.feature_cache_dir) / f"{data.repo_id.replace('/', '__')}-{tag}-{digest[:10]}.safetensors"
+    return Path(cfg.cache_dir) / f"{data.repo_id.replace('/', '__')}-{tag}-{digest[:10]}.safetensors"
+
+
+def _plain_buffer(
+    cfg: FastTrainConfig,
+    data: FastDatasetConfig,
+    dataset: LeRobotDataset | None,
+    policy: IQLPolicy,
+    preprocessor,
+    device: torch.device,
+) -> ReplayBuffer:
+    """The pre-processed frames of ``data`` (its chosen episodes); a state-only one kept in ``cache_dir``."""
+    if not cfg.cache_dir or policy.config.image_key is not None:  # images: float frames too big to keep
+        ds = dataset if dataset is not None and data.episodes is None else None
+        ds = ds or open_dataset(data.repo_id, data.root, data.episodes)
+        return ReplayBuffer.from_dataset(
+            ds, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
+        )
+    ds = dataset or open_dataset(data.repo_id, data.root)
+    settings = _feature_settings(data, ds, policy, cfg, "buffer")
+    for key in ("views", "shift_pad", "view_seed"):
+        settings.pop(key)
+    settings["inputs"] = policy._input_keys()
+    cache = _cache_path(cfg, data, "buffer")
+    tensors = load_cache(cache, settings)
+    if tensors is not None:
+        buffer = ReplayBuffer.from_tensors(tensors, device)
+    else:
+        t0 = time.perf_counter()
+        buffer = ReplayBuffer.from_dataset(
+            ds, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
+        )
+        logger.info("Decoded %d frames of %s in %.1f s", len(buffer), data.repo_id, time.perf_counter() - t0)
+        save_cache(cache, buffer.tensors(), settings)
+    return buffer.select_episodes(data.episodes) if data.episodes is not None else buffer
 
 
 def _feature_buffer(
@@ -285,21 +347,16 @@ def build_buffer(
             if data.episodes is not None:
                 buffer = buffer.select_episodes(data.episodes)
         else:
-            # Images as float tensors: load only the chosen episodes.
-            ds = dataset if i == 0 and data.episodes is None else None
-            ds = ds or open_dataset(data.repo_id, data.root, data.episodes)
-            buffer = ReplayBuffer.from_dataset(
-                ds, policy._input_keys(), preprocessor, device, num_workers=cfg.num_workers
-            )
+            buffer = _plain_buffer(cfg, data, dataset if i == 0 else None, policy, preprocessor, device)
         buffers.append(buffer)
     return ReplayBuffer.concat(buffers)
 
 
 def cache_features(cfg: FastTrainConfig) -> None:
-    """Compute and keep the frozen encoder's features of ``cfg``'s datasets in ``cfg.feature_cache_dir``
+    """Compute and keep the frozen encoder's features of ``cfg``'s datasets in ``cfg.cache_dir``
     (no training), so that later runs, several in parallel, only read them."""
-    if not cfg.feature_cache_dir:
-        raise ValueError("cache_features needs --feature_cache_dir.")
+    if not cfg.cache_dir:
+        raise ValueError("cache_features needs --cache_dir.")
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     policy: IQLPolicy = make_policy(cfg.policy, ds_meta=dataset.meta)
     if not _use_features(cfg, policy):
@@ -376,6 +433,23 @@ def _evaluate(
     return row
 
 
+def _evaluate_env(
+    policy: IQLPolicy, preprocessor, postprocessor, env, cfg: FastTrainConfig, step: int
+) -> dict:
+    from lerobot_dough.policies.iql.gym_eval import env_returns
+
+    returns = env_returns(policy, preprocessor, postprocessor, env, cfg.eval_episodes, cfg.eval_env_seed)
+    row = {"step": step, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns))}
+    logger.info(
+        "eval %s: return %.4g +- %.3g over %d episodes",
+        cfg.eval_env,
+        row["return_mean"],
+        row["return_std"],
+        len(returns),
+    )
+    return row
+
+
 def train(cfg: FastTrainConfig) -> Path:
     """Train IQL on ``cfg.dataset`` and return the last checkpoint folder."""
     output_dir = Path(cfg.output_dir)
@@ -411,6 +485,13 @@ def train(cfg: FastTrainConfig) -> Path:
         eval_sets["keyframes"] = torch.as_tensor(cfg.keyframes, device=device)
     elif buffer.keyframes is not None and buffer.keyframes.numel() > 0:
         eval_sets["keyframes"] = buffer.keyframes
+
+    env = None
+    if cfg.eval_env:
+        from lerobot_dough.policies.iql.gym_eval import check_env_matches, make_eval_env
+
+        env = make_eval_env(cfg.eval_env)
+        check_env_matches(policy, env, cfg.eval_env)
 
     optimizer = build_optimizer(policy, fused=not cfg.compile)
     step = 0
@@ -452,8 +533,15 @@ def train(cfg: FastTrainConfig) -> Path:
                 if len(row) > 1:
                     logger.info("eval " + " ".join(f"{k}:{v:.4g}" for k, v in row.items()))
                     _append_csv(output_dir / "eval_mae.csv", row)
+                if env is not None:
+                    _append_csv(
+                        output_dir / "eval_env.csv",
+                        _evaluate_env(policy, preprocessor, postprocessor, env, cfg, step),
+                    )
             if (cfg.save_freq > 0 and step % cfg.save_freq == 0) or step == cfg.steps:
                 ckpt = _save(policy, preprocessor, postprocessor, optimizer, cfg, step)
+    if env is not None:
+        env.close()
     return ckpt
 
 

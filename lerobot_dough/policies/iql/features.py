@@ -9,7 +9,7 @@ Views: view 0 is the frame itself (what the policy sees at run time); views 1.. 
 ``random_shift_pad`` px, the augmentation end-to-end training applies per batch. Each sampled transition draws
 one view for s and an independent one for s', as end-to-end training shifts them independently.
 
-The features of a dataset can be kept in a file (``--feature_cache``): a later run (another training seed, a
+The features of a dataset can be kept in a file (``--cache_dir``): a later run (another training seed, a
 resumed run) loads it when the dataset, the encoder weights and the view settings match, and refuses with the
 differing settings named when they don't.
 """
@@ -92,7 +92,7 @@ def save_cache(path: Path, tensors: dict[str, Tensor], settings: dict[str, objec
         metadata={"settings": json.dumps(settings, sort_keys=True)},
     )
     tmp.replace(path)  # a killed run never leaves a half-written cache under the real name
-    logger.info("Feature cache written: %s", path)
+    logger.info("Cache written: %s", path)
 
 
 def load_cache(path: Path, settings: dict[str, object]) -> dict[str, Tensor] | None:
@@ -105,13 +105,13 @@ def load_cache(path: Path, settings: dict[str, object]) -> dict[str, Tensor] | N
         with safe_open(str(path), framework="pt") as f:
             stored = json.loads((f.metadata() or {}).get("settings", "{}"))
     except Exception as e:  # a truncated or foreign file
-        raise ValueError(f"feature cache {path} cannot be read ({e}); delete it or pass another path.") from e
+        raise ValueError(f"cache {path} cannot be read ({e}); delete it or pass another path.") from e
     differ = sorted(k for k in set(stored) | set(settings) if stored.get(k) != settings.get(k))
     if differ:
         detail = ", ".join(f"{k}: cached {stored.get(k)!r}, now {settings.get(k)!r}" for k in differ)
         raise ValueError(
-            f"feature cache {path} was made with other settings ({detail}); pass another --feature_cache "
-            "path (or delete this file) to compute the features again."
+            f"cache {path} was made with other settings ({detail}); pass another --cache_dir "
+            "(or delete this file) to compute them again."
         )
-    logger.info("Feature cache reused: %s", path)
+    logger.info("Cache reused: %s", path)
     return load_file(str(path))

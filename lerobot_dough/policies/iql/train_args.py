@@ -105,6 +105,9 @@ def normalize_args(argv: list[str]) -> tuple[list[str], tempfile.TemporaryDirect
         if key == "--policy.type":
             _check_type(value, "--policy.type")
             continue
+        if key == "--feature_cache_dir":  # its earlier name
+            out.append(f"--cache_dir{eq}{value}")
+            continue
         if key == "--config_path":
             path = Path(value)
             data = translate_config(_load(path), f"--config_path={path}")
