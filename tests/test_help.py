@@ -182,3 +182,15 @@ def test_bad_preset_is_one_error_line() -> None:
     assert errors[0].startswith("lerobot-dough collect: error:"), errors
     for word in ("--preset", "nonsense", "quick", "thesis"):
         assert word in errors[0], errors
+
+
+@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
+def test_no_flag_is_listed_twice_in_one_section(
+    name: str, parsers: dict[str, argparse.ArgumentParser]
+) -> None:
+    import re
+
+    text = parsers[name].format_help()
+    for section in re.split(r"\n(?=\S)", text):  # a section starts with an unindented title line
+        flags = re.findall(r"^  (--[\w.]+)", section, flags=re.M)
+        assert len(flags) == len(set(flags)), (name, sorted({f for f in flags if flags.count(f) > 1}))

@@ -101,6 +101,18 @@ class HelpFormatter(draccus.help_formatter.SimpleHelpFormatter):
     def _fill_text(self, text: str, width: int, indent: str) -> str:  # a group's description
         return super()._fill_text(_COMMENT_MARK.sub("", text), width, indent)  # type: ignore[no-any-return]
 
+    def add_arguments(self, actions) -> None:  # one section's flags
+        # draccus registers "--<field> (config file for the field)" of a nested, optional dataclass twice.
+        seen: set[tuple[str, ...]] = set()
+        unique = []
+        for action in actions:
+            key = tuple(action.option_strings)
+            if key and key in seen:
+                continue
+            seen.add(key)
+            unique.append(action)
+        super().add_arguments(unique)
+
 
 def build_parser[T](config_cls: type[T]) -> draccus.argparsing.ArgumentParser[T]:
     """The draccus parser of ``config_cls`` as :func:`run_command` uses it (``--help`` shows its options).
