@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 
 from lerobot_dough.augment.world_model import WorldModel
@@ -27,15 +26,22 @@ def save_world_model(world: WorldModel, folder: Path) -> Path:
     return folder
 
 
-@pytest.fixture(scope="session")
-def random_policy() -> RandomDatasetPolicy:
-    """pi_random over the relative actions of the eight reference scripts (scripted demonstrations, as D_src)."""
+def random_policy(seed: int = 0) -> RandomDatasetPolicy:
+    """pi_random over the relative actions of the eight reference scripts (scripted demonstrations, as D_src).
+
+    A fresh one per call, so that its draws do not depend on which tests ran before in the same process.
+    """
     relative = []
     for task in EVAL_TASKS.values():
         actions = np.asarray(task.script, dtype=np.float32)
         states = np.vstack([np.asarray(task.gripper, dtype=np.float32)[None], actions[:-1]])
         relative.append(to_relative_action(actions, states))
-    return RandomDatasetPolicy(np.concatenate(relative), seed=0)
+    return RandomDatasetPolicy(np.concatenate(relative), seed=seed)
+
+
+def random_mean(task: str, seeds: tuple[int, ...], steps: int, draws: int = 3) -> float:
+    """pi_random's mean last-state improvement over ``draws`` independent streams of its actions."""
+    return float(np.mean([run_attempts(random_policy(d), task, seeds, steps) for d in range(draws)]))
 
 
 def run_attempts(policy, task: str, seeds: tuple[int, ...], steps: int) -> list[float]:

@@ -8,7 +8,7 @@ from lerobot_dough.envs.dough_env import DoughEnv
 from lerobot_dough.planning import CEMConfig
 from lerobot_dough.planning.oracle import SimulatorOracle
 
-from .conftest import FIDELITY, run_attempts
+from .conftest import FIDELITY, random_mean, run_attempts
 
 
 def _same_state(a, b) -> bool:
@@ -45,10 +45,9 @@ def test_the_oracle_touches_the_evaluated_cell_only_through_its_actions(monkeypa
         np.testing.assert_array_equal(obs["pixels"], predicted)
 
 
-def test_the_oracle_beats_pi_random(random_policy) -> None:
+def test_the_oracle_beats_pi_random() -> None:
     oracle = SimulatorOracle(config=CEMConfig(candidates=6, horizon=1, iterations=2, elites=2))
     seeds = (11, 12)
     planned = run_attempts(oracle, "cut", seeds, steps=3)
-    rand = run_attempts(random_policy, "cut", seeds, steps=3)
     assert min(planned) > 0.0  # each attempt raises the IoU
-    assert np.mean(planned) > np.mean(rand)
+    assert np.mean(planned) > random_mean("cut", seeds, steps=3)

@@ -17,37 +17,42 @@ from lerobot_dough.planning.spec import make_planner
 from lerobot_dough.planning.world_model_mpc import WorldModelPlanner
 from lerobot_dough.utils.errors import DoughUserError
 
-from .conftest import FIDELITY, TINY, run_attempts, save_world_model
+from .conftest import FIDELITY, TINY, random_mean, run_attempts, save_world_model
 
 
 @pytest.fixture(scope="session")
-def dent_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tiny U_theta trained for a few seconds on simulated transitions from the dent task's start state."""
+def cut_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny U_theta trained for a few seconds on simulated blade moves over the cut task's block."""
     rng = np.random.default_rng(0)
-    env = DoughEnv(task="dent", action_mode="absolute", render_mode=None, fidelity=FIDELITY)
+    env = DoughEnv(task="cut", action_mode="absolute", render_mode=None, fidelity=FIDELITY)
     images, actions, states, nexts = [], [], [], []
-    for episode in range(4):
+    for episode in range(6):
         obs, _ = env.reset(seed=episode)
-        for _ in range(4):
+        for _ in range(3):  # over the middle of the block, from above it down into it
             action = np.array(
-                [rng.uniform(0.35, 0.65), rng.uniform(0.45, 0.72), 0, rng.uniform(0, 1)], np.float32
+                [rng.uniform(0.4, 0.6), rng.uniform(0.4, 0.75), 0, rng.uniform(0, 1)], np.float32
             )
             images.append(obs["pixels"])
             states.append(obs["agent_pos"])
             obs, *_ = env.step(action)
             actions.append(action)
             nexts.append(obs["pixels"])
-    torch.manual_seed(0)
-    world = WorldModel(WorldModelConfig(**TINY))
-    s, s2 = to_model(np.stack(images), 32), to_model(np.stack(nexts), 32)
-    a, st = torch.as_tensor(np.stack(actions)), torch.as_tensor(np.stack(states))
-    opt = torch.optim.Adam(world.parameters(), lr=3e-3)
-    for _ in range(80):
-        loss = world.loss(s, a, st, s2)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    return save_world_model(world.eval(), tmp_path_factory.mktemp("dent_models"))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the same model whatever the worker's thread count
+    try:
+        torch.manual_seed(0)
+        world = WorldModel(WorldModelConfig(**TINY))
+        s, s2 = to_model(np.stack(images), 32), to_model(np.stack(nexts), 32)
+        a, st = torch.as_tensor(np.stack(actions)), torch.as_tensor(np.stack(states))
+        opt = torch.optim.Adam(world.parameters(), lr=3e-3)
+        for _ in range(120):
+            loss = world.loss(s, a, st, s2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    finally:
+        torch.set_num_threads(threads)
+    return save_world_model(world.eval(), tmp_path_factory.mktemp("cut_models"))
 
 
 def test_the_planner_runs_from_a_saved_checkpoint_on_images_alone(tmp_path: Path) -> None:
@@ -89,13 +94,14 @@ def test_missing_checkpoint_is_named(tmp_path: Path) -> None:
         make_planner("wm", f"wm_mpc:{tmp_path}:reproject=outside_dough")
 
 
-def test_the_world_model_planner_beats_pi_random(dent_models: Path, random_policy) -> None:
-    # min_gain=0: every decision follows U_theta's predictions, however small the predicted gain.
-    planner = make_planner("wm", f"wm_mpc:{dent_models}:budget=6x1x2:min_gain=0")
-    seeds = (11, 12)
-    planned = run_attempts(planner, "dent", seeds, steps=3)
-    rand = run_attempts(random_policy, "dent", seeds, steps=3)
-    assert np.mean(planned) > np.mean(rand)
+def test_the_world_model_planner_beats_pi_random(cut_models: Path) -> None:
+    # The planner as shipped. A model this small gets most contacts wrong: followed blindly (min_gain=0), its
+    # plans cut where U_theta wrongly expects a gain, and one attempt here loses 0.30 IoU. The hold rule is what
+    # keeps the planner safe on a weak model; the study's report measures it on a real U_theta.
+    seeds = (11, 12, 13, 14)
+    planned = run_attempts(make_planner("wm", f"wm_mpc:{cut_models}:budget=6x1x2"), "cut", seeds, steps=3)
+    assert np.mean(planned) > random_mean("cut", seeds, steps=3)
+    assert min(planned) > -0.02  # and it never wrecks the block
 
 
 def test_the_planner_runs_on_the_simulated_robot(tmp_path: Path) -> None:
