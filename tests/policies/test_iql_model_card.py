@@ -65,6 +65,7 @@ def test_every_checkpoint_carries_the_dough_card(dough_like_root: Path, tmp_path
     assert "lerobot-rollout" not in card.text and "--robot.port" not in card.text
     assert "- **test/dough_like**: 3 episodes, 21 frames at 5 FPS" in card.text
     assert "_No evaluation results yet._" in card.text
+    assert "| Trainer | `lerobot-dough train` |" in card.text and "| Training steps | 3 |" in card.text
     (lerobot_eval, dough_evaluate) = _blocks(card.text, "bash")
     assert f"--policy.path={model} --env.type=dough --env.task=dent" in lerobot_eval
     assert "--env.action_mode" not in lerobot_eval  # relative actions: the env's default
@@ -91,7 +92,6 @@ def test_an_evaluation_belongs_to_the_weights_it_measured(dough_like_root: Path,
         "| cut | 1 | -0.100 | +0.000 | +0.000 |",
         "| **mean** | 3 | +0.000 | +0.075 | -0.050 |",
     ]
-    # The training config saved after the weights now shows in the re-written card.
     assert "| Trainer | `lerobot-dough train` |" in text and "| Training steps | 3 |" in text
     # The committed example (docs/examples/make_examples.py) is this generator's card.
     example = (Path(__file__).parents[2] / "docs" / "examples" / "model_card.md").read_text()

@@ -392,11 +392,13 @@ def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimi
 def _save(policy: IQLPolicy, preprocessor, postprocessor, optimizer, cfg: FastTrainConfig, step: int) -> Path:
     ckpt = get_step_checkpoint_dir(Path(cfg.output_dir), cfg.steps, step)
     pretrained = ckpt / PRETRAINED_MODEL_DIR
+    pretrained.mkdir(parents=True, exist_ok=True)
+    # The training config first: the model card written with the weights reads its steps, batch and seed.
+    with open(pretrained / "fast_train_config.json", "w") as f:
+        json.dump(draccus.encode(cfg), f, indent=2)
     policy.save_pretrained(pretrained)
     preprocessor.save_pretrained(pretrained)
     postprocessor.save_pretrained(pretrained)
-    with open(pretrained / "fast_train_config.json", "w") as f:
-        json.dump(draccus.encode(cfg), f, indent=2)
     save_training_state(ckpt, step, optimizer, batch_size=cfg.batch_size)
     update_last_checkpoint(ckpt)
     logger.info("Checkpoint at step %d: %s", step, ckpt)

@@ -40,7 +40,7 @@ logger = logging.getLogger(__name__)
 CARD_FILE = "README.md"
 #: An evaluation of the checkpoint's weights, stored by ``lerobot-dough evaluate --update_model_cards=true``.
 EVALUATION_FILE = "dough_evaluation.json"
-#: Training configs the trainers save next to the weights (after them, so a re-written card finds them).
+#: Training configs the trainers save next to the weights (``lerobot-dough train`` writes its own before them).
 TRAIN_CONFIG_FILES: tuple[str, ...] = ("fast_train_config.json", "train_config.json")
 WEIGHTS_FILE = "model.safetensors"
 
