@@ -8,7 +8,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 100 min on 2 CPU cores (3 seeds, no planners: 72 min 4 s)"
+  expected_time: "about 90 min on 2 CPU cores (docs/results/study: 89 min 29 s)"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
