@@ -87,28 +87,35 @@ def write_attempts_csv(results: Sequence[AttemptResult], path: Path) -> None:
 
 
 def plot_improvement_over_time(results: Sequence[AttemptResult], path: Path) -> None:
-    """Fig. 6.8: one panel per task, mean line and min/max band per policy."""
+    """Fig. 6.8: one panel per task; per policy, the mean over its attempts and min/max band.
+
+    The seeds of one policy (``iql_src_s0``, ``iql_src_s1``, ...) are one line: with 5 seeds of 8 policies a line
+    per seed cannot be read.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from lerobot_dough.experiment.summary import group_of
+
     policies, tasks = _ordered(results)
+    groups = list(dict.fromkeys(group_of(p) for p in policies))
     cols = 4
     rows = int(np.ceil(len(tasks) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
-    colors = plt.get_cmap("tab10")
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols + 2, 3 * rows), squeeze=False)
+    colors = plt.get_cmap("tab20" if len(groups) > 10 else "tab10")
     for k, task in enumerate(tasks):
         ax = axes[k // cols][k % cols]
         s0 = [r.ious[0] for r in results if r.task == task]
-        for j, policy in enumerate(policies):
-            attempts = [r for r in results if r.task == task and r.policy == policy]
+        for j, group in enumerate(groups):
+            attempts = [r for r in results if r.task == task and group_of(r.policy) == group]
             if not attempts:
                 continue
             mean, lo, hi = improvement_band(attempts)
             steps = np.arange(len(mean))
-            ax.plot(steps, mean, color=colors(j % 10), label=policy)
-            ax.fill_between(steps, lo, hi, color=colors(j % 10), alpha=0.15)
+            ax.plot(steps, mean, color=colors(j % colors.N), label=group)
+            ax.fill_between(steps, lo, hi, color=colors(j % colors.N), alpha=0.12)
         ax.axhline(0.0, color="grey", lw=0.5)
         ax.set_title(f"{task} (mean IoU s0 = {np.mean(s0):.2f})", fontsize=9)
         ax.set_xlabel("step")
@@ -116,8 +123,8 @@ def plot_improvement_over_time(results: Sequence[AttemptResult], path: Path) -> 
     for k in range(len(tasks), rows * cols):
         axes[k // cols][k % cols].axis("off")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.legend(handles, labels, loc="center right", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1 - 1.6 / (4 * cols + 2), 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
