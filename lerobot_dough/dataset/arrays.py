@@ -3,9 +3,10 @@
 Offline RL data often comes as flat arrays (the D4RL / d3rlpy layout): ``observations`` (N, D), ``actions``
 (N, A), ``rewards`` (N,), and the episode ends as ``terminals`` (a true end: nothing to bootstrap) and
 ``timeouts`` (a time limit: the episode is cut, not over); or an ``episode_index`` (N,) column instead.
-Frame by frame through ``LeRobotDataset.add_frame`` that costs minutes per 100k frames (each frame is
-validated and buffered on its own); here each episode goes to ``save_episode`` as whole arrays, which writes
-the same LeRobotDataset v3 (the same files, statistics and metadata; ``benchmarks/dataset.py`` times both).
+Each episode goes to ``save_episode`` as whole arrays (not frame by frame through ``add_frame``), which writes
+the same LeRobotDataset v3: the same files, statistics and metadata. Most of either route's time is LeRobot's
+image-embedding pass over every row of every episode, which a dataset without images does not need; the import
+skips it (``benchmarks/import_arrays.py`` times both routes).
 
 Columns: ``observation.state``, ``action``, ``next.reward`` and ``next.done`` (the terminal flag), the ones
 ``lerobot-dough train`` and ``lerobot-train --policy.type=iql`` read.
@@ -13,8 +14,10 @@ Columns: ``observation.state``, ``action``, ``next.reward`` and ``next.done`` (t
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,6 +92,27 @@ def episode_bounds(
     return list(itertools.pairwise(edges))
 
 
+@contextlib.contextmanager
+def _without_image_embedding() -> Iterator[None]:
+    """LeRobot's episode writer without its ``embed_images`` pass (for datasets that hold no image).
+
+    ``save_episode`` sends every episode through ``embed_images``: a row-by-row ``datasets.map`` that embeds image
+    bytes. With no image column it changes nothing and takes about 80 % of an import (10k frames: 15 of 18.5 s).
+    A LeRobot without that hook keeps its writer as it is.
+    """
+    from lerobot.datasets import dataset_writer
+
+    original = getattr(dataset_writer, "embed_images", None)
+    if original is None:
+        yield
+        return
+    dataset_writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
+
+
 def dataset_from_arrays(
     repo_id: str,
     root: str | Path,
@@ -142,26 +166,29 @@ def dataset_from_arrays(
         DONE: {"dtype": "bool", "shape": (1,), "names": None},
     }
     ds = LeRobotDataset.create(repo_id, fps=fps, root=root, features=features, use_videos=False)
-    try:
-        for episode, (a, b) in enumerate(tqdm(bounds, desc="import", unit="episode", disable=not progress)):
-            size = b - a
-            ds.save_episode(
-                episode_data={
-                    "size": size,
-                    "task": [task] * size,
-                    "episode_index": episode,
-                    "frame_index": np.arange(size),
-                    "timestamp": (np.arange(size) / fps).astype(np.float32),
-                    "index": None,  # both numbered by save_episode
-                    "task_index": None,
-                    OBS_STATE: obs[a:b],
-                    ACTION: act[a:b],
-                    REWARD: rew[a:b],
-                    DONE: done[a:b, None],
-                }
-            )
-    finally:
-        ds.finalize()
+    with _without_image_embedding():
+        try:
+            for episode, (a, b) in enumerate(
+                tqdm(bounds, desc="import", unit="episode", disable=not progress)
+            ):
+                size = b - a
+                ds.save_episode(
+                    episode_data={
+                        "size": size,
+                        "task": [task] * size,
+                        "episode_index": episode,
+                        "frame_index": np.arange(size),
+                        "timestamp": (np.arange(size) / fps).astype(np.float32),
+                        "index": None,  # both numbered by save_episode
+                        "task_index": None,
+                        OBS_STATE: obs[a:b],
+                        ACTION: act[a:b],
+                        REWARD: rew[a:b],
+                        DONE: done[a:b, None],
+                    }
+                )
+        finally:
+            ds.finalize()
     logger.info("Imported %d frames in %d episodes into %s", n, len(bounds), root)
     return LeRobotDataset(repo_id, root=root)
 
