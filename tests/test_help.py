@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -188,8 +189,6 @@ def test_bad_preset_is_one_error_line() -> None:
 def test_no_flag_is_listed_twice_in_one_section(
     name: str, parsers: dict[str, argparse.ArgumentParser]
 ) -> None:
-    import re
-
     text = parsers[name].format_help()
     for section in re.split(r"\n(?=\S)", text):  # a section starts with an unindented title line
         flags = re.findall(r"^  (--[\w.]+)", section, flags=re.M)
