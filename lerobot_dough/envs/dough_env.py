@@ -10,7 +10,7 @@ Observation (a ``Dict``):
 Actions (``action_mode``):
     ``"absolute"``  <x, y, gamma, d> in [0, 1] x [0, 1] x [-1, 1] x [0, 1] (thesis 4.1.1);
     ``"relative"``  <dx, dy, dgamma, dd> in [-1, 1]^4 (thesis 5.1.3): translation and opening deltas, ``dgamma``
-                    the cyclic orientation step (``lerobot_dough.dataset.relative``).
+                    the cyclic orientation step (``lerobot_dough.actions``).
     gamma / dgamma is continuous in the Box and rounded to {-1, 0, 1}. Components outside the Box are clipped
     to it, and a target outside the workspace (e.g. fingertips below the table) is clamped by the cell; both
     are reported as ``info["clamped"] = True``. NaN / inf or a wrong shape raise ``ValueError``.
@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_dough.actions import to_absolute_action
 from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
     ABS_ACTION_LOW,
@@ -51,7 +52,6 @@ from lerobot_dough.constants import (
     REL_ACTION_HIGH,
     REL_ACTION_LOW,
 )
-from lerobot_dough.dataset.relative import to_absolute_action
 from lerobot_dough.envs.tasks import EVAL_TASKS, EvalTask
 from lerobot_dough.reward.goals import draw_goal_line, random_goal
 from lerobot_dough.reward.iou import compute_reward

@@ -51,7 +51,7 @@ class PolicySpec:
 class RandomDatasetPolicy:
     """pi_random: plays a relative action drawn uniformly from the source dataset's transitions.
 
-    The relative action (see ``lerobot_dough.dataset.relative``) is re-applied to the current state, so the
+    The relative action (see ``lerobot_dough.actions``) is re-applied to the current state, so the
     random policy moves like the demonstrations do, just without looking.
     """
 
@@ -70,7 +70,7 @@ class RandomDatasetPolicy:
     ) -> RandomDatasetPolicy:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        from lerobot_dough.dataset.relative import to_relative_action
+        from lerobot_dough.actions import to_relative_action
 
         ds = LeRobotDataset(repo_id, root=root)
         table = ds.hf_dataset.with_format("numpy")
@@ -82,7 +82,7 @@ class RandomDatasetPolicy:
         return None
 
     def act(self, observation: dict[str, np.ndarray], task: str) -> np.ndarray:
-        from lerobot_dough.dataset.relative import to_absolute_action
+        from lerobot_dough.actions import to_absolute_action
 
         rel = self._actions[self._rng.integers(len(self._actions))]
         return to_absolute_action(rel, np.asarray(observation["agent_pos"], dtype=np.float32))
@@ -166,7 +166,7 @@ class LeRobotCheckpointPolicy:
         action = self._post(action)
         action = np.asarray(action.detach().cpu().numpy()[0], dtype=np.float32)
         if self.outputs_relative:
-            from lerobot_dough.dataset.relative import to_absolute_action
+            from lerobot_dough.actions import to_absolute_action
 
             action = to_absolute_action(action, np.asarray(observation["agent_pos"], dtype=np.float32))
         return action

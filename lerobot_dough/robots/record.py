@@ -182,7 +182,7 @@ class PolicySource:
 
     The post-processor's output is used as the absolute action, unless the policy's config says it hands on
     relative dough actions (``output_to="relative"`` with relative actions, e.g. our IQL's default): then the
-    observed state is added back with ``lerobot_dough.dataset.relative.to_absolute_action``.
+    observed state is added back with ``lerobot_dough.actions.to_absolute_action``.
     """
 
     def __init__(self, path: Path) -> None:
@@ -214,7 +214,7 @@ class PolicySource:
         action = np.asarray(action.detach().cpu() if hasattr(action, "detach") else action, dtype=np.float64)
         action = action.reshape(-1)
         if self.relative_output:
-            from lerobot_dough.dataset.relative import to_absolute_action
+            from lerobot_dough.actions import to_absolute_action
 
             action = to_absolute_action(action, state.astype(np.float64))
         return action_to_array(action)

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import lerobot_dough.envs  # noqa: F401  (registers the gym ids)
+from lerobot_dough.actions import to_relative_action
 from lerobot_dough.constants import (
     DISPLAY_IMAGE_HW,
     FREE_MODE_TASK,
@@ -18,7 +19,6 @@ from lerobot_dough.constants import (
     POLICY_IMAGE_SIZE,
     TABLE_ROW_FRACTION,
 )
-from lerobot_dough.dataset.relative import to_relative_action
 from lerobot_dough.envs.configuration_dough import DoughEnvConfig, gym_id_for_task
 from lerobot_dough.envs.dough_env import DoughEnv, known_tasks, task_horizon
 from lerobot_dough.envs.tasks import EVAL_TASKS

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_dough.actions import to_relative_action
 from lerobot_dough.augment.world_model import WorldModel
-from lerobot_dough.dataset.relative import to_relative_action
 from lerobot_dough.envs.dough_env import DoughEnv
 from lerobot_dough.envs.tasks import EVAL_TASKS
 from lerobot_dough.experiment.policies import RandomDatasetPolicy

@@ -10,8 +10,8 @@ from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import get_policy_class, make_policy, make_pre_post_processors
 
+from lerobot_dough.actions import to_absolute_action, to_relative_action
 from lerobot_dough.constants import ACTION, DONE, GAMMA_INDEX, OBS_GOAL, OBS_IMAGE, OBS_IOU, OBS_STATE, REWARD
-from lerobot_dough.dataset.relative import to_absolute_action, to_relative_action
 from lerobot_dough.policies.iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, random_shift
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy

@@ -6,28 +6,128 @@ Pre-processor: rename -> add batch dim -> absolute-to-relative dough actions (ca
 step is off by default (``output_to="relative"``: the dough env's default action mode takes the relative
 action); with ``output_to="absolute"`` it adds ``observation.state`` back (absolute-mode env, robot).
 
-The conversion steps are the dataset package's (``lerobot_dough.dataset.relative``: ``dx = x - x_state``
+The conversion steps are the dataset package's (``lerobot_dough.actions``: ``dx = x - x_state``
 for x, y, d and the cyclic orientation step in Z_3); they subclass LeRobot's Relative/AbsoluteActions steps, so
 LeRobot re-links the pair after loading a checkpoint (``_reconnect_relative_absolute_steps``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import torch
-from lerobot.processor import PolicyAction, PolicyProcessorPipeline
+from lerobot.configs import PipelineFeatureType, PolicyFeature
+from lerobot.lerobot_types import EnvTransition, TransitionKey
+from lerobot.processor import (
+    AbsoluteActionsProcessorStep,
+    PolicyAction,
+    PolicyProcessorPipeline,
+    ProcessorStep,
+    ProcessorStepRegistry,
+    RelativeActionsProcessorStep,
+)
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 from torch import Tensor
 
-from lerobot_dough.constants import OBS_GOAL, OBS_STATE
-from lerobot_dough.dataset.relative import (
-    AbsoluteActionProcessorStep,
-    RelativeActionProcessorStep,
-    RelativeRewardProcessorStep,
-)
+from lerobot_dough.actions import relative_reward, to_absolute_action, to_relative_action
+from lerobot_dough.constants import OBS_GOAL, OBS_IOU, OBS_STATE
 from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, IQLConfig
 from lerobot_dough.policies.iql.relief import DoughReliefProcessorStep
+
+# --- Dough action steps (their registry names are saved in checkpoints: keep them) ------------------------
+
+
+@ProcessorStepRegistry.register("dough_relative_action")
+@dataclass
+class RelativeActionProcessorStep(RelativeActionsProcessorStep):
+    """Pre-processing: absolute ``action`` -> relative, using ``observation.state`` (cached for the inverse).
+
+    With no action in the transition (inference) it only caches the state.
+    """
+
+    enabled: bool = True
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        observation = transition.get(TransitionKey.OBSERVATION) or {}
+        state = observation.get(OBS_STATE)
+        if state is not None:
+            # At inference the state may come as (B, 2, 4) too: keep s_t for the postprocessor.
+            self._last_state = state[..., 0, :] if state.ndim == 3 else state
+        if not self.enabled:
+            return transition
+        action = transition.get(TransitionKey.ACTION)
+        if action is None or state is None:
+            return transition
+        new_transition = transition.copy()
+        new_transition[TransitionKey.ACTION] = to_relative_action(action, state)
+        return new_transition
+
+    def get_config(self) -> dict[str, Any]:
+        return {"enabled": self.enabled}
+
+
+@ProcessorStepRegistry.register("dough_absolute_action")
+@dataclass
+class AbsoluteActionProcessorStep(AbsoluteActionsProcessorStep):
+    """Post-processing: the policy's relative action -> absolute, with the state its paired step cached."""
+
+    enabled: bool = True
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        if not self.enabled:
+            return transition
+        if self.relative_step is None:
+            raise RuntimeError(
+                "AbsoluteActionProcessorStep needs its paired RelativeActionProcessorStep (relative_step=None)"
+            )
+        state = self.relative_step.get_cached_state()
+        if state is None:
+            raise RuntimeError(
+                "AbsoluteActionProcessorStep: no observation.state cached; run the preprocessor first"
+            )
+        action = transition.get(TransitionKey.ACTION)
+        if action is None:
+            return transition
+        if action.ndim == state.ndim + 1:  # an action chunk (B, T, 4) for one state (B, 4)
+            state = state.unsqueeze(-2)
+        new_transition = transition.copy()
+        new_transition[TransitionKey.ACTION] = to_absolute_action(action, state)
+        return new_transition
+
+    def get_config(self) -> dict[str, Any]:
+        return {"enabled": self.enabled}
+
+
+@ProcessorStepRegistry.register("dough_relative_reward")
+@dataclass
+class RelativeRewardProcessorStep(ProcessorStep):
+    """Pre-processing: ``next.reward`` (IoU(s_{t+1})) -> IoU(s_{t+1}) - IoU(s_t) using ``observation.iou``."""
+
+    enabled: bool = True
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        if not self.enabled:
+            return transition
+        reward = transition.get(TransitionKey.REWARD)
+        observation = transition.get(TransitionKey.OBSERVATION) or {}
+        iou = observation.get(OBS_IOU)
+        if not isinstance(reward, torch.Tensor):
+            return transition  # a scalar placeholder (inference): nothing to convert
+        if iou is None:
+            raise KeyError(f"RelativeRewardProcessorStep needs {OBS_IOU!r} in the observation (IoU of s_t)")
+        new_transition = transition.copy()
+        new_transition[TransitionKey.REWARD] = relative_reward(reward, iou)
+        return new_transition
+
+    def get_config(self) -> dict[str, Any]:
+        return {"enabled": self.enabled}
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        return features
+
 
 #: Smallest standard deviation used for mean/std normalisation. A feature that is constant in a small dataset
 #: (gamma always 0, a goal column that is always empty) would otherwise be divided by LeRobot's eps (1e-8),

@@ -68,7 +68,7 @@ class PolicyProposer:
 
 def relative_to_absolute(relative: np.ndarray, state: np.ndarray) -> np.ndarray:
     """The relative action of docs/design.md made absolute (the dataset package's one mapping), kept in range."""
-    from lerobot_dough.dataset.relative import to_absolute_action
+    from lerobot_dough.actions import to_absolute_action
 
     rel = np.asarray(relative, dtype=np.float32).reshape(ACTION_DIM)
     st = np.asarray(state, dtype=np.float32).reshape(ACTION_DIM)

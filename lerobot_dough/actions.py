@@ -1,7 +1,17 @@
-"""Relative actions and rewards (thesis 5.1.3) as an invertible transform, in NumPy, torch and as LeRobot steps.
+"""The action and state vector <x, y, gamma, d>: its one validation rule and its relative/absolute forms.
 
-Datasets store *absolute* actions ``<x, y, gamma, d>`` and rewards IoU(s_{t+1}). The policy trains on relative
-values (docs/design.md):
+Every layer (simulator, env, recorder, robots, game, policies) checks and converts actions here.
+
+- ``x, y``: normalised image coordinates of the end-effector target (x right, y down) in [0, 1];
+  ``gamma`` in {-1, 0, 1} (-90, 0, +90 degrees about the tool axis); ``d`` in [0, 1] (0 closed, 1 open).
+  A state has the same four values. Ranges and names are in ``constants.py``.
+- :func:`as_action` is the one validation: shape, numbers, finite, ``gamma`` rounded to {-1, 0, 1} (policies
+  output reals), and with ``in_range=True`` x, y, d inside the absolute range (up to float32 rounding, then
+  clipped). Where an action may leave the range on purpose (a policy's raw output), the cell or robot clamps it
+  to its workspace and reports that; this module does not clamp silently.
+
+Relative actions and rewards (thesis 5.1.3) as an invertible transform, in NumPy and torch. Datasets store
+*absolute* actions and rewards IoU(s_{t+1}); the policy trains on relative values:
 
 - ``dx = x_t - x_state``, ``dy``, ``dd`` likewise (in [-1, 1]);
 - ``dgamma = ((gamma_t - gamma_state + 1) mod 3) - 1``: the cyclic step in Z_3 mapped to {-1, 0, 1};
@@ -13,27 +23,90 @@ is exact; the translation/opening part is exact in real arithmetic and, in float
 on a sub-pixel grid (multiples of 2^-16, where ``a - s`` is representable) and within one float32 ulp of 1
 (1.2e-7) otherwise, since ``(a - s) + s`` need not round back to ``a``.
 
-The processor steps subclass LeRobot's ``RelativeActionsProcessorStep`` / ``AbsoluteActionsProcessorStep``, so
-``lerobot.policies.factory`` re-wires a loaded pre/post-processor pair exactly as it does for its own steps.
+The LeRobot processor steps that apply this transform in a policy's pipelines are in
+``lerobot_dough.policies.iql.processor_iql``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from collections.abc import Mapping
 from typing import Any, TypeVar
 
 import numpy as np
 import torch
-from lerobot.configs import PipelineFeatureType, PolicyFeature
-from lerobot.lerobot_types import EnvTransition, TransitionKey
-from lerobot.processor import (
-    AbsoluteActionsProcessorStep,
-    ProcessorStep,
-    ProcessorStepRegistry,
-    RelativeActionsProcessorStep,
+
+from lerobot_dough.constants import (
+    ABS_ACTION_HIGH,
+    ABS_ACTION_LOW,
+    ACTION_DIM,
+    ACTION_NAMES,
+    GAMMA_INDEX,
+    GAMMA_VALUES,
 )
 
-from lerobot_dough.constants import ACTION_DIM, GAMMA_INDEX, OBS_IOU, OBS_STATE
+#: Slack of the range check: a value that left [0, 1] by float32 rounding (``(a - s) + s``) is still in range.
+RANGE_TOLERANCE = 1e-6
+
+
+class InvalidActionError(ValueError):
+    """An action or state vector that is not <x, y, gamma, d>; the message names the problem."""
+
+
+def as_action(
+    value: Mapping[str, float] | np.ndarray | list[float] | tuple[float, ...],
+    *,
+    name: str = "action",
+    in_range: bool = False,
+) -> np.ndarray:
+    """Validate an absolute action or state into a float64 (4,) array with ``gamma`` in {-1, 0, 1}.
+
+    ``value`` is a (4,)-shaped sequence or a mapping with the keys ``x, y, gamma, d`` (a robot's action dict).
+    Raises :class:`InvalidActionError` (a ``ValueError``) for missing or unknown keys, non-numbers, a wrong
+    shape, NaN or infinite values, a ``gamma`` that does not round to -1, 0 or 1, and, with ``in_range``,
+    ``x, y, d`` outside the absolute range by more than :data:`RANGE_TOLERANCE` (within it they are clipped).
+    """
+    if isinstance(value, Mapping):
+        missing = [k for k in ACTION_NAMES if k not in value]
+        unknown = [k for k in value if k not in ACTION_NAMES]
+        if missing or unknown:
+            raise InvalidActionError(
+                f"{name}: missing key(s) {missing}, unknown key(s) {unknown}; expected keys {list(ACTION_NAMES)}"
+            )
+        value = [value[k] for k in ACTION_NAMES]
+    try:
+        arr = np.array(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidActionError(f"{name}: values must be numbers, got {value!r}") from exc
+    if arr.shape != (ACTION_DIM,):
+        raise InvalidActionError(
+            f"{name}: expected {ACTION_DIM} values <x, y, gamma, d>, got shape {np.shape(value)}"
+        )
+    bad = [ACTION_NAMES[i] for i in range(ACTION_DIM) if not math.isfinite(arr[i])]
+    if bad:
+        raise InvalidActionError(f"{name}: {bad} NaN or infinite in {arr.tolist()}")
+    gamma = round(float(arr[GAMMA_INDEX]))
+    if gamma not in GAMMA_VALUES:
+        raise InvalidActionError(
+            f"{name}: gamma={arr[GAMMA_INDEX]} does not round to one of {list(GAMMA_VALUES)}"
+        )
+    arr[GAMMA_INDEX] = gamma
+    if in_range:
+        low, high = ABS_ACTION_LOW.astype(np.float64), ABS_ACTION_HIGH.astype(np.float64)
+        if np.any(arr < low - RANGE_TOLERANCE) or np.any(arr > high + RANGE_TOLERANCE):
+            raise InvalidActionError(
+                f"{name}: {arr.tolist()} is outside the absolute range {low.tolist()}..{high.tolist()} "
+                "(x, y, d in [0, 1]; gamma in {-1, 0, 1})"
+            )
+        arr = np.clip(arr, low, high)
+    return arr
+
+
+def action_to_dict(action: np.ndarray) -> dict[str, float]:
+    """A (4,) action/state vector as ``{"x": .., "y": .., "gamma": .., "d": ..}`` (a robot's action dict)."""
+    arr = np.asarray(action, dtype=np.float64).reshape(-1)
+    return {k: float(v) for k, v in zip(ACTION_NAMES, arr, strict=True)}
+
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
@@ -120,97 +193,3 @@ def absolute_reward[ArrayT: (np.ndarray, torch.Tensor)](rel_reward: ArrayT, iou:
     if isinstance(rel_reward, torch.Tensor):
         return rel_reward + torch.as_tensor(iou, device=rel_reward.device, dtype=rel_reward.dtype)
     return np.asarray(rel_reward) + np.asarray(iou)
-
-
-# --- LeRobot processor steps ------------------------------------------------------------------------------------
-
-
-@ProcessorStepRegistry.register("dough_relative_action")
-@dataclass
-class RelativeActionProcessorStep(RelativeActionsProcessorStep):
-    """Pre-processing: absolute ``action`` -> relative, using ``observation.state`` (cached for the inverse).
-
-    With no action in the transition (inference) it only caches the state.
-    """
-
-    enabled: bool = True
-
-    def __call__(self, transition: EnvTransition) -> EnvTransition:
-        observation = transition.get(TransitionKey.OBSERVATION) or {}
-        state = observation.get(OBS_STATE)
-        if state is not None:
-            # At inference the state may come as (B, 2, 4) too: keep s_t for the postprocessor.
-            self._last_state = state[..., 0, :] if state.ndim == 3 else state
-        if not self.enabled:
-            return transition
-        action = transition.get(TransitionKey.ACTION)
-        if action is None or state is None:
-            return transition
-        new_transition = transition.copy()
-        new_transition[TransitionKey.ACTION] = to_relative_action(action, state)
-        return new_transition
-
-    def get_config(self) -> dict[str, Any]:
-        return {"enabled": self.enabled}
-
-
-@ProcessorStepRegistry.register("dough_absolute_action")
-@dataclass
-class AbsoluteActionProcessorStep(AbsoluteActionsProcessorStep):
-    """Post-processing: the policy's relative action -> absolute, with the state its paired step cached."""
-
-    enabled: bool = True
-
-    def __call__(self, transition: EnvTransition) -> EnvTransition:
-        if not self.enabled:
-            return transition
-        if self.relative_step is None:
-            raise RuntimeError(
-                "AbsoluteActionProcessorStep needs its paired RelativeActionProcessorStep (relative_step=None)"
-            )
-        state = self.relative_step.get_cached_state()
-        if state is None:
-            raise RuntimeError(
-                "AbsoluteActionProcessorStep: no observation.state cached; run the preprocessor first"
-            )
-        action = transition.get(TransitionKey.ACTION)
-        if action is None:
-            return transition
-        if action.ndim == state.ndim + 1:  # an action chunk (B, T, 4) for one state (B, 4)
-            state = state.unsqueeze(-2)
-        new_transition = transition.copy()
-        new_transition[TransitionKey.ACTION] = to_absolute_action(action, state)
-        return new_transition
-
-    def get_config(self) -> dict[str, Any]:
-        return {"enabled": self.enabled}
-
-
-@ProcessorStepRegistry.register("dough_relative_reward")
-@dataclass
-class RelativeRewardProcessorStep(ProcessorStep):
-    """Pre-processing: ``next.reward`` (IoU(s_{t+1})) -> IoU(s_{t+1}) - IoU(s_t) using ``observation.iou``."""
-
-    enabled: bool = True
-
-    def __call__(self, transition: EnvTransition) -> EnvTransition:
-        if not self.enabled:
-            return transition
-        reward = transition.get(TransitionKey.REWARD)
-        observation = transition.get(TransitionKey.OBSERVATION) or {}
-        iou = observation.get(OBS_IOU)
-        if not isinstance(reward, torch.Tensor):
-            return transition  # a scalar placeholder (inference): nothing to convert
-        if iou is None:
-            raise KeyError(f"RelativeRewardProcessorStep needs {OBS_IOU!r} in the observation (IoU of s_t)")
-        new_transition = transition.copy()
-        new_transition[TransitionKey.REWARD] = relative_reward(reward, iou)
-        return new_transition
-
-    def get_config(self) -> dict[str, Any]:
-        return {"enabled": self.enabled}
-
-    def transform_features(
-        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
-    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
-        return features

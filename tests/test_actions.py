@@ -10,15 +10,12 @@ from lerobot.lerobot_types import TransitionKey
 from lerobot.processor import ProcessorStepRegistry
 from lerobot.processor.converters import create_transition
 
+from lerobot_dough.actions import absolute_reward, relative_reward, to_absolute_action, to_relative_action
 from lerobot_dough.constants import OBS_IOU, OBS_STATE
-from lerobot_dough.dataset.relative import (
+from lerobot_dough.policies.iql.processor_iql import (
     AbsoluteActionProcessorStep,
     RelativeActionProcessorStep,
     RelativeRewardProcessorStep,
-    absolute_reward,
-    relative_reward,
-    to_absolute_action,
-    to_relative_action,
 )
 
 unit = st.floats(0.0, 1.0, width=32)
