@@ -27,8 +27,8 @@ import time
 import numpy as np
 
 from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
-from lerobot_dough.envs.dough_env import DoughEnv
-from lerobot_dough.envs.tasks import EVAL_TASKS, scripted_rollout
+from lerobot_dough.envs.dough_env import DoughEnv, scripted_rollout
+from lerobot_dough.envs.tasks import EVAL_TASKS
 
 SETTINGS = ("warm-up 6-21", "warm-up capped", "no warm-up", "no warm-up, shortcut")
 

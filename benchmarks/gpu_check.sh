@@ -219,7 +219,7 @@ bench augment-cuda-fp32 90 "diffusers lerobot_dough.augment.model_aug" \
 if [[ ! -x .venv-bench/bin/python ]]; then
   skip_step iql-cuda "needs d3rlpy's venv .venv-bench (benchmarks/setup_d3rlpy.sh), which cannot be built here"
 else
-  bench iql-cuda 200 "gymnasium draccus lerobot_dough.policies.iql.fast_train" \
+  bench iql-cuda 200 "gymnasium draccus lerobot_dough.training.fast_train" \
     "$PY" benchmarks/iql.py --device cuda --steps 1000 --compile --skip-lerobot-train
 fi
 skip_step iql-parity "a quality run (20000 steps per policy): too long for this check"

@@ -66,7 +66,8 @@ def with_add_frame(a: dict[str, np.ndarray], root: Path) -> None:
 
 def buffer_seconds(root: Path, cache: Path, out: Path) -> float:
     """Seconds to the first gradient step of ``lerobot-dough train`` (1 step), which builds the buffer."""
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+    from lerobot_dough.training.data import FastDatasetConfig
+    from lerobot_dough.training.fast_train import FastTrainConfig, train
 
     cfg = FastTrainConfig(
         dataset=FastDatasetConfig(repo_id="bench/import", root=str(root)),

@@ -39,7 +39,8 @@ def fast_path(
 ) -> tuple[float, float]:
     """-> (median window rate, rate over all timed steps)."""
     from lerobot_dough.policies.iql import IQLConfig
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+    from lerobot_dough.training.data import FastDatasetConfig
+    from lerobot_dough.training.fast_train import FastTrainConfig, train
 
     warm = max(steps // 10, 50)
     windows = -(-steps // warm)  # timed log windows after the warm-up window

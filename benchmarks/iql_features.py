@@ -36,7 +36,8 @@ from iql_data import dough_like_dataset  # noqa: E402
 
 from lerobot_dough.policies.iql import IQLConfig  # noqa: E402
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder  # noqa: E402
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train  # noqa: E402
+from lerobot_dough.training.data import FastDatasetConfig  # noqa: E402
+from lerobot_dough.training.fast_train import FastTrainConfig, train  # noqa: E402
 
 REPO = "bench/dough_like"
 

@@ -36,7 +36,8 @@ def main() -> None:
     import torch
 
     from lerobot_dough.policies.iql import IQLConfig
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+    from lerobot_dough.training.data import FastDatasetConfig
+    from lerobot_dough.training.fast_train import FastTrainConfig, train
 
     torch.set_num_threads(a.threads)
     env = {**os.environ, "OMP_NUM_THREADS": str(a.threads), "HF_HUB_OFFLINE": "1"}

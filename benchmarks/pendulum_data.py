@@ -96,8 +96,8 @@ def evaluate_checkpoint(pretrained_dir: Path, episodes: int = 5) -> float:
     measures it."""
     from lerobot.policies.factory import make_pre_post_processors
 
-    from lerobot_dough.policies.iql.gym_eval import env_returns
     from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+    from lerobot_dough.training.gym_eval import env_returns
 
     policy = IQLPolicy.from_pretrained(pretrained_dir)
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(pretrained_dir))

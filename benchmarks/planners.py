@@ -78,7 +78,7 @@ def main() -> None:
     p.add_argument("--oracle-budget", default=ORACLE_BUDGET.budget.replace(" ", ""))
     p.add_argument("--wm-budget", default=WORLD_MODEL_BUDGET.budget.replace(" ", ""))
     p.add_argument(
-        "--reproject", default="none", help="wm_mpc: none | all | outside_dough (needs diffusion.pt)"
+        "--reproject", default="none", help="wm_mpc: none | all | outside_dough (needs diffusion.safetensors)"
     )
     p.add_argument("--tasks", default=",".join(EVAL_TASKS))
     p.add_argument("--attempts", type=int, default=1)
@@ -99,7 +99,7 @@ def main() -> None:
             budgets["oracle"] = args.oracle_budget
         elif planner == "wm_mpc":
             if not args.models_dir:
-                p.error("wm_mpc needs --models-dir (the folder with world_model.pt)")
+                p.error("wm_mpc needs --models-dir (the folder with world_model.safetensors)")
             paths["wm_mpc"] = f"wm_mpc:{args.models_dir}:budget={args.wm_budget}:reproject={args.reproject}"
             budgets["wm_mpc"] = args.wm_budget + (
                 "" if args.reproject == "none" else f" +U_psi {args.reproject}"

@@ -10,12 +10,11 @@ Every layer (simulator, env, recorder, robots, game, policies) checks and conver
   clipped). Where an action may leave the range on purpose (a policy's raw output), the cell or robot clamps it
   to its workspace and reports that; this module does not clamp silently.
 
-Relative actions and rewards (thesis 5.1.3) as an invertible transform, in NumPy and torch. Datasets store
-*absolute* actions and rewards IoU(s_{t+1}); the policy trains on relative values:
+Relative actions (thesis 5.1.3) as an invertible transform, in NumPy and torch. Datasets store *absolute*
+actions; the policy trains on relative values (relative rewards: ``reward.iou.relative_reward``):
 
 - ``dx = x_t - x_state``, ``dy``, ``dd`` likewise (in [-1, 1]);
 - ``dgamma = ((gamma_t - gamma_state + 1) mod 3) - 1``: the cyclic step in Z_3 mapped to {-1, 0, 1};
-- relative reward = IoU(s_{t+1}) - IoU(s_t) = ``next.reward - observation.iou`` (0 for the terminal frame).
 
 The inverse needs ``observation.state``: ``x_t = x_state + dx`` and ``gamma_t = ((gamma_state + dgamma + 1) mod 3)
 - 1`` (``dgamma`` is rounded first, so a policy's continuous output maps to a valid orientation). The gamma part
@@ -175,21 +174,3 @@ def to_absolute_action[ArrayT: (np.ndarray, torch.Tensor)](action_rel: ArrayT, s
         np.round(state[..., GAMMA_INDEX]) + np.round(action_rel[..., GAMMA_INDEX])
     )
     return out
-
-
-def relative_reward[ArrayT: (np.ndarray, torch.Tensor)](reward: ArrayT, iou: ArrayT) -> ArrayT:
-    """IoU(s_{t+1}) - IoU(s_t) from ``next.reward`` and ``observation.iou`` (first step if it has a time axis)."""
-    if iou.ndim == reward.ndim + 1:
-        iou = iou[..., 0]
-    if isinstance(reward, torch.Tensor):
-        return reward - torch.as_tensor(iou, device=reward.device, dtype=reward.dtype)
-    return np.asarray(reward) - np.asarray(iou)
-
-
-def absolute_reward[ArrayT: (np.ndarray, torch.Tensor)](rel_reward: ArrayT, iou: ArrayT) -> ArrayT:
-    """Inverse of :func:`relative_reward`: IoU(s_{t+1}) = relative reward + IoU(s_t)."""
-    if iou.ndim == rel_reward.ndim + 1:
-        iou = iou[..., 0]
-    if isinstance(rel_reward, torch.Tensor):
-        return rel_reward + torch.as_tensor(iou, device=rel_reward.device, dtype=rel_reward.dtype)
-    return np.asarray(rel_reward) + np.asarray(iou)

@@ -25,10 +25,6 @@ from test_documented_commands import run_dough
             "--crop_vertical must be 'table' or 'random', got 'top'",
         ),
         (["train-world-model", "--repo_id=local/none", "--which=both_"], "--which must be both, dynamics or"),
-        (
-            ["train-world-model", "--repo_id=local/none", "--lr_schedule=step"],
-            "--lr_schedule must be cosine or",
-        ),
         (["evaluate", "--tasks=[place_r,fold]"], "unknown evaluation task(s) ['fold']"),
     ],
     ids=[
@@ -36,7 +32,6 @@ from test_documented_commands import run_dough
         "augment-method",
         "augment-crop_vertical",
         "wm-which",
-        "wm-lr_schedule",
         "evaluate-tasks",
     ],
 )

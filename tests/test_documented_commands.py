@@ -81,7 +81,7 @@ def collected(collect_run: tuple[Path, subprocess.CompletedProcess[str]]) -> Pat
 def test_readme_collect_writes_a_dough_dataset_and_a_readable_console(
     collect_run: tuple[Path, subprocess.CompletedProcess[str]],
 ) -> None:
-    from lerobot_dough.dataset.schema import load_dough_dataset
+    from lerobot_dough.dataset.loading import load_dough_dataset
 
     root, proc = collect_run
     ds = load_dough_dataset("local/dough_src", root=root)
@@ -144,7 +144,7 @@ def test_readme_play_command_with_the_simulated_robot_records_a_click(tmp_path: 
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    from lerobot_dough.dataset.schema import load_dough_dataset
+    from lerobot_dough.dataset.loading import load_dough_dataset
 
     root = tmp_path / "outputs" / "dough_game" / "dataset"
     ds = load_dough_dataset("local/dough_game", root=root)
@@ -184,7 +184,7 @@ def test_documented_evaluate_on_a_robot_runs_the_attempts(collected: Path, tmp_p
 @pytest.mark.slow
 @pytest.mark.xdist_group("readme_dataset")
 def test_readme_augment_crop_command(collected: Path, tmp_path: Path) -> None:
-    from lerobot_dough.dataset.schema import load_dough_dataset
+    from lerobot_dough.dataset.loading import load_dough_dataset
 
     _ok(
         run_dough(
@@ -222,7 +222,7 @@ def test_documented_record_commands_on_the_simulated_robot(tmp_path: Path) -> No
             tmp_path,
         )
     )
-    from lerobot_dough.dataset.schema import load_dough_dataset
+    from lerobot_dough.dataset.loading import load_dough_dataset
 
     assert load_dough_dataset("me/dough", root=tmp_path / "rec").num_episodes == 1
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_dough import cli
+from lerobot_dough.scripts import cli
 from lerobot_dough.utils.cli import build_parser
 
 BIN = Path(sys.executable).parent

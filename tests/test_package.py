@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_dough import cli
+from lerobot_dough.scripts import cli
 
 BIN = Path(sys.executable).parent
 

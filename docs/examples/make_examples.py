@@ -31,7 +31,8 @@ def main() -> None:
         from lerobot_dough.dataset.collect import CollectConfig, collect
         from lerobot_dough.experiment.evaluate import EvaluateConfig, evaluate
         from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-        from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+        from lerobot_dough.training.data import FastDatasetConfig
+        from lerobot_dough.training.fast_train import FastTrainConfig, train
 
         data = Path("outputs/data/dough_src")
         collect(CollectConfig(repo_id="local/dough_src", root=str(data), preset="quick", workers=1))

@@ -15,12 +15,12 @@ background regain their sharp, in-distribution look.
 
 The thesis trained U_psi on random-resize-cropped images, which shifted its learned distribution towards
 magnified scenes and magnified every re-projected frame a little (7.2, 8.1). Crops are therefore off by default
-here (``crop_scale=None``); the option exists to reproduce that failure.
+here (``crop_scale=None``); ``DiffusionConfig.crop_scale`` exists to reproduce that failure.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -28,7 +28,7 @@ from diffusers import DDPMScheduler
 from torch import nn
 
 from lerobot_dough.augment.imaging import random_resized_crop_batch
-from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, config_from_checkpoint
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig
 
 
 @dataclass
@@ -121,12 +121,3 @@ class ReprojectionModel(nn.Module):
                 known = source if i == len(steps) - 1 else noised(steps[i + 1])
                 x = keep_mask * known + (1.0 - keep_mask) * x
         return x.clamp(-1.0, 1.0)
-
-    def checkpoint(self) -> dict:
-        return {"kind": "diffusion", "config": asdict(self.config), "state_dict": self.unet.state_dict()}
-
-    @classmethod
-    def from_checkpoint(cls, ckpt: dict) -> ReprojectionModel:
-        model = cls(DiffusionConfig(**config_from_checkpoint(ckpt, "diffusion", "a diffusion model")))
-        model.unet.load_state_dict(ckpt["state_dict"])
-        return model

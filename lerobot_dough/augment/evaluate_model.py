@@ -39,18 +39,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_dough.augment.checkpoints import DIFFUSION_FILE, load_diffusion, load_world_model
 from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, read_episode
-from lerobot_dough.augment.generate import DIFFUSION_FILE, WORLD_MODEL_FILE
 from lerobot_dough.augment.imaging import dough_masks, to_model, to_uint8
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.train_models import SPLIT_FILE
-from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.constants import POLICY_IMAGE_SIZE
-from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.reward import dough_mask, iou
 from lerobot_dough.reward.iou import resize_for_reward
-from lerobot_dough.utils.cli import run_command
 
 logger = logging.getLogger(__name__)
 MODEL_MODES = ("none", "one_step", "all", "outside_dough")
@@ -74,7 +72,7 @@ class EvaluateModelConfig:
     repo_id: str = ""
     #: Local dataset folder; None = the LeRobot home / Hub cache.
     root: str | None = None
-    #: Folder with world_model.pt (and diffusion.pt) written by `lerobot-dough train-world-model`.
+    #: Folder with world_model.safetensors (and diffusion.safetensors) from `lerobot-dough train-world-model`.
     models_dir: str = "outputs/world_model"
     #: Folder for the table (.md / .csv); defaults to models_dir.
     output_dir: str | None = None
@@ -127,12 +125,6 @@ def trajectory_metrics(true: np.ndarray, pred: np.ndarray) -> dict[str, object]:
         if iou(masks_t[t], masks_t[t + 1]) >= STATIC_IOU
     ]
     return {"ious": ious, "area_ratio": ratio, "light_drift": drift, "static_change": static}
-
-
-def trajectory_ious(true: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, float]:
-    """IoU of dough masks for t = 1..T and the last state's area ratio predicted / true."""
-    m = trajectory_metrics(true, pred)
-    return m["ious"], m["area_ratio"]  # type: ignore[return-value]
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
@@ -245,15 +237,8 @@ def evaluate_model(cfg: EvaluateModelConfig) -> dict[str, dict]:
     short = [ep.index for ep in test if ep.length < 2]
     if short:
         raise ValueError(f"episodes {short} have no transition to predict")
-    world = WorldModel.from_checkpoint(
-        torch.load(models / WORLD_MODEL_FILE, map_location="cpu", weights_only=False)
-    )
-    dm_path = models / DIFFUSION_FILE
-    diffusion = (
-        ReprojectionModel.from_checkpoint(torch.load(dm_path, map_location="cpu", weights_only=False))
-        if dm_path.is_file()
-        else None
-    )
+    world = load_world_model(models)
+    diffusion = load_diffusion(models)
     default = [*REFERENCE_MODES, "none", "one_step"] + (["all", "outside_dough"] if diffusion else [])
     modes = cfg.modes or default
     unknown = [m for m in modes if m not in MODE_LABELS]
@@ -347,11 +332,3 @@ def write_table(
         writer.writeheader()
         writer.writerows(rows)
     print("\n".join(lines))
-
-
-def main(argv: list[str] | None = None) -> None:
-    run_command(EvaluateModelConfig, evaluate_model, argv)
-
-
-if __name__ == "__main__":
-    main()

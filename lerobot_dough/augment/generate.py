@@ -34,11 +34,15 @@ import torch
 from lerobot.datasets import LeRobotDataset
 from tqdm import tqdm
 
+from lerobot_dough.augment.checkpoints import (
+    DIFFUSION_FILE,
+    WORLD_MODEL_FILE,
+    load_diffusion,
+    load_world_model,
+)
 from lerobot_dough.augment.crop import random_crop_episode
-from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, EpisodeWriter, feature_dict, read_episode
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
-from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.constants import (
     AUGMENT_PARAMS,
     KEYFRAME,
@@ -48,17 +52,14 @@ from lerobot_dough.constants import (
 )
 from lerobot_dough.dataset.aggregate import aggregate_dough_datasets
 from lerobot_dough.dataset.hub import check_hub_push, push_dough_dataset, write_dataset_card
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
-from lerobot_dough.dataset.schema import load_dough_dataset
-from lerobot_dough.utils.cli import run_command
 from lerobot_dough.utils.errors import DoughUserError
 from lerobot_dough.utils.files import write_json_atomic
 
 logger = logging.getLogger(__name__)
 
 METHODS: dict[str, tuple[str, ...]] = {"crop": ("crop",), "model": ("model",), "all": ("crop", "model")}
-WORLD_MODEL_FILE = "world_model.pt"
-DIFFUSION_FILE = "diffusion.pt"
 DONE_FILE = "augment_done.json"
 
 
@@ -154,7 +155,7 @@ class AugmentConfig:
             raise DoughUserError(f"--crop_vertical must be 'table' or 'random', got {self.crop_vertical!r}")
         if "model" in METHODS[self.method] and not self.models_dir:
             raise DoughUserError(
-                "--method=model/all needs --models_dir with world_model.pt (and diffusion.pt)"
+                f"--method=model/all needs --models_dir with {WORLD_MODEL_FILE} (and {DIFFUSION_FILE})"
             )
 
 
@@ -203,20 +204,10 @@ def _device(cfg: AugmentConfig) -> str:
 
 def load_augmenter(cfg: AugmentConfig) -> ModelAugmenter:
     models = Path(cfg.models_dir or "")
-    wm_path = models / WORLD_MODEL_FILE
-    if not wm_path.is_file():
-        raise FileNotFoundError(
-            f"no {WORLD_MODEL_FILE} in {models}; train one with `lerobot-dough train-world-model`"
-        )
-    world = WorldModel.from_checkpoint(torch.load(wm_path, map_location="cpu", weights_only=False))
+    world = load_world_model(models)
     diffusion = None
     if cfg.reproject != "none":
-        dm_path = models / DIFFUSION_FILE
-        if not dm_path.is_file():
-            raise FileNotFoundError(f"--reproject={cfg.reproject} needs {DIFFUSION_FILE} in {models}")
-        diffusion = ReprojectionModel.from_checkpoint(
-            torch.load(dm_path, map_location="cpu", weights_only=False)
-        )
+        diffusion = load_diffusion(models, required_by=f"--reproject={cfg.reproject}")
     mcfg = ModelAugConfig(
         sigma_xy=cfg.sigma_xy,
         sigma_d=cfg.sigma_d,
@@ -497,11 +488,3 @@ def _worker_shard(cfg: AugmentConfig) -> None:
     jobs = plan_jobs(src.meta.total_episodes, cfg)
     parts = [jobs[i : i + cfg.part_size] for i in range(0, len(jobs), cfg.part_size)]
     _generate_shard(cfg, src, parts, parts_root, cfg.shard_index or 0, cfg.num_shards or 1)
-
-
-def main(argv: list[str] | None = None) -> None:
-    run_command(AugmentConfig, augment, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,7 @@
 """``lerobot-dough train-world-model``: train U_theta (dynamics) and/or U_psi (re-projection) on a dough dataset.
 
-Writes to ``--output_dir``: ``world_model.pt`` / ``diffusion.pt`` checkpoints (refreshed at every evaluation),
+Writes to ``--output_dir``: the U_theta and U_psi checkpoints, ``world_model.safetensors`` + ``world_model.json``
+and ``diffusion.safetensors`` + ``diffusion.json`` (see checkpoints.py; refreshed at every evaluation),
 ``losses_dynamics.csv|png`` and ``losses_diffusion.csv|png`` (train and test loss: thesis Figs. 5.5, 5.8),
 ``split.json`` (the train/test episodes, reused by ``evaluate-model``) and ``prediction.png``: a test trajectory
 predicted from s_0 and its actions by U_theta alone and with re-projection, under the ground truth (Figs. 5.6,
@@ -25,22 +26,30 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_dough.augment.checkpoints import (
+    DIFFUSION_FILE,
+    WORLD_MODEL,
+    WORLD_MODEL_FILE,
+    load_diffusion,
+    load_model,
+    load_world_model,
+    model_file,
+    save_model,
+)
 from lerobot_dough.augment.diffusion import DiffusionConfig, ReprojectionModel
 from lerobot_dough.augment.episodes import Episode, iter_episodes
-from lerobot_dough.augment.generate import DIFFUSION_FILE, WORLD_MODEL_FILE
 from lerobot_dough.augment.imaging import mirror_batch, to_model
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.unet import widen_model
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
-from lerobot_dough.dataset.schema import load_dough_dataset
-from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits
-from lerobot_dough.utils.cli import run_command
+from lerobot_dough.dataset.loading import load_dough_dataset
+from lerobot_dough.dataset.splits import choose_test_episodes
 from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
-#: Values of --lr_schedule.
-LR_SCHEDULES: tuple[str, ...] = ("cosine", "constant")
+#: Linear learning-rate warm-up over this many first steps of each model's training.
+WARMUP_STEPS = 20
 SPLIT_FILE = "split.json"
 
 
@@ -50,11 +59,12 @@ class TrainWorldModelConfig:
     repo_id: str = ""
     #: Local dataset folder; None = the LeRobot home / Hub cache.
     root: str | None = None
-    #: Folder for world_model.pt, diffusion.pt, the loss curves, split.json and prediction.png.
+    #: Folder for the checkpoints (world_model.safetensors/.json, diffusion.safetensors/.json), the loss curves,
+    #: split.json and prediction.png.
     output_dir: str = "outputs/world_model"
     #: Models to train: both | dynamics (U_theta) | diffusion (U_psi).
     which: str = "both"
-    #: model resolution (dataset images are resized; predictions are resized back for rewards)
+    #: Model resolution in px (dataset images are resized to it; predictions are resized back for rewards).
     image_size: int = 128
     #: Base channel count of U_theta, the dynamics U-Net.
     dynamics_channels: int = 36
@@ -62,17 +72,13 @@ class TrainWorldModelConfig:
     diffusion_channels: int = 26
     #: Channel multiplier of each U-Net level (one level per entry; the image halves once per extra level).
     channel_mults: tuple[int, ...] = (1, 2, 4, 4)
-    #: U_theta predicts the change s_{t+1} - s_t (true) instead of the next image itself (false).
-    residual: bool = True
-    #: extra loss weight on U_theta's dough pixels (0 = plain MSE as in the thesis; see world_model.py)
+    #: Extra loss weight w on U_theta's dough pixels: their squared error counts 1 + w times (0 = plain MSE).
     dough_weight: float = 0.0
-    #: paired random-resize-crop regularisation of U_theta (lower scale bound; 1 disables)
+    #: Lower scale bound of U_theta's paired random-resize-crop (s_t and s_{t+1} share the window; 1 = off).
     dynamics_crop_min: float = 1.0
-    #: mirror each U_theta training window left-right with probability 0.5 (x -> 1 - x, gamma -> -gamma): twice
-    #: the data for a mirror-symmetric cell such as the simulator's; off for a real cell with one-sided light
+    #: Mirror each U_theta training window left-right with probability 0.5 (x -> 1 - x, gamma -> -gamma); for
+    #: a mirror-symmetric cell such as the simulator's, not for a real cell with one-sided light.
     dynamics_flip: bool = False
-    #: random-resize-crop of U_psi's training images (the thesis's setting; causes magnification, 1 disables)
-    diffusion_crop_min: float = 1.0
     #: Training steps of U_theta.
     steps_dynamics: int = 2000
     #: Training steps of U_psi.
@@ -81,41 +87,32 @@ class TrainWorldModelConfig:
     batch_size: int = 32
     #: Batch size of U_psi's training (images).
     diffusion_batch_size: int = 64
-    #: Peak AdamW learning rate of both models.
+    #: Peak AdamW learning rate of both models (20 warm-up steps, then a cosine to 0 at the end of the steps or
+    #: of the time budget, whichever comes first).
     lr: float = 2e-4
-    #: cosine (decay to 0 over the steps or the time budget, whichever ends first) | constant
-    lr_schedule: str = "cosine"
-    #: linear learning-rate warm-up over the first steps
-    warmup_steps: int = 20
-    #: U_theta's loss unrolls this many steps from the true s_t with the true actions, feeding its own
-    #: predictions back (1 = the thesis's one-step loss); measured: 4 (after unroll_from) lifts the rollout
-    #: IoU far more than the same time spent on one-step training
+    #: U_theta's loss unrolls this many steps from the true s_t with the true actions, each prediction being
+    #: the next input (1 = the thesis's one-step loss).
     unroll_steps: int = 4
-    #: push-forward trick: no gradient through the earlier steps of the unroll (False: backprop through all)
+    #: Push-forward variant of the unroll: no gradient through its earlier steps (false: through all of them).
     unroll_detach: bool = False
-    #: fraction of the run (steps or time budget) trained one-step before the unroll starts: one-step steps
-    #: are unroll_steps times cheaper and teach the basics; the unroll then fixes the compounding errors
+    #: Fraction of the run (steps or time budget) trained one-step before the unroll starts.
     unroll_from: float = 0.5
     #: Test loss (and a loss-curve row) every N steps.
     eval_every: int = 100
-    #: stop each model's training after this many seconds (0 = no limit)
+    #: Stop each model's training after this many seconds (0 = no limit).
     time_budget_s: float = 0.0
     #: Fraction of episodes held out for testing when neither --test_episodes nor a split file is given.
     test_fraction: float = 0.17
     #: Test episodes; default: the dataset's meta/dough_splits.json, else a seeded --test_fraction hold-out.
     test_episodes: list[int] | None = None
-    #: fine-tune: start U_theta / U_psi from these checkpoints (their architecture and crop settings replace the
-    #: size flags above; a fresh optimiser and learning-rate schedule run over the new steps or time budget)
+    #: Fine-tune U_theta from this world_model.safetensors (or an older world_model.pt): its architecture and
+    #: crop settings replace the size flags; a fresh optimiser and schedule run over the new steps or budget.
     init_dynamics: str | None = None
-    #: Fine-tune U_psi from this diffusion.pt (as --init_dynamics does for U_theta).
-    init_diffusion: str | None = None
-    #: grow the --init_* checkpoints this many times wider before training, computing the same function at the
-    #: start (Net2WiderNet, see unet.widen_unet): more capacity without losing what the narrow model learnt
+    #: Grow the --init_dynamics checkpoint this many times wider before training, computing the same function
+    #: at the start (Net2WiderNet).
     widen: int = 1
     #: prediction.png: re-projection depth K of U_psi.
     k: int = 20
-    #: prediction.png: snap predicted states to the colours of s_0 between steps (as evaluate-model --snap)
-    snap: bool = False
     #: Torch device for training ("cpu", "cuda", "cuda:0", ...).
     device: str = "cpu"
     #: Seed of the hold-out split, the initialisation and the batches.
@@ -125,25 +122,10 @@ class TrainWorldModelConfig:
 def split_episodes(
     n: int, cfg: TrainWorldModelConfig, root: str | Path | None = None
 ) -> tuple[list[int], list[int], str]:
-    """(train, test, where the split came from): ``--test_episodes``, else the dataset's split file under
-    ``root``, else a seeded hold-out fraction."""
-    if cfg.test_episodes is not None:
-        test, source = sorted(set(cfg.test_episodes)), "--test_episodes"
-    elif root is not None and (Path(root) / SPLITS_FILE).is_file():
-        test, source = sorted(int(e) for e in load_splits(root)["test"]), SPLITS_FILE
-    else:
-        perm = np.random.default_rng(cfg.seed).permutation(n)
-        n_test = min(n - 1, max(1, round(cfg.test_fraction * n))) if n > 1 else 0
-        test, source = sorted(int(e) for e in perm[n - n_test :]), f"seeded {cfg.test_fraction:.0%} hold-out"
-    bad = [e for e in test if not 0 <= e < n]
-    if bad:
-        raise DoughUserError(
-            f"test episodes {bad} (from {source}) out of range: the dataset has {n} episodes"
-        )
-    train = [e for e in range(n) if e not in set(test)]
-    if not train:
-        raise DoughUserError("no training episodes left after the test split")
-    return train, test, source
+    """(train, test, where the split came from) of ``n`` episodes by the shared rule
+    (``dataset.splits.choose_test_episodes``): ``--test_episodes``, else the dataset's split file under ``root``,
+    else a ``--test_fraction`` hold-out seeded by ``--seed``."""
+    return choose_test_episodes(range(n), cfg.test_episodes, root, cfg.test_fraction, cfg.seed)
 
 
 @dataclass
@@ -244,9 +226,7 @@ def progress(cfg: TrainWorldModelConfig, step: int, steps: int, elapsed_s: float
 def learning_rate(cfg: TrainWorldModelConfig, step: int, frac: float) -> float:
     """Linear warm-up, then cosine decay to 0 at the end of the run (``frac`` = :func:`progress`), so that a
     budget-limited run still ends on a small step size instead of stopping mid-plateau."""
-    warm = min(1.0, step / cfg.warmup_steps) if cfg.warmup_steps > 0 else 1.0
-    if cfg.lr_schedule == "constant":
-        return cfg.lr * warm
+    warm = min(1.0, step / WARMUP_STEPS)
     return cfg.lr * warm * 0.5 * (1.0 + math.cos(math.pi * frac))
 
 
@@ -270,8 +250,6 @@ def fit(
     t0 = time.monotonic()
     from tqdm import tqdm
 
-    if cfg.lr_schedule not in LR_SCHEDULES:
-        raise DoughUserError(f"--lr_schedule must be cosine or constant, got {cfg.lr_schedule!r}")
     bar = tqdm(range(1, steps + 1), desc=f"train {name}", unit="step", disable=None)
     for step in bar:
         model.train()
@@ -341,9 +319,7 @@ def _prediction_figure(
     modes = ["none"] + (["all", "outside_dough"] if diffusion is not None else [])
     labels = {"none": "U_theta", "all": "U_theta + U_psi", "outside_dough": "U_theta + U_psi (dough kept)"}
     for mode in modes:
-        aug = ModelAugmenter(
-            world, diffusion, ModelAugConfig(k=cfg.k, reproject=mode, snap=cfg.snap), device="cpu"
-        )
+        aug = ModelAugmenter(world, diffusion, ModelAugConfig(k=cfg.k, reproject=mode), device="cpu")
         gen = torch.Generator().manual_seed(cfg.seed)
         rows[labels[mode]] = aug.rollout(episode.images[:1], [episode.actions], [episode.states], gen)[0]
     n = episode.length
@@ -365,29 +341,17 @@ def _prediction_figure(
     plt.close(fig)
 
 
-def _load_init(path: str, image_size: int) -> dict:
-    """A checkpoint to fine-tune from (its existence is checked before the data is read); it must work at the
-    run's ``--image_size`` (the data is resized to it)."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    size = ckpt.get("config", {}).get("image_size") if isinstance(ckpt, dict) else None
-    if size != image_size:
-        raise DoughUserError(f"{path} works at {size} px but --image_size is {image_size}")
-    return ckpt
-
-
-def _from_init(
-    cls: type[WorldModel] | type[ReprojectionModel], path: str, cfg: TrainWorldModelConfig
-) -> WorldModel | ReprojectionModel:
-    """``cls`` (WorldModel or ReprojectionModel) from the checkpoint at ``path``, grown ``--widen`` times."""
-    model = cls.from_checkpoint(_load_init(path, cfg.image_size))
+def _init_dynamics(cfg: TrainWorldModelConfig) -> WorldModel:
+    """U_theta from ``--init_dynamics``, grown ``--widen`` times; it must work at the run's ``--image_size`` (the
+    data is resized to it)."""
+    model = load_model(cfg.init_dynamics, WORLD_MODEL)
+    if model.config.image_size != cfg.image_size:
+        raise DoughUserError(
+            f"{cfg.init_dynamics} works at {model.config.image_size} px but --image_size is {cfg.image_size}"
+        )
     if cfg.widen > 1:
         model = widen_model(model, cfg.widen, generator=torch.Generator().manual_seed(cfg.seed))
-    return model
-
-
-def load_episodes(repo_id: str, root: str | None) -> list[Episode]:
-    ds = load_dough_dataset(repo_id, root=root)
-    return list(iter_episodes(ds))
+    return model  # type: ignore[return-value]
 
 
 def check_sizes(cfg: TrainWorldModelConfig) -> None:
@@ -396,7 +360,7 @@ def check_sizes(cfg: TrainWorldModelConfig) -> None:
     for name in positive:
         if getattr(cfg, name) < 1:
             raise DoughUserError(f"--{name} must be >= 1, got {getattr(cfg, name)}")
-    for name in ("steps_dynamics", "steps_diffusion", "warmup_steps", "time_budget_s"):
+    for name in ("steps_dynamics", "steps_diffusion", "time_budget_s"):
         if getattr(cfg, name) < 0:
             raise DoughUserError(f"--{name} must be >= 0, got {getattr(cfg, name)}")
     if cfg.eval_every < 1 or cfg.k < 1:
@@ -404,7 +368,7 @@ def check_sizes(cfg: TrainWorldModelConfig) -> None:
     if not 0.0 <= cfg.test_fraction < 1.0:
         raise DoughUserError(f"--test_fraction must be in [0, 1), got {cfg.test_fraction}")
     factor = 2 ** (len(cfg.channel_mults) - 1)  # the U-Net halves the image once per extra level
-    if not (cfg.init_dynamics or cfg.init_diffusion) and cfg.image_size % factor:
+    if not cfg.init_dynamics and cfg.image_size % factor:
         raise DoughUserError(
             f"--image_size={cfg.image_size} must be a multiple of {factor} for --channel_mults="
             f"{list(cfg.channel_mults)} (the U-Net halves the image {factor.bit_length() - 1} times)"
@@ -415,23 +379,21 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     check_sizes(cfg)
     if cfg.which not in ("both", "dynamics", "diffusion"):
         raise DoughUserError(f"--which must be both, dynamics or diffusion, got {cfg.which!r}")
-    if cfg.lr_schedule not in LR_SCHEDULES:
-        raise DoughUserError(f"--lr_schedule must be cosine or constant, got {cfg.lr_schedule!r}")
     if not cfg.repo_id:
         raise DoughUserError("--repo_id is required")
     if cfg.unroll_steps < 1 or not 0.0 <= cfg.unroll_from <= 1.0:
         raise DoughUserError(
             f"need --unroll_steps >= 1 and --unroll_from in [0, 1], got {cfg.unroll_steps} and {cfg.unroll_from}"
         )
-    if cfg.widen < 1 or (cfg.widen > 1 and not (cfg.init_dynamics or cfg.init_diffusion)):
+    if cfg.widen < 1 or (cfg.widen > 1 and not cfg.init_dynamics):
         raise DoughUserError(
-            f"--widen={cfg.widen} needs to be >= 1, and > 1 only with --init_dynamics or --init_diffusion "
-            "(it grows a trained checkpoint; a fresh model takes its width from --dynamics_channels / "
-            "--diffusion_channels)"
+            f"--widen={cfg.widen} needs to be >= 1, and > 1 only with --init_dynamics (it grows a trained "
+            "checkpoint; a fresh model takes its width from --dynamics_channels)"
         )
-    missing = [p for p in (cfg.init_dynamics, cfg.init_diffusion) if p and not Path(p).is_file()]
-    if missing:  # before the data is read
-        raise FileNotFoundError(f"no checkpoint to fine-tune from at {', '.join(missing)}")
+    try:  # read before the data is, so that a wrong path or size fails at once
+        init_world = _init_dynamics(cfg) if cfg.init_dynamics else None
+    except FileNotFoundError as exc:
+        raise FileNotFoundError(f"--init_dynamics: {exc}") from None
     torch.manual_seed(cfg.seed)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -449,8 +411,8 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
     world = diffusion = None
     wm_path, dm_path = out / WORLD_MODEL_FILE, out / DIFFUSION_FILE
     if cfg.which in ("both", "dynamics"):
-        if cfg.init_dynamics:
-            world = _from_init(WorldModel, cfg.init_dynamics, cfg)
+        if init_world is not None:
+            world = init_world
         else:
             crop = (cfg.dynamics_crop_min, 1.0) if cfg.dynamics_crop_min < 1.0 else None
             world = WorldModel(
@@ -458,7 +420,6 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
                     image_size=cfg.image_size,
                     base_channels=cfg.dynamics_channels,
                     channel_mults=tuple(cfg.channel_mults),
-                    residual=cfg.residual,
                     crop_scale=crop,
                     dough_weight=cfg.dough_weight,
                 )
@@ -484,24 +445,18 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
             cfg.steps_dynamics,
             cfg.batch_size,
             cfg,
-            lambda: torch.save(world.checkpoint(), wm_path),
+            lambda: save_model(world, wm_path),
             "dynamics",
         )
         _write_curve(rows, out, "dynamics", "U_theta (dynamics)")
     if cfg.which in ("both", "diffusion"):
-        if cfg.init_diffusion:
-            diffusion = _from_init(ReprojectionModel, cfg.init_diffusion, cfg)
-        else:
-            crop = (cfg.diffusion_crop_min, 1.0) if cfg.diffusion_crop_min < 1.0 else None
-            diffusion = ReprojectionModel(
-                DiffusionConfig(
-                    image_size=cfg.image_size,
-                    base_channels=cfg.diffusion_channels,
-                    channel_mults=tuple(cfg.channel_mults),
-                    crop_scale=crop,
-                )
+        diffusion = ReprojectionModel(
+            DiffusionConfig(
+                image_size=cfg.image_size,
+                base_channels=cfg.diffusion_channels,
+                channel_mults=tuple(cfg.channel_mults),
             )
-        diffusion = diffusion.to(device)
+        ).to(device)
 
         def diff_loss(idx, split, gen, frac):
             data = train if split == "train" else test
@@ -515,16 +470,15 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
             cfg.steps_diffusion,
             cfg.diffusion_batch_size,
             cfg,
-            lambda: torch.save(diffusion.checkpoint(), dm_path),
+            lambda: save_model(diffusion, dm_path),
             "diffusion",
         )
         _write_curve(rows, out, "diffusion", "U_psi (re-projection)")
-    if world is None and wm_path.is_file():
-        world = WorldModel.from_checkpoint(torch.load(wm_path, map_location="cpu", weights_only=False))
-    if diffusion is None and dm_path.is_file():
-        diffusion = ReprojectionModel.from_checkpoint(
-            torch.load(dm_path, map_location="cpu", weights_only=False)
-        )
+    # A run of one model draws prediction.png with the other one from an earlier run into the same folder.
+    if world is None and model_file(out, WORLD_MODEL) is not None:
+        world = load_world_model(out)
+    if diffusion is None:
+        diffusion = load_diffusion(out)
     if world is not None:
         fig_ep = episodes[test_eps[0] if test_eps else train_eps[0]]
         _prediction_figure(
@@ -532,11 +486,3 @@ def train_world_models(cfg: TrainWorldModelConfig) -> Path:
         )
     logger.info("models and curves in %s", out)
     return out
-
-
-def main(argv: list[str] | None = None) -> None:
-    run_command(TrainWorldModelConfig, train_world_models, argv)
-
-
-if __name__ == "__main__":
-    main()

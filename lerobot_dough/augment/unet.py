@@ -215,14 +215,3 @@ def widen_model[M: nn.Module](
 
 def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
-
-
-def config_from_checkpoint(ckpt: dict, kind: str, what: str) -> dict:
-    """The model-config kwargs of a ``checkpoint()`` dict of ``kind`` (JSON-like: lists back to tuples)."""
-    if ckpt.get("kind") != kind:
-        raise ValueError(f"checkpoint holds a {ckpt.get('kind')!r} model, not {what}")
-    cfg = dict(ckpt["config"])
-    cfg["channel_mults"] = tuple(cfg["channel_mults"])
-    if cfg.get("crop_scale") is not None:
-        cfg["crop_scale"] = tuple(cfg["crop_scale"])
-    return cfg

@@ -23,14 +23,14 @@ one-step model only ever sees clean inputs and its small blur compounds along a 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from lerobot_dough.augment.imaging import dough_masks, random_resized_crop_batch
-from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig, config_from_checkpoint
+from lerobot_dough.augment.unet import ConditionalUNet, UNetConfig
 from lerobot_dough.constants import ACTION_DIM, GAMMA_INDEX
 
 
@@ -163,12 +163,3 @@ class WorldModel(nn.Module):
             d = self.config.dough_dilate
             dough = F.max_pool2d(dough, kernel_size=2 * d + 1, stride=1, padding=d)
         return 1.0 + self.config.dough_weight * dough
-
-    def checkpoint(self) -> dict:
-        return {"kind": "world_model", "config": asdict(self.config), "state_dict": self.state_dict()}
-
-    @classmethod
-    def from_checkpoint(cls, ckpt: dict) -> WorldModel:
-        model = cls(WorldModelConfig(**config_from_checkpoint(ckpt, "world_model", "a world model")))
-        model.load_state_dict(ckpt["state_dict"])
-        return model

@@ -6,11 +6,11 @@
 - :class:`DoughRecorder` (the one way to write dough data)
 """
 
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import DoughRecorder, recover_interrupted_write
 from lerobot_dough.dataset.schema import (
     DoughSchemaError,
     dough_features,
-    load_dough_dataset,
     source_code,
     validate_dough_dataset,
 )

@@ -219,13 +219,3 @@ def import_arrays(cfg: ImportArraysConfig) -> None:
         action_names=cfg.action_names,
     )
     print(f"{cfg.root}: {ds.meta.total_frames} frames, {ds.meta.total_episodes} episodes ({cfg.repo_id})")
-
-
-def main(argv: list[str] | None = None) -> None:
-    from lerobot_dough.utils.cli import run_command
-
-    run_command(ImportArraysConfig, import_arrays, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm import tqdm
@@ -31,10 +31,12 @@ from tqdm import tqdm
 from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
-from lerobot_dough.utils.cli import run_command
 from lerobot_dough.utils.configs import config_names, load_presets
 from lerobot_dough.utils.errors import CollectSettingsError
 from lerobot_dough.utils.files import write_json_atomic
+
+if TYPE_CHECKING:
+    from lerobot_dough.envs.sim_cell import SimulatedCell
 
 logger = logging.getLogger(__name__)
 
@@ -207,6 +209,7 @@ def play_sessions(
     """
     from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
     from lerobot_dough.dataset.practice import practice_start
+    from lerobot_dough.envs.sim_cell import SimulatedCell
     from lerobot_dough.sim import DoughCell
     from lerobot_dough.sim.config import CellConfig
 
@@ -228,12 +231,15 @@ def play_sessions(
             if start is not None:
                 profile = replace(profile, shortcuts=start.shortcuts)
             player = f"scripted-{session:03d}"
-            cell = DoughCell(CellConfig.preset(fidelity).validate(), seed=int(rng.integers(2**31)))
+            sim = SimulatedCell(
+                DoughCell(CellConfig.preset(fidelity).validate(), seed=int(rng.integers(2**31)))
+            )
             demo = ScriptedDemonstrator(profile, rng)
             hold = PRACTICE_HOLD_STEPS if practice else 0
-            episode = _Episode(rec, cell, demo, session, player, step_limit, fidelity, profile.__dict__, hold)
+            episode = _Episode(rec, sim, demo, session, player, step_limit, fidelity, profile.__dict__, hold)
+            # Each episode renders its own first image (play), so a reset does not render.
             if start is not None:
-                cell.reset(start.layout, start.gripper, seed=int(rng.integers(2**31)))
+                sim.reset(start.layout, start.gripper, seed=int(rng.integers(2**31)), observe=False)
                 name = start.task.goal_name
                 if (session, name) in wanted and (session, name) not in done:
                     meta = {
@@ -246,7 +252,7 @@ def play_sessions(
                     if on_episode is not None:
                         on_episode()
                 continue
-            cell.reset(seed=int(rng.integers(2**31)))
+            sim.reset(seed=int(rng.integers(2**31)), observe=False)
             for name in cfg.goals:
                 goal, offset = collection_goal(name, rng)
                 if (session, name) not in wanted or (session, name) in done:
@@ -260,10 +266,10 @@ def play_sessions(
 
 @dataclass
 class _Episode:
-    """Plays one goal of a session on ``cell`` with ``demo`` into ``rec``."""
+    """Plays one goal of a session on ``sim`` (a ``SimulatedCell``) with ``demo`` into ``rec``."""
 
     rec: DoughRecorder
-    cell: Any
+    sim: SimulatedCell
     demo: Any
     session: int
     player: str
@@ -274,45 +280,41 @@ class _Episode:
     hold_steps: int = 0
 
     def play(self, name: str, goal: np.ndarray, meta: dict[str, Any]) -> None:
-        from lerobot_dough.reward import compute_reward
-
-        cell, demo, rec = self.cell, self.demo, self.rec
+        sim, demo, rec = self.sim, self.demo, self.rec
         demo.reset()
-        image = cell.render()
-        iou = compute_reward(image, goal).iou
+        sim.set_goal(goal)
+        seen = sim.observe()
         rec.start_episode(
             name,
             goal,
             "scripted",
             player_id=self.player,
             session=self.session,
-            initial_iou=iou,
+            initial_iou=seen.iou,
             meta={**meta, "profile": self.profile, "fidelity": self.fidelity},
         )
         satisfied = False
         for _ in range(self.step_limit):
-            state = cell.gripper_state.astype(np.float32)
-            planned = demo.next_action(image, goal, state)
-            cell.step(planned.action)
-            next_image = cell.render()
-            next_iou = compute_reward(next_image, goal).iou
+            planned = demo.next_action(seen.image, goal, seen.state)
+            after = sim.step(planned.action)
             rec.add_transition(
-                image, state, planned.action, reward=next_iou, iou_before=iou, keyframe=planned.keyframe
+                seen.image,
+                seen.state,
+                planned.action,
+                reward=after.iou,
+                iou_before=seen.iou,
+                keyframe=planned.keyframe,
             )
-            image, iou = next_image, next_iou
-            if demo.wants_next_goal(iou):  # the player sees the running score and presses "Next goal"
+            seen = after
+            if demo.wants_next_goal(seen.iou):  # the player sees the running score and presses "Next goal"
                 satisfied = True
                 break
-        for _ in range(
-            self.hold_steps if satisfied else 0
-        ):  # a satisfied player keeps the gripper still: the shape stays
-            state = cell.gripper_state.astype(np.float32)
-            cell.step(state.astype(np.float64))
-            next_image = cell.render()
-            next_iou = compute_reward(next_image, goal).iou
-            rec.add_transition(image, state, state, reward=next_iou, iou_before=iou)
-            image, iou = next_image, next_iou
-        rec.end_episode(image, cell.gripper_state.astype(np.float32), iou)
+        # A satisfied player keeps the gripper still (its state as the action): the shape stays.
+        for _ in range(self.hold_steps if satisfied else 0):
+            after = sim.step(seen.state)
+            rec.add_transition(seen.image, seen.state, seen.state, reward=after.iou, iou_before=seen.iou)
+            seen = after
+        rec.end_episode(seen.image, seen.state, seen.iou)
 
 
 #: Shape of the collection's goal-offset distribution, Beta(a, a) over ``offset_bounds``: a < 1 favours the ends
@@ -592,11 +594,3 @@ def collect(cfg: CollectConfig) -> Path:
     else:
         write_dataset_card(ds)
     return root
-
-
-def main(argv: list[str] | None = None) -> None:
-    run_command(CollectConfig, collect, argv)
-
-
-if __name__ == "__main__":
-    main()

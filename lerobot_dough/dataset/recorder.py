@@ -1,34 +1,17 @@
 """DoughRecorder: the one crash-safe way every producer (game UI, robots, scripted collection, augmentation)
 writes dough data.
 
-Why it exists. LeRobot v3's writer keeps the data and episode-metadata parquet writers open across episodes
-and buffers episode metadata in memory; their footers are only written by ``finalize()``. A process killed with
-SIGKILL therefore leaves parquet files without a footer (unreadable) and an ``info.json`` that counts episodes
-whose metadata never reached the disk: the whole dataset fails to load. The recorder instead commits every
-episode as its own small transaction:
-
-1. frames are buffered by LeRobot as usual (``add_frame``; images go to the ``images/`` staging folder);
-2. ``end_episode`` writes a journal (``.dough_txn``: copies of the top-level ``meta/`` files and the list of
-   existing files), then ``save_episode()`` + ``finalize()``, then deletes the journal. On resume LeRobot starts
-   new data/episode/video files, so finished files are never rewritten;
-3. on the next episode LeRobot's ``DatasetWriter`` is re-opened on the stored metadata (like
-   ``LeRobotDataset.resume``, without re-reading every episode's metadata).
-
-After a kill *between* episodes or *mid-episode* (the usual case: nothing of LeRobot is open then) the dataset
-on disk is a finalized, loadable LeRobot dataset. After a kill *during* a commit the journal is still there and
-:func:`recover_interrupted_write` (run by ``DoughRecorder.create`` and ``load_dough_dataset``) rolls the
-half-written episode back. An advisory lock (``.dough_lock``) next to the folder keeps two live recorders from sharing it and
-keeps recovery away from a folder that a live recorder is writing.
+The recorder checks every frame against the dough schema (``schema.py``: image, state and action
+<x, y, gamma, d> through :func:`lerobot_dough.actions.as_action`, goal, IoUs, source) and writes it with LeRobot's
+writer; each finished episode is committed as its own transaction, so it survives a kill of the process. How
+and why that works (journal, lock, recovery of an interrupted commit) is described in ``journal.py``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import logging
-import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -36,25 +19,17 @@ from typing import Any
 
 import cv2
 import numpy as np
-import pyarrow.parquet as pq
-from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
-from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
+from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.dataset_writer import DatasetWriter
-from lerobot.datasets.io_utils import load_info, load_stats, load_tasks
-from lerobot.datasets.utils import check_version_compatibility
 
+from lerobot_dough.actions import as_action
 from lerobot_dough.constants import (
-    ABS_ACTION_HIGH,
-    ABS_ACTION_LOW,
     ACTION,
-    ACTION_DIM,
     AUGMENT_PARAMS,
     AUGMENT_PARAMS_DIM,
     CORRECTION,
     DATASET_FPS,
     DONE,
-    GAMMA_INDEX,
-    GAMMA_VALUES,
     GOAL_WIDTH,
     KEYFRAME,
     OBS_GOAL,
@@ -68,6 +43,14 @@ from lerobot_dough.constants import (
     SOURCE,
     TURN,
 )
+from lerobot_dough.dataset.journal import (
+    acquire_lock,
+    clean_staging,
+    commit_episode,
+    open_append_writer,
+    recover_interrupted_write,
+    recover_locked,
+)
 from lerobot_dough.dataset.schema import (
     DEFAULT_USE_VIDEOS,
     DoughSchemaError,
@@ -78,199 +61,12 @@ from lerobot_dough.dataset.schema import (
 
 logger = logging.getLogger(__name__)
 
-JOURNAL_DIR = ".dough_txn"
-LOCK_FILE = ".dough_lock"
 #: Per-episode side information (source, player, free-form ``meta``), one JSON object per line.
 EPISODES_SIDECAR = "meta/dough_episodes.jsonl"
-#: Tolerance for values that must lie in a closed range (float32 round-off of producers).
-_RANGE_TOL = 1e-5
-
-
-class DatasetLockedError(RuntimeError):
-    """Another live process is recording into the same dataset folder."""
-
-
-# --- crash recovery ---------------------------------------------------------------------------------------------
-
-
-def _all_files(root: Path) -> dict[str, int]:
-    """Relative path -> size of every dataset file (not the staging, journal or lock entries)."""
-    out: dict[str, int] = {}
-    for sub in ("data", "videos", "meta"):
-        base = root / sub
-        if base.is_dir():
-            for p in base.rglob("*"):
-                if p.is_file():
-                    out[p.relative_to(root).as_posix()] = p.stat().st_size
-    return out
-
-
-def _begin_transaction(root: Path) -> None:
-    """Write the journal atomically: copies of the top-level meta files plus the list of existing files."""
-    tmp = root / (JOURNAL_DIR + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "meta").mkdir(parents=True)
-    meta_dir = root / "meta"
-    for p in meta_dir.iterdir() if meta_dir.is_dir() else ():
-        if p.is_file():
-            shutil.copy2(p, tmp / "meta" / p.name)
-    (tmp / "files.json").write_text(json.dumps(_all_files(root)))
-    _fsync_dir(tmp)
-    os.replace(tmp, root / JOURNAL_DIR)  # the commit point of "begin": the journal exists whole or not at all
-    _fsync_dir(root)
-
-
-def _end_transaction(root: Path) -> None:
-    done = root / (JOURNAL_DIR + ".done")
-    shutil.rmtree(done, ignore_errors=True)
-    os.replace(root / JOURNAL_DIR, done)  # atomic: from here on the episode counts as committed
-    _fsync_dir(root)
-    shutil.rmtree(done, ignore_errors=True)
-
-
-def _fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _is_top_level_meta(rel: str) -> bool:
-    return rel.startswith("meta/") and rel.count("/") == 1
-
-
-def _rollback(root: Path, journal: Path) -> None:
-    before: dict[str, int] = json.loads((journal / "files.json").read_text())
-    for rel, size in _all_files(root).items():
-        if rel not in before:
-            (root / rel).unlink()
-            logger.warning("rolled back %s (written by an interrupted episode commit)", rel)
-        elif size != before[rel] and not _is_top_level_meta(rel):
-            # Committed files are never rewritten (LeRobot starts new files on resume); say so if one was.
-            logger.error(
-                "%s changed size during an interrupted commit (%d -> %d bytes)", rel, before[rel], size
-            )
-    saved = journal / "meta"
-    for p in (root / "meta").iterdir():
-        if p.is_file() and not (saved / p.name).exists():
-            p.unlink()
-    for p in saved.iterdir():
-        shutil.copy2(p, root / "meta" / p.name)
-    # Remove directories the interrupted commit created and left empty.
-    for sub in ("data", "videos", "meta"):
-        base = root / sub
-        if base.is_dir():
-            for d in sorted((d for d in base.rglob("*") if d.is_dir()), key=lambda d: -len(d.parts)):
-                with contextlib.suppress(OSError):
-                    d.rmdir()
-
-
-def _clean_staging(root: Path) -> None:
-    """Drop what an unfinished episode leaves: staged frames and LeRobot's temporary video folders."""
-    shutil.rmtree(root / "images", ignore_errors=True)
-    for p in root.glob("tmp*"):
-        if p.is_dir():
-            shutil.rmtree(p, ignore_errors=True)
-    shutil.rmtree(root / (JOURNAL_DIR + ".tmp"), ignore_errors=True)
-    shutil.rmtree(root / (JOURNAL_DIR + ".done"), ignore_errors=True)
-
-
-def lock_path(root: Path) -> Path:
-    """The advisory lock sits next to the dataset folder (LeRobot insists on creating the folder itself)."""
-    return root.parent / f".{root.name}{LOCK_FILE}"
-
-
-@contextlib.contextmanager
-def _try_lock(root: Path, blocking: bool = False):
-    """Yield an open, exclusively locked lock file, or None if a live process holds the lock."""
-    root.parent.mkdir(parents=True, exist_ok=True)
-    fh = open(lock_path(root), "a+")  # noqa: SIM115 (kept open for the lifetime of the lock)
-    try:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
-        except BlockingIOError:
-            fh.close()
-            yield None
-            return
-        yield fh
-    finally:
-        if not fh.closed:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-            fh.close()
-
-
-def _recover_locked(root: Path) -> bool:
-    journal = root / JOURNAL_DIR
-    rolled_back = False
-    if journal.is_dir():
-        logger.warning("%s: rolling back an episode whose commit was interrupted", root)
-        _rollback(root, journal)
-        shutil.rmtree(journal)
-        rolled_back = True
-    _clean_staging(root)
-    return rolled_back
-
-
-def recover_interrupted_write(root: str | Path) -> bool:
-    """Repair a dataset folder left by a killed recorder; returns True if a half-committed episode was undone.
-
-    Safe to call at any time: a folder that a live recorder holds is left alone.
-    """
-    root = Path(root)
-    if not root.is_dir():
-        return False
-    if not (root / JOURNAL_DIR).exists() and not (root / "images").exists():
-        return False
-    with _try_lock(root) as lock:
-        if lock is None:
-            logger.info("%s is being recorded by a live process; not touching it", root)
-            return False
-        return _recover_locked(root)
-
-
-# --- appending without re-reading the whole dataset ---------------------------------------------------------
-
-
-class _AppendMetadata(LeRobotDatasetMetadata):
-    """Metadata opened for appending: like LeRobot's, but ``episodes`` holds only the last episode's row.
-
-    ``LeRobotDataset.resume`` loads every episode-metadata file through ``datasets`` (an arrow cache copy per
-    call); re-opening after every committed episode then costs seconds and grows with the dataset. LeRobot's
-    writer (batch encoding off) only reads ``episodes[-1]`` to pick the next file and frame index, which is all
-    this class provides.
-    """
-
-    def _load_metadata(self) -> None:
-        self.info = load_info(self.root)
-        check_version_compatibility(self.repo_id, self._version, CODEBASE_VERSION)
-        self.tasks = load_tasks(self.root) if self.total_tasks > 0 else None
-        self.episodes = _last_episode_row(self.root) if self.total_episodes > 0 else None
-        self.stats = load_stats(self.root)
-
-
-def _last_episode_row(root: Path) -> list[dict[str, Any]]:
-    files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
-    if not files:
-        raise FileNotFoundError(f"{root}: info.json counts episodes but meta/episodes holds no file")
-    pf = pq.ParquetFile(files[-1])
-    columns = [name for name in pf.schema_arrow.names if not name.startswith("stats/")]
-    table = pf.read(columns=columns)
-    return [{name: table.column(name)[table.num_rows - 1].as_py() for name in columns}]
-
-
-def _open_writer(repo_id: str, root: Path) -> DatasetWriter:
-    meta = _AppendMetadata(repo_id, root=root)
-    return DatasetWriter(
-        meta=meta,
-        root=root,
-        rgb_encoder=None,
-        depth_encoder=None,
-        encoder_threads=None,
-        batch_encoding_size=1,
-        initial_frames=meta.total_frames,
-    )
+#: Tolerance of an IoU outside [0, 1] (float32 round-off of producers); it is clipped into the range.
+_IOU_TOL = 1e-5
+#: Re-exported: the recovery that ``DoughRecorder.create`` runs is importable from here too.
+__all__ = ["EPISODES_SIDECAR", "DoughRecorder", "recover_interrupted_write"]
 
 
 # --- the recorder -----------------------------------------------------------------------------------------------
@@ -310,7 +106,7 @@ class DoughRecorder:
         image_size: int,
         goal_width: int,
         robot_type: str | None,
-        lock: Any,
+        lock: contextlib.ExitStack,
     ):
         """Use :meth:`create`."""
         self.repo_id = repo_id
@@ -346,14 +142,11 @@ class DoughRecorder:
         agree; a mismatch raises :class:`DoughSchemaError` naming the column (``fps`` for a rate mismatch).
         """
         root = Path(root)
-        lock_cm = _try_lock(root)
-        lock = lock_cm.__enter__()
-        if lock is None:
-            raise DatasetLockedError(f"{root} is being recorded by another live process")
+        lock = acquire_lock(root)
         try:
             if root.is_dir():
-                _recover_locked(root)
-            rec = cls(repo_id, root, fps, use_videos, image_size, goal_width, robot_type, lock_cm)
+                recover_locked(root)
+            rec = cls(repo_id, root, fps, use_videos, image_size, goal_width, robot_type, lock)
             if (root / "meta" / "info.json").exists():
                 if not resume:
                     raise FileExistsError(f"{root} already holds a dataset; pass resume=True to append to it")
@@ -374,7 +167,7 @@ class DoughRecorder:
                 ds.finalize()  # an empty but valid dataset folder: info.json with the schema
             rec._num_episodes = rec._stored_episodes()
         except BaseException:
-            lock_cm.__exit__(None, None, None)
+            lock.close()
             raise
         return rec
 
@@ -416,7 +209,7 @@ class DoughRecorder:
 
     def _writer(self) -> DatasetWriter:
         if self._writer_ is None:
-            self._writer_ = _open_writer(self.repo_id, self.root)
+            self._writer_ = open_append_writer(self.repo_id, self.root)
         return self._writer_
 
     def _require_open(self) -> None:
@@ -513,7 +306,7 @@ class DoughRecorder:
         """
         ep = self._active()
         final_iou = self._unit(final_iou, "final_iou")
-        final_state = self._vector(final_state, OBS_STATE)
+        final_state = as_action(final_state, name=OBS_STATE, in_range=True).astype(np.float32)
         if ep.iou is not None and abs(ep.iou - final_iou) > 1e-3 and ep.frames > 0:
             logger.warning("final_iou %.4f differs from the last transition's reward %.4f", final_iou, ep.iou)
         frame = self._frame(
@@ -531,20 +324,12 @@ class DoughRecorder:
         writer = self._writer()
         writer.add_frame(frame)
         index = self._num_episodes
-        _begin_transaction(self.root)
         try:
-            writer.save_episode()
-            self._append_sidecar(index, ep)
-            writer.finalize()  # parquet footers + episode metadata reach the disk
-        except BaseException:
-            # An exception (not a kill) inside the commit: undo it now, leaving the folder as it was.
+            commit_episode(self.root, writer, lambda: self._append_sidecar(index, ep))
+        finally:
+            # Committed or rolled back, the episode is over and the writer is spent.
             self._writer_ = None
-            _recover_locked(self.root)
             self._episode = None
-            raise
-        _end_transaction(self.root)
-        self._writer_ = None
-        self._episode = None
         self._num_episodes += 1
         logger.debug("committed episode %d (%d frames)", index, ep.frames + 1)
         return index
@@ -569,9 +354,9 @@ class DoughRecorder:
         if self._writer_ is not None:
             self._writer_.finalize()
             self._writer_ = None
-        _clean_staging(self.root)
+        clean_staging(self.root)
         self._closed = True
-        self._lock.__exit__(None, None, None)
+        self._lock.close()
 
     def load(self, **kwargs: Any) -> LeRobotDataset:
         """Open what has been recorded so far for reading (``kwargs`` go to ``LeRobotDataset``)."""
@@ -643,9 +428,10 @@ class DoughRecorder:
             params = np.pad(params, (0, AUGMENT_PARAMS_DIM - params.size))
         return {
             OBS_IMAGE: self._image(image),
-            OBS_STATE: self._vector(state, OBS_STATE),
+            # The one action rule, in range (its InvalidActionError is a ValueError naming the column).
+            OBS_STATE: as_action(state, name=OBS_STATE, in_range=True).astype(np.float32),
             OBS_GOAL: goal,
-            ACTION: self._vector(action, ACTION),
+            ACTION: as_action(action, name=ACTION, in_range=True).astype(np.float32),
             REWARD: np.array([reward], dtype=np.float32),
             DONE: np.array([done], dtype=bool),
             OBS_IOU: np.array([iou], dtype=np.float32),
@@ -677,22 +463,6 @@ class DoughRecorder:
             img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
         return np.ascontiguousarray(img)
 
-    def _vector(self, value: np.ndarray, name: str) -> np.ndarray:
-        vec = np.asarray(value, dtype=np.float32).reshape(-1)
-        if vec.shape != (ACTION_DIM,):
-            raise ValueError(
-                f"{name}: expected {ACTION_DIM} values <x, y, gamma, d>, got shape {np.shape(value)}"
-            )
-        if not np.all(np.isfinite(vec)):
-            raise ValueError(f"{name}: values must be finite, got {vec.tolist()}")
-        if np.any(vec < ABS_ACTION_LOW - _RANGE_TOL) or np.any(vec > ABS_ACTION_HIGH + _RANGE_TOL):
-            raise ValueError(
-                f"{name}: {vec.tolist()} outside the absolute range {ABS_ACTION_LOW.tolist()}..{ABS_ACTION_HIGH.tolist()}"
-            )
-        if float(vec[GAMMA_INDEX]) not in GAMMA_VALUES:
-            raise ValueError(f"{name}: gamma must be one of {GAMMA_VALUES}, got {vec[GAMMA_INDEX]}")
-        return np.clip(vec, ABS_ACTION_LOW, ABS_ACTION_HIGH)
-
     def _goal(self, goal: np.ndarray) -> np.ndarray:
         g = np.asarray(goal, dtype=np.float32).reshape(-1)
         if g.shape != (self.goal_width,):
@@ -708,6 +478,6 @@ class DoughRecorder:
     @staticmethod
     def _unit(value: float, name: str) -> float:
         v = float(np.asarray(value, dtype=np.float64).reshape(()))
-        if not np.isfinite(v) or v < -_RANGE_TOL or v > 1 + _RANGE_TOL:
+        if not np.isfinite(v) or v < -_IOU_TOL or v > 1 + _IOU_TOL:
             raise ValueError(f"{name} must be an IoU in [0, 1], got {value!r}")
         return min(max(v, 0.0), 1.0)

@@ -42,8 +42,6 @@ from lerobot_dough.constants import (
 from lerobot_dough.dataset.integrity import (
     INFO_FILE,
     DoughDatasetError,
-    check_dataset_folder,
-    raise_if_damaged,
 )
 from lerobot_dough.utils.errors import DoughUserError
 
@@ -227,48 +225,3 @@ def _check_parquet_types(root: Path, features: dict) -> None:
             raise DoughSchemaError(
                 key, f"stored with length {size} but meta/info.json declares shape {shape}", files[0]
             )
-
-
-def load_dough_dataset(
-    repo_id: str, root: str | Path | None = None, goal_width: int = GOAL_WIDTH, **kwargs: Any
-) -> LeRobotDataset:
-    """Load a dough dataset with ``LeRobotDataset`` after checking its schema (and repairing a crashed write).
-
-    ``kwargs`` go to ``LeRobotDataset`` (``delta_timestamps``, ``episodes``, ``image_transforms``, ...).
-    """
-    if root is not None:
-        # A recording killed while committing an episode leaves a journal; roll it back first.
-        from lerobot_dough.dataset.recorder import recover_interrupted_write
-
-        recover_interrupted_write(Path(root))
-        check_dataset_folder(Path(root))  # before LeRobot, which would look a missing info.json up on the Hub
-    try:
-        meta = LeRobotDatasetMetadata(repo_id, root=root)
-    except Exception as err:
-        raise_if_damaged(root, "meta", err)
-        raise
-    validate_dough_dataset(meta, goal_width=goal_width)
-    try:
-        ds = LeRobotDataset(repo_id, root=root, **kwargs)
-    except Exception as err:
-        raise_if_damaged(root, "data", err)
-        raise
-    _restore_side_files(ds, kwargs)
-    return ds
-
-
-def _restore_side_files(ds: LeRobotDataset, kwargs: dict[str, Any]) -> None:
-    """Rebuild the dough side files a stock tool dropped (``side_files.py``), unless a live recorder writes."""
-    from lerobot_dough.dataset.recorder import _try_lock
-    from lerobot_dough.dataset.side_files import needs_restoring, restore_side_files
-
-    if not needs_restoring(ds):
-        return
-    with _try_lock(Path(ds.root)) as lock:
-        if lock is None:
-            return  # a live recorder is adding episodes (and their records)
-        full = LeRobotDataset(ds.repo_id, root=ds.root) if kwargs.get("episodes") is not None else ds
-        try:
-            restore_side_files(full)
-        except OSError as err:  # e.g. a read-only copy: the dataset itself loads all the same
-            logger.warning("could not rebuild the dough side files of %s: %s", ds.root, err)

@@ -1,14 +1,14 @@
-"""Episode-level train/test splits and the keyframe evaluation set (thesis 5.3).
+"""Episode-level train/test splits and the keyframe rows (thesis 5.3).
 
 The split is stored next to the dataset as ``meta/dough_splits.json`` so that every consumer (training, the
 world-model evaluation, the experiment pipeline) uses the same held-out episodes. The thesis holds out 20 test
 episodes of about 116; smaller datasets hold out the same fraction (at least one episode), stratified by goal
-(the task string) so each goal is represented.
+(the task string) so each goal is represented. :func:`choose_test_episodes` is the one rule by which both
+trainers pick their test episodes: the flag, else this file, else a seeded fraction.
 
 Keyframes are frames whose action is semantically clear (a dent, a cut, a grip), flagged by the scripted
-demonstrator in the ``keyframe`` column. :func:`keyframe_set` returns them plus random-resize-cropped copies
-(torchvision ``RandomResizedCrop`` parameters) with the action and state re-expressed in the crop's normalised
-image coordinates, for measuring a policy's action error under pixel shifts during training.
+demonstrator in the ``keyframe`` column; :func:`keyframe_indices` finds their rows. The keyframe evaluation set
+with cropped copies is ``augment.keyframes.keyframe_set`` (it crops with f_crop).
 """
 
 from __future__ import annotations
@@ -16,16 +16,15 @@ from __future__ import annotations
 import json
 import logging
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from lerobot.datasets import LeRobotDataset
-from torchvision.transforms import InterpolationMode, RandomResizedCrop
-from torchvision.transforms import functional as TF
 
-from lerobot_dough.constants import ACTION, KEYFRAME, OBS_GOAL, OBS_IMAGE, OBS_IOU, OBS_STATE, REWARD
+from lerobot_dough.constants import KEYFRAME
+from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
@@ -131,6 +130,50 @@ def load_splits(root: str | Path) -> dict[str, Any]:
     return splits
 
 
+def choose_test_episodes(
+    episodes: Sequence[int],
+    explicit: Sequence[int] | None = None,
+    root: str | Path | None = None,
+    fraction: float = 0.0,
+    seed: int = 0,
+) -> tuple[list[int], list[int], str]:
+    """(train, test, where the test episodes came from): the one hold-out rule of every trainer.
+
+    ``episodes`` are the episode indices the trainer has. The test episodes are, in this order:
+    ``explicit`` (``--test_episodes``; an empty list holds out none); the split file
+    ``meta/dough_splits.json`` under ``root`` (written by ``collect`` and the experiment pipeline, so world
+    models and policies hold out the same episodes); else a seeded random ``fraction`` of them
+    (``round(fraction * n)``, at least one and leaving one to train on; ``fraction=0`` holds out none).
+    Random rather than the last ones: a recording's last episodes can all be one goal or one session. Test
+    episodes the trainer does not have, or no training episode left, are refused.
+    """
+    if not 0.0 <= fraction < 1.0:
+        raise DoughUserError(f"the test fraction must lie in [0, 1), got {fraction}")
+    have = sorted({int(e) for e in episodes})
+    if explicit is not None:
+        test, source = sorted({int(e) for e in explicit}), "--test_episodes"
+    elif root is not None and (Path(root) / SPLITS_FILE).is_file():
+        test, source = sorted({int(e) for e in load_splits(root)["test"]}), SPLITS_FILE
+    else:
+        n = len(have)
+        n_test = min(n - 1, max(1, round(fraction * n))) if fraction > 0 and n > 1 else 0
+        perm = np.random.default_rng(seed).permutation(n)
+        test, source = sorted(have[i] for i in perm[n - n_test :]), f"seeded {fraction:.0%} hold-out"
+    bad = sorted(set(test) - set(have))
+    if bad:
+        contiguous = bool(have) and have == list(range(have[0], have[-1] + 1))
+        held = f"{have[0]}..{have[-1]}" if contiguous else ", ".join(map(str, have[:10]))
+        held += ", ..." if not contiguous and len(have) > 10 else ""
+        raise DoughUserError(
+            f"test episodes {bad} (from {source}) out of range: the dataset has {len(have)} episodes ({held})"
+        )
+    held_out = set(test)
+    train = [e for e in have if e not in held_out]
+    if not train:
+        raise DoughUserError(f"no training episodes left after holding out the test episodes (from {source})")
+    return train, test, source
+
+
 def keyframe_indices(ds: LeRobotDataset, episodes: list[int] | None = None) -> list[int]:
     """Dataset row indices of the frames flagged ``keyframe`` (optionally only in ``episodes``)."""
     if KEYFRAME not in ds.features:
@@ -140,71 +183,3 @@ def keyframe_indices(ds: LeRobotDataset, episodes: list[int] | None = None) -> l
     if episodes is not None:
         mask &= np.isin(np.asarray(cols["episode_index"]).reshape(-1), episodes)
     return np.flatnonzero(mask).tolist()
-
-
-def _crop_xy(vec: torch.Tensor, i: int, j: int, h: int, w: int, height: int, width: int) -> torch.Tensor:
-    """Re-express the normalised x, y of an action/state in the crop's normalised coordinates."""
-    out = vec.clone()
-    out[0] = (vec[0] * width - j) / w
-    out[1] = (vec[1] * height - i) / h
-    return out
-
-
-def keyframe_set(
-    ds: LeRobotDataset,
-    n_crops: int = 4,
-    seed: int = 0,
-    episodes: list[int] | None = None,
-    scale: tuple[float, float] = (0.8, 1.0),
-    ratio: tuple[float, float] = (3 / 4, 4 / 3),
-) -> dict[str, torch.Tensor]:
-    """Keyframes and ``n_crops`` random-resize-cropped copies of each, as stacked tensors.
-
-    Keys: ``observation.image`` (N, 3, H, W) float in [0, 1], ``observation.state``, ``observation.goal``,
-    ``action`` (absolute, in the crop's coordinates), ``observation.iou``, ``next.reward``, ``crop`` (N, 4)
-    normalised ``(top, left, height, width)`` (``(0, 0, 1, 1)`` for the originals), ``is_crop`` (N,) bool and
-    ``index`` (N,) the source row. ``episodes=None`` uses the test split if ``meta/dough_splits.json`` exists.
-    """
-    if n_crops < 0:
-        raise ValueError(f"n_crops must be >= 0, got {n_crops}")
-    if episodes is None and (Path(ds.root) / SPLITS_FILE).exists():
-        episodes = load_splits(ds.root)["test"]
-    rows = keyframe_indices(ds, episodes)
-    if not rows:
-        raise ValueError("the dataset has no keyframes in the selected episodes (keyframe column all False)")
-    torch_state = torch.random.get_rng_state()
-    out: dict[str, list[torch.Tensor]] = defaultdict(list)
-    try:
-        torch.manual_seed(seed)  # RandomResizedCrop.get_params draws from the global generator
-        for row in rows:
-            item = ds[row]
-            img = item[OBS_IMAGE]
-            height, width = img.shape[-2:]
-            for k in range(n_crops + 1):
-                if k == 0:
-                    i, j, h, w = 0, 0, height, width
-                    crop_img = img
-                else:
-                    i, j, h, w = RandomResizedCrop.get_params(img, scale=list(scale), ratio=list(ratio))
-                    crop_img = TF.resized_crop(
-                        img,
-                        i,
-                        j,
-                        h,
-                        w,
-                        [height, width],
-                        interpolation=InterpolationMode.BILINEAR,
-                        antialias=True,
-                    )
-                out[OBS_IMAGE].append(crop_img)
-                out[OBS_STATE].append(_crop_xy(item[OBS_STATE], i, j, h, w, height, width))
-                out[ACTION].append(_crop_xy(item[ACTION], i, j, h, w, height, width))
-                out[OBS_GOAL].append(item[OBS_GOAL])
-                out[OBS_IOU].append(item[OBS_IOU].reshape(()))
-                out[REWARD].append(item[REWARD].reshape(()))
-                out["crop"].append(torch.tensor([i / height, j / width, h / height, w / width]))
-                out["is_crop"].append(torch.tensor(k > 0))
-                out["index"].append(torch.tensor(row))
-    finally:
-        torch.random.set_rng_state(torch_state)
-    return {key: torch.stack(values) for key, values in out.items()}

@@ -52,9 +52,9 @@ from lerobot_dough.constants import (
     REL_ACTION_HIGH,
     REL_ACTION_LOW,
 )
+from lerobot_dough.envs.sim_cell import CellStep, SimulatedCell
 from lerobot_dough.envs.tasks import EVAL_TASKS, EvalTask
 from lerobot_dough.reward.goals import draw_goal_line, random_goal
-from lerobot_dough.reward.iou import compute_reward
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
 
 logger = logging.getLogger(__name__)
@@ -100,7 +100,11 @@ def _check_task(task: str) -> None:
 
 
 class DoughEnv(gym.Env):
-    """The simulated dough cell as a goal-conditioned gymnasium env (see the module docstring)."""
+    """The simulated dough cell as a goal-conditioned gymnasium env (see the module docstring).
+
+    Stepping, rendering and the reward are :class:`~lerobot_dough.envs.sim_cell.SimulatedCell`'s (policy
+    camera); the env adds the action modes, the Box clipping, the reward mode and the episode bookkeeping.
+    """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": DATASET_FPS}
 
@@ -139,7 +143,7 @@ class DoughEnv(gym.Env):
         cfg = cell_config if cell_config is not None else CellConfig.preset(fidelity)  # type: ignore[arg-type]
         if randomize_appearance:
             cfg.randomize_lighting = cfg.randomize_colors = True
-        self.cell = DoughCell(cfg.validate())
+        self._sim = SimulatedCell(DoughCell(cfg.validate()))
 
         size = POLICY_IMAGE_SIZE
         self.observation_space = spaces.Dict(
@@ -158,10 +162,13 @@ class DoughEnv(gym.Env):
 
         self._goal = np.zeros(GOAL_WIDTH, np.float32)
         self._goal_offset = 0.0
-        self._iou = 0.0
         self._steps = 0
-        self._pixels: np.ndarray | None = None
-        self._mask: np.ndarray | None = None
+        self._seen: CellStep | None = None  # what the cell showed after the last reset / step
+
+    @property
+    def cell(self) -> DoughCell:
+        """The simulator (planners attach to its ``cfg`` and ``snapshot``)."""
+        return self._sim.cell
 
     # --- LeRobot's rollout reads these -------------------------------------------------------------------------
     @property
@@ -192,13 +199,13 @@ class DoughEnv(gym.Env):
         else:
             layout, gripper = self._random_start(rng)
             self._goal, self._goal_offset = random_goal(task_goal_name(self.task), rng, GOAL_WIDTH)
-        self.cell.reset(layout, gripper, seed=int(rng.integers(0, 2**31 - 1)))
+        self._sim.set_goal(self._goal)
+        self._seen = self._sim.reset(layout, gripper, seed=int(rng.integers(0, 2**31 - 1)))
         self._steps = 0
-        self._observe()
         return self._obs(), self._info(clamped=False, extra={})
 
     def step(self, action: np.ndarray):
-        if self._pixels is None:
+        if self._seen is None:
             raise RuntimeError("call reset() before step()")
         arr = np.asarray(action, dtype=np.float64)
         if arr.shape != (ACTION_DIM,):
@@ -208,14 +215,13 @@ class DoughEnv(gym.Env):
         low, high = self.action_space.low.astype(np.float64), self.action_space.high.astype(np.float64)
         clipped = np.clip(arr, low, high)
         box_clamped = bool(np.any(clipped != arr))
-        absolute = self.to_absolute(clipped)
-        report = self.cell.step(absolute)
         prev_iou = self._iou
+        self._seen = seen = self._sim.step(self.to_absolute(clipped))
         self._steps += 1
-        self._observe()
         reward = self._iou if self.reward_mode == "absolute" else self._iou - prev_iou
         truncated = self._steps >= self.episode_length
-        info = self._info(clamped=box_clamped or report.clamped, extra=report.as_info())
+        assert seen.report is not None
+        info = self._info(clamped=box_clamped or seen.clamped, extra=seen.report.as_info())
         return self._obs(), float(reward), False, truncated, info
 
     def render(self) -> np.ndarray | None:
@@ -244,27 +250,44 @@ class DoughEnv(gym.Env):
         gripper = np.array([rng.uniform(0.2, 0.8), rng.uniform(0.3, 0.5), 0.0, 1.0])
         return layout, gripper
 
-    def _observe(self) -> None:
-        self._pixels = self.cell.render(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)
-        result = compute_reward(self._pixels, self._goal)
-        self._iou, self._mask = result.iou, result.mask
+    @property
+    def _iou(self) -> float:
+        """IoU of the current observation with the goal (0 before the first reset)."""
+        return 0.0 if self._seen is None or self._seen.iou is None else self._seen.iou
 
     def _obs(self) -> dict[str, np.ndarray]:
-        assert self._pixels is not None
+        assert self._seen is not None and self._seen.image is not None
         return {
-            "pixels": self._pixels.copy(),
-            "agent_pos": np.clip(self.cell.gripper_state, ABS_ACTION_LOW, ABS_ACTION_HIGH).astype(np.float32),
+            "pixels": self._seen.image.copy(),
+            "agent_pos": np.clip(self._seen.state, ABS_ACTION_LOW, ABS_ACTION_HIGH).astype(np.float32),
             "environment_state": self._goal.copy(),
         }
 
     def _info(self, clamped: bool, extra: dict[str, Any]) -> dict[str, Any]:
+        mask = None if self._seen is None else self._seen.mask
         return {
             **extra,
             "iou": float(self._iou),
-            "mask": self._mask.copy() if self._mask is not None else None,
+            "mask": mask.copy() if mask is not None else None,
             "is_success": bool(self._iou >= self.success_threshold),
             "clamped": bool(clamped),
             "task": self.task,
             "goal_offset": float(self._goal_offset),
             "step": self._steps,
         }
+
+
+def scripted_rollout(task_id: str, seed: int = 0, **env_kwargs: object) -> np.ndarray:
+    """IoU of the start state and after each action of a task's reference script (absolute-action env)."""
+    if task_id not in EVAL_TASKS:
+        raise ValueError(f"unknown evaluation task {task_id!r}; choose one of {tuple(EVAL_TASKS)}")
+    env = DoughEnv(task=task_id, action_mode="absolute", render_mode=None, **env_kwargs)  # type: ignore[arg-type]
+    try:
+        _, info = env.reset(seed=seed)
+        ious = [info["iou"]]
+        for action in EVAL_TASKS[task_id].script:
+            _, _, _, _, info = env.step(np.asarray(action, dtype=np.float32))
+            ious.append(info["iou"])
+    finally:
+        env.close()
+    return np.asarray(ious, dtype=np.float64)

@@ -9,7 +9,7 @@ recorder logs one line per episode and the averages, and writes them to ``dough_
 
 An episode's IoU sequence is ``ious[0]`` = IoU(s_0) and ``ious[t]`` = IoU after the t-th action;
 ``improvement`` and ``best_improvement`` are the thesis's Table 6.3 and 6.4 metrics
-(``lerobot_dough.experiment.metrics``), so the numbers match ``lerobot-dough evaluate``'s tables.
+(``lerobot_dough.reward.metrics``), so the numbers match ``lerobot-dough evaluate``'s tables.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from lerobot_dough.experiment.metrics import best_improvement, last_improvement
+from lerobot_dough.reward.metrics import best_improvement, last_improvement
 
 logger = logging.getLogger(__name__)
 

@@ -208,21 +208,3 @@ _TASKS: tuple[EvalTask, ...] = (
 
 #: The evaluation tasks keyed by id, in the order of Table 6.2.
 EVAL_TASKS: dict[str, EvalTask] = {t.task_id: t for t in _TASKS}
-
-
-def scripted_rollout(task_id: str, seed: int = 0, **env_kwargs: object) -> np.ndarray:
-    """IoU of the start state and after each action of a task's reference script (absolute-action env)."""
-    from lerobot_dough.envs.dough_env import DoughEnv
-
-    if task_id not in EVAL_TASKS:
-        raise ValueError(f"unknown evaluation task {task_id!r}; choose one of {tuple(EVAL_TASKS)}")
-    env = DoughEnv(task=task_id, action_mode="absolute", render_mode=None, **env_kwargs)  # type: ignore[arg-type]
-    try:
-        _, info = env.reset(seed=seed)
-        ious = [info["iou"]]
-        for action in EVAL_TASKS[task_id].script:
-            _, _, _, _, info = env.step(np.asarray(action, dtype=np.float32))
-            ious.append(info["iou"])
-    finally:
-        env.close()
-    return np.asarray(ious, dtype=np.float64)

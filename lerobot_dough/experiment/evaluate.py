@@ -18,10 +18,10 @@ import numpy as np
 from lerobot.robots.config import RobotConfig
 from tqdm import tqdm
 
-from lerobot_dough.experiment.metrics import AttemptResult
 from lerobot_dough.experiment.policies import PolicySpec, load_policy
 from lerobot_dough.experiment.report import write_report_files
 from lerobot_dough.planning.spec import ORACLE, PlannerSpec
+from lerobot_dough.reward.metrics import AttemptResult
 from lerobot_dough.utils.errors import DoughUserError
 
 log = logging.getLogger(__name__)
@@ -229,9 +229,3 @@ def _update_model_cards(cfg: EvaluateConfig, specs: list[PolicySpec], results: l
         card = record_evaluation(spec.path, evaluation_record(results, spec.name, randoms, settings))
         if card is not None:
             log.info("Model card with the evaluation: %s", card)
-
-
-def main(argv: list[str] | None = None) -> None:
-    from lerobot_dough.utils.cli import run_command
-
-    run_command(EvaluateConfig, evaluate, argv)

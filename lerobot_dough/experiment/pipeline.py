@@ -436,7 +436,7 @@ def _stage_augment(
 
 
 def _dataset_cfgs(datasets: list[dict]):
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig
+    from lerobot_dough.training.data import FastDatasetConfig
 
     return [FastDatasetConfig(repo_id=d["repo_id"], root=d["root"], episodes=d["episodes"]) for d in datasets]
 
@@ -445,7 +445,7 @@ def _stage_pretrain(
     name: str, datasets: list[dict], preset: Preset, out: Path, device: str, seed: int
 ) -> dict:
     from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-    from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
+    from lerobot_dough.training.pretrain import PretrainConfig, pretrain
 
     # The encoder's sizes must be those of the policies that load it; a named device spares LeRobot's
     # "no accelerated backend" warnings of a config without one.
@@ -480,7 +480,7 @@ class IQLRun:
 
 def _train_cfg(run: IQLRun, preset: Preset, out: Path, device: str):
     from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-    from lerobot_dough.policies.iql.fast_train import FastTrainConfig
+    from lerobot_dough.training.fast_train import FastTrainConfig
 
     options = dict(preset.iql_options)
     if run.bc:
@@ -515,7 +515,7 @@ def _run_iql(args: tuple[IQLRun, Preset, Path, str, bool]) -> dict:
     """One IQL run as a stage (in a worker process: one torch thread each)."""
     import torch
 
-    from lerobot_dough.policies.iql.fast_train import train
+    from lerobot_dough.training.fast_train import train
     from lerobot_dough.utils.cli import init_logging
 
     run, preset, out, device, force = args
@@ -537,7 +537,7 @@ def _run_iql(args: tuple[IQLRun, Preset, Path, str, bool]) -> dict:
 
 def _stage_features(runs: list[IQLRun], preset: Preset, out: Path, device: str) -> dict:
     """Encode every dataset the runs use once (both threads), so the parallel runs only read the caches."""
-    from lerobot_dough.policies.iql.fast_train import cache_features
+    from lerobot_dough.training.fast_train import cache_features
 
     seen: set[tuple[str, str]] = set()
     for run in runs:
@@ -742,9 +742,3 @@ def preset_file_args(argv: list[str]) -> tuple[list[str], None]:
     if not path.is_file():  # an unknown preset: ExperimentConfig names the choices
         return argv, None
     return [f"--config_path={path}", *argv], None
-
-
-def main(argv: list[str] | None = None) -> None:
-    from lerobot_dough.utils.cli import run_command
-
-    run_command(ExperimentConfig, run_experiment, argv, rewrite_args=preset_file_args)

@@ -11,12 +11,12 @@ from __future__ import annotations
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
-import torch
 
 from lerobot_dough.constants import ACTION, OBS_STATE
+from lerobot_dough.policies.runner import PolicyRunner
 
 
 class EvalPolicy(Protocol):
@@ -118,58 +118,21 @@ class ScriptedTaskPolicy:
 
 @dataclass
 class LeRobotCheckpointPolicy:
-    """A LeRobot ``pretrained_model`` folder, run through its saved pre/post-processors like lerobot-eval."""
+    """A LeRobot ``pretrained_model`` folder, run like lerobot-eval runs it (``PolicyRunner.act_env``)."""
 
     name: str
     path: Path
-    task_env_processors: Any = None
     device: str = "cpu"
-    _policy: Any = field(default=None, init=False, repr=False)
+    _runner: PolicyRunner = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        from lerobot.configs.policies import PreTrainedConfig
-        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
-
-        if not (self.path / "config.json").is_file():
-            raise FileNotFoundError(f"{self.path} is not a LeRobot checkpoint (no config.json)")
-        cfg = PreTrainedConfig.from_pretrained(self.path)
-        cfg.device = self.device
-        cfg.pretrained_path = self.path
-        self._policy = get_policy_class(cfg.type).from_pretrained(self.path, config=cfg)
-        self._policy.eval()
-        self._pre, self._post = make_pre_post_processors(
-            policy_cfg=cfg,
-            pretrained_path=str(self.path),
-            preprocessor_overrides={"device_processor": {"device": self.device}},
-        )
-        # IQL checkpoints may hand on relative actions (their post-processor's `output_to`); the cell wants
-        # absolute ones, so those are converted here with the current state.
-        self.outputs_relative = bool(getattr(cfg, "uses_relative_actions", False)) and (
-            getattr(cfg, "output_to", "absolute") == "relative"
-        )
+        self._runner = PolicyRunner.from_checkpoint(self.path, device=self.device)
 
     def reset(self) -> None:
-        self._policy.reset()
+        self._runner.reset()
 
     def act(self, observation: dict[str, np.ndarray], task: str) -> np.ndarray:
-        from lerobot.envs.utils import preprocess_observation
-
-        from lerobot_dough.envs.configuration_dough import DoughEnvConfig
-
-        batch = {k: v[None] for k, v in observation.items()}
-        obs = preprocess_observation(batch)
-        obs["task"] = [task]
-        env_pre, _ = DoughEnvConfig(task=task).get_env_processors()
-        obs = self._pre(env_pre(obs))
-        with torch.inference_mode():
-            action = self._policy.select_action(obs)
-        action = self._post(action)
-        action = np.asarray(action.detach().cpu().numpy()[0], dtype=np.float32)
-        if self.outputs_relative:
-            from lerobot_dough.actions import to_absolute_action
-
-            action = to_absolute_action(action, np.asarray(observation["agent_pos"], dtype=np.float32))
-        return action
+        return self._runner.act_env(observation, task)
 
 
 def load_policy(spec: PolicySpec, random_source: tuple[str, str] | None, seed: int) -> EvalPolicy:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_dough.experiment.metrics import AttemptResult, improvement_band, mean_table
+from lerobot_dough.reward.metrics import AttemptResult, improvement_band, mean_table
 
 
 def _ordered(results: Sequence[AttemptResult]) -> tuple[list[str], list[str]]:

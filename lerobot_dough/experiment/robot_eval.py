@@ -19,8 +19,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from lerobot_dough.experiment.metrics import AttemptResult
 from lerobot_dough.experiment.policies import EvalPolicy
+from lerobot_dough.reward.metrics import AttemptResult
 
 log = logging.getLogger(__name__)
 
@@ -77,9 +77,9 @@ class RobotEvaluation:
             self.robot.reset(task.layout, np.asarray(task.gripper, dtype=np.float32), seed)
 
     def run(self, policy: EvalPolicy, task_id: str, attempt: int, seed: int) -> AttemptResult:
+        from lerobot_dough.actions import action_to_dict
         from lerobot_dough.envs.tasks import EVAL_TASKS
         from lerobot_dough.reward import compute_reward
-        from lerobot_dough.robots.features import array_to_action
 
         task = EVAL_TASKS[task_id]
         goal = task.goal()
@@ -105,7 +105,7 @@ class RobotEvaluation:
             start = time.perf_counter()
             action = policy.act(obs, task_id)
             seconds.append(time.perf_counter() - start)
-            self.robot.send_action(array_to_action(np.asarray(action, dtype=np.float32)))
+            self.robot.send_action(action_to_dict(np.asarray(action, dtype=np.float32)))
             obs, display = self._observe(goal)
             ious.append(compute_reward(obs["pixels"], goal).iou)
         return AttemptResult(

@@ -7,7 +7,7 @@ OPTIONS are ``:``-separated ``key=value`` pairs after the kind (and the models f
 - ``min_gain=G``: the plan must beat holding still by G (IoU) or the planner holds (oracle default 0: its
   outcomes are exact; world-model planner default 0.02);
 - ``reproject=none|all|outside_dough`` and ``k=K`` (world-model planner only): U_psi re-projection of every
-  predicted image, as f_model does (``diffusion.pt`` must be in the models folder).
+  predicted image, as f_model does (``diffusion.safetensors`` must be in the models folder).
 
 Examples: ``oracle=oracle``, ``oracle=oracle:budget=8x2x2``, ``wm=wm_mpc:outputs/models``,
 ``wm=wm_mpc:outputs/models:budget=16x2x2:reproject=outside_dough:k=5``.
@@ -80,7 +80,7 @@ class PlannerSpec:
             )
         if kind == WORLD_MODEL and models_dir is None:
             raise DoughUserError(
-                "the world-model planner needs its models folder: wm_mpc:MODELS_DIR (world_model.pt inside)"
+                "the world-model planner needs its models folder: wm_mpc:MODELS_DIR (world_model.safetensors inside)"
             )
         extra = set(options) - {"budget", "min_gain"}
         if kind == ORACLE and extra:

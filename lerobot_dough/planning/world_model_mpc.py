@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_dough.augment.checkpoints import load_diffusion, load_world_model
 from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.imaging import to_model, to_uint8
 from lerobot_dough.augment.model_aug import REPROJECT_CODES, ModelAugConfig, ModelAugmenter
@@ -35,30 +36,18 @@ WORLD_MODEL_BUDGET = CEMConfig(candidates=24, horizon=2, iterations=2, elites=6)
 #: stops a weak U_theta's small spurious gains; the study's U_theta predicts larger ones for contacts it gets
 #: wrong (docs/planning.md, "Measured").
 WORLD_MODEL_MIN_GAIN = 0.02
-#: File names written by ``lerobot-dough train-world-model``.
-WORLD_MODEL_FILE = "world_model.pt"
-DIFFUSION_FILE = "diffusion.pt"
 
 
 def load_models(
     models_dir: str | Path, reproject: str = "none"
 ) -> tuple[WorldModel, ReprojectionModel | None]:
     """U_theta (and U_psi when ``reproject`` is not "none") from a ``train-world-model`` output folder."""
-    models = Path(models_dir)
     if reproject not in REPROJECT_CODES:
         raise ValueError(f"reproject must be one of {sorted(REPROJECT_CODES)}, got {reproject!r}")
-    path = models / WORLD_MODEL_FILE
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"no {WORLD_MODEL_FILE} in {models}: give the folder `lerobot-dough train-world-model` wrote"
-        )
-    world = WorldModel.from_checkpoint(torch.load(path, map_location="cpu", weights_only=False))
+    world = load_world_model(models_dir)
     if reproject == "none":
         return world, None
-    dm = models / DIFFUSION_FILE
-    if not dm.is_file():
-        raise FileNotFoundError(f"reproject={reproject} needs {DIFFUSION_FILE} in {models}")
-    return world, ReprojectionModel.from_checkpoint(torch.load(dm, map_location="cpu", weights_only=False))
+    return world, load_diffusion(models_dir, required_by=f"reproject={reproject}")
 
 
 class WorldModelPlanner:

@@ -14,7 +14,7 @@ from lerobot_dough.reward.goals import (
     resample_goal,
     validate_goal,
 )
-from lerobot_dough.reward.iou import RewardResult, compute_reward, iou, relative_reward, relative_rewards
+from lerobot_dough.reward.iou import RewardResult, absolute_reward, compute_reward, iou, relative_reward
 from lerobot_dough.reward.mask import MaskConfig, MaskStages, dough_mask, dough_mask_stages
 
 __all__ = [
@@ -22,6 +22,7 @@ __all__ = [
     "MaskConfig",
     "MaskStages",
     "RewardResult",
+    "absolute_reward",
     "compute_reward",
     "dough_mask",
     "dough_mask_stages",
@@ -35,7 +36,6 @@ __all__ = [
     "random_goal",
     "rasterize_goal",
     "relative_reward",
-    "relative_rewards",
     "relief_from_mask",
     "resample_goal",
     "validate_goal",

@@ -10,11 +10,11 @@ where there is nothing to match and the reward must be 0; and a non-empty goal a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import torch
 
 from lerobot_dough.constants import POLICY_IMAGE_SIZE
 from lerobot_dough.reward.goals import rasterize_goal, validate_goal
@@ -74,20 +74,19 @@ def compute_reward(
     return RewardResult(iou=iou(mask, goal_mask), mask=mask, goal_mask=goal_mask)
 
 
-def relative_reward(iou_next: float, iou_prev: float) -> float:
-    """Relative reward of a transition (thesis 5.1.3): the IoU change, in [-1, 1]."""
-    for name, value in (("iou_next", iou_next), ("iou_prev", iou_prev)):
-        if not (np.isfinite(value) and 0.0 <= value <= 1.0):
-            raise ValueError(f"{name} must be an IoU in [0, 1], got {value}")
-    return float(iou_next) - float(iou_prev)
+def relative_reward[ArrayT: (np.ndarray, torch.Tensor)](reward: ArrayT, iou: ArrayT) -> ArrayT:
+    """IoU(s_{t+1}) - IoU(s_t) from ``next.reward`` and ``observation.iou`` (first step if it has a time axis)."""
+    if iou.ndim == reward.ndim + 1:
+        iou = iou[..., 0]
+    if isinstance(reward, torch.Tensor):
+        return reward - torch.as_tensor(iou, device=reward.device, dtype=reward.dtype)
+    return np.asarray(reward) - np.asarray(iou)
 
 
-def relative_rewards(ious: Sequence[float] | np.ndarray, initial_iou: float) -> np.ndarray:
-    """Relative rewards of an episode from its absolute rewards ``IoU(s_1..s_T)`` and ``IoU(s_0)`` (float32)."""
-    arr = np.asarray(ious, dtype=np.float64)
-    if arr.ndim != 1:
-        raise ValueError(f"ious must be 1-D, got shape {arr.shape}")
-    full = np.concatenate([[initial_iou], arr])
-    if not (np.all(np.isfinite(full)) and full.min() >= 0.0 and full.max() <= 1.0):
-        raise ValueError("IoU values must lie in [0, 1]")
-    return np.diff(full).astype(np.float32)
+def absolute_reward[ArrayT: (np.ndarray, torch.Tensor)](rel_reward: ArrayT, iou: ArrayT) -> ArrayT:
+    """Inverse of :func:`relative_reward`: IoU(s_{t+1}) = relative reward + IoU(s_t)."""
+    if iou.ndim == rel_reward.ndim + 1:
+        iou = iou[..., 0]
+    if isinstance(rel_reward, torch.Tensor):
+        return rel_reward + torch.as_tensor(iou, device=rel_reward.device, dtype=rel_reward.dtype)
+    return np.asarray(rel_reward) + np.asarray(iou)

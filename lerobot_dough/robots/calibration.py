@@ -387,14 +387,3 @@ def run_calibration(cfg: CalibrateConfig) -> CameraCalibration | None:
         return result  # type: ignore[no-any-return]
     finally:
         robot.disconnect()
-
-
-def main(argv: list[str] | None = None) -> None:
-    import lerobot_dough.robots  # noqa: F401  (registers ur5_robotiq and dough_sim)
-    from lerobot_dough.utils.cli import run_command
-
-    run_command(CalibrateConfig, run_calibration, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from lerobot_dough.actions import as_action
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, POLICY_IMAGE_SIZE
 from lerobot_dough.sim import kernels
 from lerobot_dough.sim.config import CellConfig
@@ -28,7 +29,6 @@ from lerobot_dough.sim.geometry import (
     image_to_world,
     pack_tool_frames,
     plan_motion,
-    validate_action,
     world_to_image,
 )
 from lerobot_dough.sim.layout import DoughLayout
@@ -247,7 +247,11 @@ class BatchedDoughCell:
                 self.cfg.fov_width, self.cfg.fov_height, self.cfg.table_row_fraction, self.spacing, rng
             )
             positions.append(pts)
-            grip = default_gripper(self.cfg, layout) if grippers is None else validate_action(grippers[k])
+            grip = (
+                default_gripper(self.cfg, layout)
+                if grippers is None
+                else as_action(grippers[k], name="gripper")
+            )
             grip, _ = clamp_action(self.cfg, grip)
             self._gripper[i] = grip
             self._pose[i] = ToolPose.from_action(self.cfg, grip).as_array()
@@ -440,7 +444,7 @@ class BatchedDoughCell:
         commanded, executed, clamped, frames = [], [], [], []
         n_motion = np.zeros(self.n_envs, dtype=np.int64)
         for i in range(self.n_envs):
-            cmd = validate_action(actions[i])
+            cmd = as_action(actions[i])
             exe, was_clamped = clamp_action(cfg, cmd)
             start = ToolPose(*self._pose[i])
             poses = plan_motion(cfg, start, ToolPose.from_action(cfg, exe))
@@ -610,7 +614,7 @@ class DoughCell:
 
     def step(self, action: np.ndarray) -> MotionReport:
         """Execute one absolute action <x, y, gamma, d> (see :meth:`BatchedDoughCell.step`)."""
-        return self._batch.step(validate_action(action)[None])[0]
+        return self._batch.step(as_action(action)[None])[0]
 
     @property
     def gripper_state(self) -> np.ndarray:

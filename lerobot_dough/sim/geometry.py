@@ -12,13 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_dough.constants import (
-    ABS_ACTION_HIGH,
-    ABS_ACTION_LOW,
-    ACTION_DIM,
-    GAMMA_TO_DEGREES,
-    GAMMA_VALUES,
-)
+from lerobot_dough.constants import ABS_ACTION_HIGH, ABS_ACTION_LOW, GAMMA_TO_DEGREES
 from lerobot_dough.sim.config import CellConfig
 
 #: Floats per finger in a packed tool frame: centre (y, z), half extents (y, z), velocity (y, z).
@@ -36,28 +30,6 @@ def image_to_world(cfg: CellConfig, x: float | np.ndarray, y: float | np.ndarray
 def world_to_image(cfg: CellConfig, y: float | np.ndarray, z: float | np.ndarray) -> tuple:
     """World (y, z) in metres -> normalised image coordinates (x right, y down)."""
     return np.divide(y, cfg.fov_width), np.subtract(cfg.table_row_fraction, np.divide(z, cfg.fov_height))
-
-
-def validate_action(action: object) -> np.ndarray:
-    """Check an absolute action <x, y, gamma, d>; return it as float64 with gamma rounded to {-1, 0, 1}.
-
-    Raises ValueError for a wrong shape, NaN/inf, or a gamma that does not round to -1, 0 or 1. Ranges of x, y and
-    d are not checked here: out-of-range values are clamped to the workspace (and reported) by the cell.
-    """
-    arr = np.asarray(action, dtype=np.float64)
-    if arr.shape != (ACTION_DIM,):
-        raise ValueError(
-            f"an action must have shape ({ACTION_DIM},) = <x, y, gamma, d>, got shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        bad = [name for name, v in zip(("x", "y", "gamma", "d"), arr, strict=True) if not math.isfinite(v)]
-        raise ValueError(f"action has non-finite components {bad}: {arr.tolist()}")
-    gamma = round(arr[2])
-    if gamma not in GAMMA_VALUES:
-        raise ValueError(f"action gamma must round to one of {GAMMA_VALUES}, got {arr[2]}")
-    arr = arr.copy()
-    arr[2] = gamma
-    return arr
 
 
 def clamp_action(cfg: CellConfig, action: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -137,11 +109,3 @@ def pack_tool_frames(cfg: CellConfig, start: ToolPose, poses: np.ndarray) -> np.
     frames = np.concatenate([boxes, vel], axis=-1)[1:]  # frames of the substeps themselves
     rest = np.concatenate([boxes[-1], np.zeros((N_FINGERS, 2))], axis=-1)[None]
     return np.concatenate([frames, rest], axis=0).reshape(-1, TOOL_FLOATS).astype(np.float32)
-
-
-def tool_aabbs(frames: np.ndarray) -> np.ndarray:
-    """Axis-aligned bounds (n, 4) = (ymin, zmin, ymax, zmax) of the union of both fingers per packed frame."""
-    f = frames.reshape(len(frames), N_FINGERS, FINGER_FLOATS)
-    lo = f[:, :, 0:2] - f[:, :, 2:4]
-    hi = f[:, :, 0:2] + f[:, :, 2:4]
-    return np.concatenate([lo.min(axis=1), hi.max(axis=1)], axis=1)

@@ -11,7 +11,6 @@ import cv2
 
 from lerobot_dough.sim.cell import DoughCell, grid_shape
 from lerobot_dough.sim.config import CellConfig
-from lerobot_dough.utils.cli import run_command
 
 logger = logging.getLogger(__name__)
 
@@ -44,7 +43,3 @@ def sim_info(cfg: SimInfoConfig) -> Path:
         raise OSError(f"could not write the preview image to {cfg.output}")
     logger.info("wrote the display preview to %s", cfg.output)
     return cfg.output
-
-
-def main(argv: list[str] | None = None) -> None:
-    run_command(SimInfoConfig, sim_info, argv)

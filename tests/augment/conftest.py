@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from lerobot_dough.augment.checkpoints import DIFFUSION_FILE, WORLD_MODEL_FILE, save_model
 from lerobot_dough.augment.diffusion import DiffusionConfig, ReprojectionModel
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 
@@ -26,6 +27,6 @@ def tiny_models(tmp_path: Path) -> Path:
     torch.manual_seed(0)
     d = tmp_path / "models"
     d.mkdir()
-    torch.save(WorldModel(WorldModelConfig(**TINY)).checkpoint(), d / "world_model.pt")
-    torch.save(ReprojectionModel(DiffusionConfig(**TINY)).checkpoint(), d / "diffusion.pt")
+    save_model(WorldModel(WorldModelConfig(**TINY)), d / WORLD_MODEL_FILE)
+    save_model(ReprojectionModel(DiffusionConfig(**TINY)), d / DIFFUSION_FILE)
     return d

@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 import torch
 
+from lerobot_dough.augment.checkpoints import WORLD_MODEL_FILE, load_world_model
 from lerobot_dough.augment.episodes import read_episode
-from lerobot_dough.augment.world_model import WorldModel
-from lerobot_dough.cli import main as cli_main
-from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.reward import dough_mask, iou
 from lerobot_dough.reward.iou import resize_for_reward
+from lerobot_dough.scripts.cli import main as cli_main
+
+#: What train-world-model writes for the two models (weights and config of each).
+MODEL_FILES = ("world_model.safetensors", "world_model.json", "diffusion.safetensors", "diffusion.json")
 
 
 def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
@@ -40,7 +43,7 @@ def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
     # without a terminal the progress bar is off, so every evaluation is logged instead
     log = capfd.readouterr().err
     assert "dynamics step 4/8: train loss" in log and "diffusion step 8/8: train loss" in log
-    for name in ("world_model.pt", "diffusion.pt", "split.json", "prediction.png"):
+    for name in (*MODEL_FILES, "split.json", "prediction.png"):
         assert (out / name).is_file(), name
     for model in ("dynamics", "diffusion"):
         rows = list(csv.DictReader((out / f"losses_{model}.csv").read_text().splitlines()))
@@ -50,18 +53,16 @@ def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
     # fine-tuning starts from the checkpoint's weights and architecture (lr 0: they must come back unchanged)
     tuned = tmp_path / "tuned"
     args = [*common, f"--output_dir={tuned}", "--which=dynamics", "--steps_dynamics=2", "--eval_every=2"]
-    args += ["--batch_size=4", "--dynamics_channels=4", "--lr=0", f"--init_dynamics={out / 'world_model.pt'}"]
+    args += ["--batch_size=4", "--dynamics_channels=4", "--lr=0", f"--init_dynamics={out / WORLD_MODEL_FILE}"]
     cli_main(["train-world-model", *args])
-    before = torch.load(out / "world_model.pt", weights_only=False)
-    after = torch.load(tuned / "world_model.pt", weights_only=False)
-    assert after["config"] == before["config"] and after["config"]["base_channels"] == 8
-    assert all(torch.equal(v, after["state_dict"][k]) for k, v in before["state_dict"].items())
+    before, after = load_world_model(out), load_world_model(tuned)
+    assert after.config == before.config and after.config.base_channels == 8
+    assert all(torch.equal(v, after.state_dict()[k]) for k, v in before.state_dict().items())
     # --widen grows the checkpoint: twice the channels, the same predictions
     wide = tmp_path / "wide"
     kept = [arg for arg in args if not arg.startswith("--output_dir")]
     cli_main(["train-world-model", *kept, f"--output_dir={wide}", "--widen=2"])
-    grown = WorldModel.from_checkpoint(torch.load(wide / "world_model.pt", weights_only=False))
-    narrow = WorldModel.from_checkpoint(before)
+    grown, narrow = load_world_model(wide), before
     assert grown.config.base_channels == 16
     x, a = torch.rand(2, 3, 32, 32) * 2 - 1, torch.rand(2, 4)
     with torch.no_grad():
@@ -74,8 +75,9 @@ def test_train_then_evaluate(toy_root, tmp_path, capfd) -> None:
         with pytest.raises(SystemExit) as refused:  # a user's mistake: one line and exit code 2
             cli_main(["train-world-model", *bad])
         assert refused.value.code == 2 and message in capfd.readouterr().err
-    with pytest.raises(FileNotFoundError, match="no checkpoint to fine-tune from"):
-        cli_main(["train-world-model", *args[:-1], f"--init_dynamics={tmp_path / 'missing.pt'}"])
+    for missing in ("missing.pt", "missing.safetensors"):
+        with pytest.raises(FileNotFoundError, match="--init_dynamics: no checkpoint at"):
+            cli_main(["train-world-model", *args[:-1], f"--init_dynamics={tmp_path / missing}"])
     cli_main(
         [
             "evaluate-model",

@@ -21,7 +21,7 @@ from lerobot_dough.augment.imaging import to_model, to_uint8
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.train_models import TrainWorldModelConfig, TransitionSet, split_episodes
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
-from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.splits import SPLITS_FILE
 from lerobot_dough.reward import dough_mask, iou
 

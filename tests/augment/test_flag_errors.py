@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from lerobot_dough.augment.generate import AugmentConfig, augment
-from lerobot_dough.dataset.schema import load_dough_dataset
+from lerobot_dough.dataset.loading import load_dough_dataset
 
 BIN = Path(sys.executable).parent
 

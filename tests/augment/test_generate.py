@@ -10,26 +10,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from lerobot.datasets import LeRobotDataset
 
+from lerobot_dough.augment.checkpoints import load_diffusion, load_world_model
 from lerobot_dough.augment.diffusion import ReprojectionModel
 from lerobot_dough.augment.episodes import read_episode
 from lerobot_dough.augment.generate import AugmentConfig, augment
 from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter, perturb_actions
 from lerobot_dough.augment.world_model import WorldModel
-from lerobot_dough.cli import main as cli_main
 from lerobot_dough.constants import AUGMENT_PARAMS, OBS_IOU, REWARD, SOURCE, SOURCE_CODES
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
-from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.reward import compute_reward
+from lerobot_dough.scripts.cli import main as cli_main
 
 
 def _models(d: Path) -> tuple[WorldModel, ReprojectionModel]:
-    load = lambda name: torch.load(d / name, weights_only=False)  # noqa: E731
-    return WorldModel.from_checkpoint(load("world_model.pt")), ReprojectionModel.from_checkpoint(
-        load("diffusion.pt")
-    )
+    return load_world_model(d), load_diffusion(d)
 
 
 def test_perturbation_moves_actions_and_states_together() -> None:
@@ -146,7 +143,7 @@ def test_cli_shard_and_merge_with_torchrun(toy_root, tmp_path) -> None:
         "--standalone",
         "--nproc_per_node=2",
         "-m",
-        "lerobot_dough.augment.generate",
+        "lerobot_dough.scripts.augment",
         "--method=crop",
         "--factor=2",
         "--part_size=3",

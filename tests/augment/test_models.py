@@ -145,15 +145,6 @@ def test_reprojection_runs_k_reverse_steps_with_diffusers(monkeypatch) -> None:
         model.reproject(x, k=500)
 
 
-def test_checkpoints_round_trip(tmp_path) -> None:
-    world = WorldModel(WorldModelConfig(**TINY, crop_scale=(0.8, 1.0)))
-    torch.save(world.checkpoint(), tmp_path / "w.pt")
-    back = WorldModel.from_checkpoint(torch.load(tmp_path / "w.pt", weights_only=False))
-    assert back.config == world.config
-    with pytest.raises(ValueError, match="not a diffusion"):
-        ReprojectionModel.from_checkpoint(world.checkpoint())
-
-
 def test_unroll_windows_stay_inside_one_episode(toy_root) -> None:
     """Every window holds k consecutive transitions of its own episode; steps past the episode's end are
     invalid and repeat its terminal frame instead of reaching into the next episode."""

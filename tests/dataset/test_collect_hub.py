@@ -19,8 +19,8 @@ from lerobot_dough.dataset.hub import (
     build_card,
     push_dough_dataset,
 )
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
-from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.dataset.splits import load_splits
 
 

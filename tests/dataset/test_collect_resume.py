@@ -14,8 +14,8 @@ import pytest
 from conftest import record_synthetic
 
 from lerobot_dough.dataset.collect import CollectConfig, collect
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
-from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.utils.errors import CollectSettingsError
 
 BIN = Path(sys.executable).parent

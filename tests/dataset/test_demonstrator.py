@@ -199,8 +199,8 @@ def test_far_goal_is_carried_over_from_near_zero_to_a_good_score() -> None:
 def test_summary_counts_near_zero_rewards_after_goal_switches(tmp_path) -> None:
     """``collection_summary`` on hand-made episodes: which near-0 rewards count as 'right after a switch'."""
     from lerobot_dough.dataset.collect import collection_summary, format_summary
+    from lerobot_dough.dataset.loading import load_dough_dataset
     from lerobot_dough.dataset.recorder import DoughRecorder
-    from lerobot_dough.dataset.schema import load_dough_dataset
 
     rng = np.random.default_rng(0)
     state = np.array([0.5, 0.3, 0.0, 1.0], np.float32)
@@ -232,7 +232,7 @@ def test_small_collection_looks_like_human_data(tmp_path) -> None:
     import json
 
     from lerobot_dough.dataset.collect import SUMMARY_FILE, CollectConfig, collect, collection_summary
-    from lerobot_dough.dataset.schema import load_dough_dataset
+    from lerobot_dough.dataset.loading import load_dough_dataset
 
     root = tmp_path / "ds"
     cfg = CollectConfig(

@@ -14,7 +14,8 @@ import pytest
 from conftest import record_synthetic
 
 from lerobot_dough.dataset.integrity import DoughDatasetError
-from lerobot_dough.dataset.schema import DoughSchemaError, load_dough_dataset
+from lerobot_dough.dataset.loading import load_dough_dataset
+from lerobot_dough.dataset.schema import DoughSchemaError
 
 BIN = Path(sys.executable).parent
 REPO = "local/dough_test"
@@ -104,8 +105,8 @@ def _refused(tmp_path: Path, *args: str) -> str:
 
 def test_training_checks_the_dough_schema_first(pristine: Path, tmp_path: Path) -> None:
     """The policy trainers read dough datasets through the schema check: a wrong goal width is named."""
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig
-    from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
+    from lerobot_dough.training.data import FastDatasetConfig
+    from lerobot_dough.training.pretrain import PretrainConfig, pretrain
 
     root = tmp_path / "ds"
     shutil.copytree(pristine, root)

@@ -81,7 +81,7 @@ def test_a_satisfied_practice_player_holds_still_and_the_shape_stays(tmp_path) -
     PRACTICE_HOLD_STEPS actions equal to the gripper's state, and the reward does not change over them."""
     from lerobot_dough.constants import REWARD
     from lerobot_dough.dataset.collect import PRACTICE_HOLD_STEPS, CollectConfig, collect
-    from lerobot_dough.dataset.schema import load_dough_dataset
+    from lerobot_dough.dataset.loading import load_dough_dataset
 
     root = tmp_path / "ds"
     cfg = CollectConfig(repo_id="local/hold", root=str(root), goals=("block",), num_episodes=1, workers=1)

@@ -15,14 +15,10 @@ from conftest import record_synthetic, synthetic_frame, synthetic_goal
 from lerobot.datasets import LeRobotDataset
 
 from lerobot_dough.constants import DONE, OBS_IOU, REWARD
-from lerobot_dough.dataset.recorder import (
-    EPISODES_SIDECAR,
-    JOURNAL_DIR,
-    DatasetLockedError,
-    DoughRecorder,
-    recover_interrupted_write,
-)
-from lerobot_dough.dataset.schema import DoughSchemaError, load_dough_dataset
+from lerobot_dough.dataset.journal import JOURNAL_DIR, DatasetLockedError, recover_interrupted_write
+from lerobot_dough.dataset.loading import load_dough_dataset
+from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
+from lerobot_dough.dataset.schema import DoughSchemaError
 
 # A real recording process: commits episodes, prints a line after each, then blocks mid-episode (mode "mid")
 # or SIGKILLs itself inside the commit of episode 2, after LeRobot wrote its data files (mode "commit").
@@ -195,10 +191,14 @@ def test_bad_input_is_named(tmp_path: Path) -> None:
         rec.start_episode("block", synthetic_goal(0), "human")
         with pytest.raises(ValueError, match="iou_before is required"):
             rec.add_transition(img, state, state, reward=0.1)
-        with pytest.raises(ValueError, match="gamma"):
-            rec.add_transition(img, state, np.array([0.5, 0.5, 0.5, 1.0]), reward=0.1, iou_before=0.0)
-        with pytest.raises(ValueError, match=r"action.*outside"):
+        with pytest.raises(ValueError, match=r"action: gamma=1\.6 does not round"):
+            rec.add_transition(img, state, np.array([0.5, 0.5, 1.6, 1.0]), reward=0.1, iou_before=0.0)
+        with pytest.raises(ValueError, match=r"action: .* outside"):
             rec.add_transition(img, state, np.array([1.5, 0.5, 0.0, 1.0]), reward=0.1, iou_before=0.0)
+        with pytest.raises(ValueError, match=r"observation\.state: .* outside"):
+            rec.add_transition(img, np.array([0.5, -0.1, 0.0, 1.0]), state, reward=0.1, iou_before=0.0)
+        with pytest.raises(ValueError, match=r"observation\.state: expected 4 values"):
+            rec.add_transition(img, state[:3], state, reward=0.1, iou_before=0.0)
         with pytest.raises(ValueError, match="reward must be an IoU"):
             rec.add_transition(img, state, state, reward=float("nan"), iou_before=0.0)
         with pytest.raises(ValueError, match=r"observation.image.*\(H, W, 3\)"):
@@ -225,3 +225,50 @@ def test_resume_false_lock_and_schema_mismatch(tmp_path: Path) -> None:
         rec.close()
     # (A killed recorder's lock dies with it: the crash tests above resume right after SIGKILL.)
     DoughRecorder.create("local/dough_test", root).close()
+
+
+def test_actions_follow_the_one_action_rule(tmp_path: Path) -> None:
+    """A policy's near-integer gamma is rounded and float32 round-off past the range is clipped, as everywhere."""
+    root = tmp_path / "ds"
+    state = np.array([0.5, 0.5, 0.0, 1.0], dtype=np.float32)
+    img = np.zeros((128, 128, 3), dtype=np.uint8)
+    with DoughRecorder.create("local/rule", root) as rec:
+        rec.start_episode("block", synthetic_goal(0), "policy", initial_iou=0.0)
+        action = np.array([1.0 + 5e-7, 0.5, 0.9999, -5e-7])
+        rec.add_transition(img, state, action, reward=0.1)
+        rec.end_episode(img, state, 0.1)
+    ds = LeRobotDataset("local/rule", root=root)
+    np.testing.assert_array_equal(ds[0]["action"].numpy(), [1.0, 0.5, 1.0, 0.0])
+
+
+def test_an_error_inside_the_commit_rolls_it_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lerobot.datasets import dataset_writer
+
+    root = tmp_path / "ds"
+    state = np.array([0.5, 0.5, 0.0, 1.0], dtype=np.float32)
+    img = np.zeros((128, 128, 3), dtype=np.uint8)
+    real_finalize = dataset_writer.DatasetWriter.finalize
+    with DoughRecorder.create("local/txn", root) as rec:
+        for ep in range(2):
+            rec.start_episode("block", synthetic_goal(0), "scripted", initial_iou=0.0)
+            rec.add_transition(img, state, state, reward=0.1)
+            if ep == 1:
+
+                def failing_finalize(self: object) -> None:
+                    raise OSError("disk full")
+
+                monkeypatch.setattr(dataset_writer.DatasetWriter, "finalize", failing_finalize)
+                with pytest.raises(OSError, match="disk full"):
+                    rec.end_episode(img, state, 0.1)
+                monkeypatch.setattr(dataset_writer.DatasetWriter, "finalize", real_finalize)
+            else:
+                assert rec.end_episode(img, state, 0.1) == 0
+        assert rec.num_episodes == 1 and not rec.in_episode
+        assert not (root / JOURNAL_DIR).exists()
+        rec.start_episode("dent", synthetic_goal(1), "scripted", initial_iou=0.0)
+        rec.add_transition(img, state, state, reward=0.2)
+        assert rec.end_episode(img, state, 0.2) == 1  # the failed episode left nothing behind
+    ds = load_dough_dataset("local/txn", root=root)
+    assert ds.num_episodes == 2 and len(ds) == 4
+    sidecar = [json.loads(s) for s in (root / EPISODES_SIDECAR).read_text().splitlines()]
+    assert [s["task"] for s in sidecar] == ["block", "dent"]

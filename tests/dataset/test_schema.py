@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from lerobot_dough.constants import ACTION, DONE, GOAL_WIDTH, OBS_GOAL, OBS_IMAGE, OBS_STATE, REWARD
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.schema import (
     DoughSchemaError,
     dough_features,
-    load_dough_dataset,
     validate_dough_dataset,
 )
 

@@ -12,9 +12,11 @@ from lerobot.datasets import LeRobotDataset
 from lerobot_dough.constants import ACTION, DONE, OBS_GOAL, OBS_IMAGE, OBS_STATE, REWARD, SOURCE_CODES
 from lerobot_dough.dataset.collect import PRACTICE_SESSION
 from lerobot_dough.dataset.hub import CARD_FILE
+from lerobot_dough.dataset.journal import try_lock
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.practice import practice_task
-from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, _try_lock
-from lerobot_dough.dataset.schema import dough_features, load_dough_dataset
+from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
+from lerobot_dough.dataset.schema import dough_features
 from lerobot_dough.dataset.side_files import _restored_meta
 from lerobot_dough.dataset.splits import SPLITS_FILE
 
@@ -49,7 +51,7 @@ def test_a_live_recorder_keeps_the_folder_to_itself(
 ) -> None:
     root = _copy(small_dataset, tmp_path / "ds")
     (root / EPISODES_SIDECAR).unlink()
-    with _try_lock(root) as lock:  # what DoughRecorder holds while it records
+    with try_lock(root) as lock:  # what DoughRecorder holds while it records
         assert lock is not None
         load_dough_dataset("local/dough_test", root=root)
     assert not (root / EPISODES_SIDECAR).exists() and not (root / SPLITS_FILE).exists()

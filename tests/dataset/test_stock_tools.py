@@ -15,8 +15,8 @@ from lerobot.datasets import LeRobotDataset
 from lerobot_dough.constants import OBS_GOAL, OBS_IMAGE, OBS_IOU, REWARD
 from lerobot_dough.dataset.collect import SUMMARY_FILE, collection_summary
 from lerobot_dough.dataset.hub import CARD_FILE, HISTOGRAM_FILE
+from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
-from lerobot_dough.dataset.schema import load_dough_dataset
 from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits, make_splits
 
 BIN = Path(sys.executable).parent

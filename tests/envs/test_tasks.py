@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from lerobot_dough.constants import ABS_ACTION_HIGH, ABS_ACTION_LOW, GOAL_NAMES, TABLE_ROW_FRACTION
-from lerobot_dough.envs.dough_env import DoughEnv
-from lerobot_dough.envs.tasks import EVAL_TASKS, scripted_rollout
+from lerobot_dough.envs.dough_env import DoughEnv, scripted_rollout
+from lerobot_dough.envs.tasks import EVAL_TASKS
 from lerobot_dough.reward.goals import goal_area
 from lerobot_dough.reward.iou import iou
 

@@ -8,8 +8,9 @@ written-out Adam) on their own.
 
 Import needs: the package's ``__init__`` imports LeRobot (``IQLConfig`` is a LeRobot ``PreTrainedConfig``), so
 every ``lerobot_dough.policies.iql`` module needs LeRobot; the training-step tests skip without it.
-``encoder.py`` and ``adam.py`` themselves import only torch: without LeRobot they are loaded from their files, so
-their tests also run on a bare PyTorch image.
+``encoder.py`` itself imports only torch: without LeRobot it is loaded from its file. ``lerobot_dough.training``
+imports nothing in its ``__init__``, so ``training.adam`` (torch only) imports as it is. Their tests also run on
+a bare PyTorch image.
 """
 
 from __future__ import annotations
@@ -115,7 +116,8 @@ def test_written_out_adam_with_device_step_counts_matches_torch_adam_on_cpu(
     """``adam_update_`` on CUDA with the optimiser ``fast_train.build_optimizer(fused=False)`` makes on a GPU
     (``capturable``: step counts on the device, bias corrections computed there in float32) against
     torch.optim on the CPU (step counts on the host, corrections in float64)."""
-    adam = _torch_only_module("adam")
+    from lerobot_dough.training import adam
+
     gen = torch.Generator().manual_seed(0)
     ref = [torch.nn.Parameter(torch.randn(shape, generator=gen)) for shape in [(5, 3), (3,), (7,)]]
     ours = [torch.nn.Parameter(p.detach().clone().to(cuda)) for p in ref]
@@ -205,8 +207,8 @@ def _to(batch: tuple, device) -> tuple:
 
 def _train(policy, batches, device, compile_mode: str | None):
     """STEPS gradient steps as ``fast_train.train`` takes them (its optimiser choice, TrainStep, clipping)."""
-    fast_train = pytest.importorskip("lerobot_dough.policies.iql.fast_train")
-    from lerobot_dough.policies.iql.train_step import TrainStep
+    fast_train = pytest.importorskip("lerobot_dough.training.fast_train")
+    from lerobot_dough.training.train_step import TrainStep
 
     policy = copy.deepcopy(policy).to(device)
     policy.config.device = str(device)  # build_optimizer reads it: capturable step counts on a GPU

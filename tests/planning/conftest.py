@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from lerobot_dough.actions import to_relative_action
+from lerobot_dough.augment.checkpoints import WORLD_MODEL_FILE, save_model
 from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.envs.dough_env import DoughEnv
 from lerobot_dough.envs.tasks import EVAL_TASKS
@@ -20,9 +20,9 @@ TINY = {"image_size": 32, "base_channels": 8, "channel_mults": (1, 2)}
 
 
 def save_world_model(world: WorldModel, folder: Path) -> Path:
-    """``folder/world_model.pt`` as ``lerobot-dough train-world-model`` writes it; returns the folder."""
-    folder.mkdir(parents=True, exist_ok=True)
-    torch.save(world.checkpoint(), folder / "world_model.pt")
+    """``folder/world_model.safetensors`` + ``.json`` as ``lerobot-dough train-world-model`` writes them; returns
+    the folder."""
+    save_model(world, folder / WORLD_MODEL_FILE)
     return folder
 
 

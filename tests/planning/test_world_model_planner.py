@@ -87,10 +87,10 @@ def test_the_planner_runs_from_a_saved_checkpoint_on_images_alone(tmp_path: Path
 
 
 def test_missing_checkpoint_is_named(tmp_path: Path) -> None:
-    with pytest.raises(DoughUserError, match=r"no world_model\.pt"):
+    with pytest.raises(DoughUserError, match=r"no world_model\.safetensors"):
         make_planner("wm", f"wm_mpc:{tmp_path}")
     save_world_model(WorldModel(WorldModelConfig(**TINY)), tmp_path)
-    with pytest.raises(DoughUserError, match=r"needs diffusion\.pt"):
+    with pytest.raises(DoughUserError, match=r"needs diffusion\.safetensors"):
         make_planner("wm", f"wm_mpc:{tmp_path}:reproject=outside_dough")
 
 

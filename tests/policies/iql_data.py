@@ -200,7 +200,8 @@ def dent_dataset(root: Path, repo_id: str = "test/dent") -> Path:
 def tiny_checkpoint(root: Path, out: Path, steps: int = 3, **policy: object) -> Path:
     """A few fast-trainer steps of a small image IQL on the dough-like dataset -> its ``pretrained_model``."""
     from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
+    from lerobot_dough.training.data import FastDatasetConfig
+    from lerobot_dough.training.fast_train import FastTrainConfig, train
 
     ckpt = train(
         FastTrainConfig(

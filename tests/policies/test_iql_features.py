@@ -17,10 +17,11 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 
 from lerobot_dough.policies.iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, random_shift
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, build_buffer, train
-from lerobot_dough.policies.iql.features import FeatureEncoder, FeatureViewConfig
 from lerobot_dough.policies.iql.modeling_iql import IMAGE_FEATURES
-from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
+from lerobot_dough.training.data import FastDatasetConfig
+from lerobot_dough.training.fast_train import FastTrainConfig, build_buffer, train
+from lerobot_dough.training.features import FeatureEncoder, FeatureViewConfig
+from lerobot_dough.training.replay_buffer import ReplayBuffer
 
 REPO = "test/dough_like"
 
@@ -209,7 +210,7 @@ def test_feature_trained_checkpoint_acts_from_images_in_lerobot_eval(
 
 def test_policy_on_cached_features_beats_random_on_a_sim_task(dent_data: Path, tmp_path: Path) -> None:
     from lerobot_dough.experiment.evaluate import EvaluateConfig, evaluate
-    from lerobot_dough.policies.iql.pretrain import PretrainConfig, pretrain
+    from lerobot_dough.training.pretrain import PretrainConfig, pretrain
 
     enc = pretrain(
         PretrainConfig(

@@ -15,7 +15,6 @@ import torch
 from huggingface_hub import HfApi, ModelCard
 from iql_data import tiny_checkpoint
 
-from lerobot_dough.experiment.metrics import AttemptResult
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.model_card import (
     CARD_FILE,
@@ -25,6 +24,7 @@ from lerobot_dough.policies.iql.model_card import (
     run_commands,
 )
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.reward.metrics import AttemptResult
 
 BIN = Path(sys.executable).parent
 

@@ -15,7 +15,7 @@ from lerobot_dough.constants import ACTION, DONE, GAMMA_INDEX, OBS_GOAL, OBS_IMA
 from lerobot_dough.policies.iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, random_shift
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
-from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
+from lerobot_dough.training.replay_buffer import ReplayBuffer
 
 
 def _dough_setup(root, **cfg_kwargs):

@@ -13,9 +13,9 @@ from lerobot.policies.factory import make_policy
 from safetensors.torch import load_file
 
 from lerobot_dough.policies.iql import IQLConfig
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
-from lerobot_dough.policies.iql.pretrain import PretrainConfig, nt_xent, pretrain, triplet
+from lerobot_dough.training.data import FastDatasetConfig
+from lerobot_dough.training.pretrain import PretrainConfig, nt_xent, pretrain, triplet
 
 
 def test_contrastive_losses_prefer_matching_views():

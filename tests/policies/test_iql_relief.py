@@ -22,7 +22,6 @@ from lerobot_dough.constants import (
     POLICY_IMAGE_SIZE,
 )
 from lerobot_dough.policies.iql import IQLConfig
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, build_buffer
 from lerobot_dough.policies.iql.relief import (
     RELIEF_DIM,
     RELIEF_SAMPLES,
@@ -31,8 +30,10 @@ from lerobot_dough.policies.iql.relief import (
     image_relief,
     relief_observation,
 )
-from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
 from lerobot_dough.reward.goals import make_goal, rasterize_goal, relief_from_mask
+from lerobot_dough.training.data import FastDatasetConfig
+from lerobot_dough.training.fast_train import FastTrainConfig, build_buffer
+from lerobot_dough.training.replay_buffer import ReplayBuffer
 
 
 def _as_tensor(images: np.ndarray) -> torch.Tensor:

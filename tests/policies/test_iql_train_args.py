@@ -11,7 +11,7 @@ from pathlib import Path
 import draccus
 import pytest
 
-from lerobot_dough.policies.iql.train_args import translate_config
+from lerobot_dough.training.train_args import translate_config
 from lerobot_dough.utils.errors import DoughUserError
 
 BIN = Path(sys.executable).parent
@@ -97,8 +97,8 @@ def test_translate_config_keeps_shared_keys_and_refuses_other_policies() -> None
 
 
 def test_the_earlier_cache_flag_name_still_works() -> None:
-    from lerobot_dough.policies.iql.fast_train import FastTrainConfig
-    from lerobot_dough.policies.iql.train_args import normalize_args
+    from lerobot_dough.training.fast_train import FastTrainConfig
+    from lerobot_dough.training.train_args import normalize_args
     from lerobot_dough.utils.cli import build_parser
 
     args, _ = normalize_args(["--feature_cache_dir=outputs/features", "--steps=3"])

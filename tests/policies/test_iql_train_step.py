@@ -13,17 +13,13 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from safetensors.torch import load_file
 
 from lerobot_dough.policies.iql import IQLConfig
-from lerobot_dough.policies.iql.adam import adam_bias_corrections, adam_update_, init_adam_state
-from lerobot_dough.policies.iql.compile_passes import UnfuseBiasAddmm
-from lerobot_dough.policies.iql.fast_train import (
-    FastDatasetConfig,
-    FastTrainConfig,
-    build_optimizer,
-    train,
-)
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
-from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
-from lerobot_dough.policies.iql.train_step import TrainStep
+from lerobot_dough.training.adam import adam_bias_corrections, adam_update_, init_adam_state
+from lerobot_dough.training.compile_passes import UnfuseBiasAddmm
+from lerobot_dough.training.data import FastDatasetConfig
+from lerobot_dough.training.fast_train import FastTrainConfig, build_optimizer, train
+from lerobot_dough.training.replay_buffer import ReplayBuffer
+from lerobot_dough.training.train_step import TrainStep
 
 STEPS = 3
 

@@ -14,8 +14,9 @@ from safetensors.torch import load_file
 
 from lerobot_dough.constants import OBS_STATE
 from lerobot_dough.policies.iql import IQLConfig
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig, train
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.training.data import FastDatasetConfig
+from lerobot_dough.training.fast_train import FastTrainConfig, train
 
 STEPS = 1500
 

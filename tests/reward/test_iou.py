@@ -5,13 +5,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, FREE_MODE_TASK, GOAL_NAMES, POLICY_IMAGE_SIZE
 from lerobot_dough.reward.goals import make_goal, rasterize_goal
-from lerobot_dough.reward.iou import compute_reward, iou, relative_reward, relative_rewards
+from lerobot_dough.reward.iou import absolute_reward, compute_reward, iou, relative_reward
 
 BLUE = np.array([35, 60, 170], np.uint8)
 FOIL = np.array([225, 225, 230], np.uint8)
@@ -128,16 +129,14 @@ def test_reward_never_crashes_and_stays_in_unit_interval(image: np.ndarray, goal
     assert result.mask.shape == result.goal_mask.shape
 
 
-def test_relative_rewards() -> None:
-    assert relative_reward(0.7, 0.5) == pytest.approx(0.2)
-    np.testing.assert_allclose(
-        relative_rewards([0.2, 0.5, 0.4], initial_iou=0.1), [0.1, 0.3, -0.1], atol=1e-6
-    )
-    assert relative_rewards([0.2, 0.5, 0.4], initial_iou=0.1).sum() == pytest.approx(0.3)
-    with pytest.raises(ValueError, match=r"\[0, 1\]"):
-        relative_reward(1.2, 0.5)
-    with pytest.raises(ValueError, match=r"\[0, 1\]"):
-        relative_rewards([0.2, np.nan], initial_iou=0.1)
+def test_relative_reward_inverse_and_terminal_zero() -> None:
+    reward = np.array([0.3, 0.5, 0.5], dtype=np.float32)
+    iou = np.array([0.1, 0.3, 0.5], dtype=np.float32)
+    rel = relative_reward(reward, iou)
+    np.testing.assert_allclose(rel, [0.2, 0.2, 0.0], atol=1e-7)
+    np.testing.assert_allclose(absolute_reward(rel, iou), reward, atol=1e-7)
+    rel_t = relative_reward(torch.from_numpy(reward), torch.from_numpy(np.stack([iou, reward], -1)))
+    np.testing.assert_allclose(rel_t.numpy(), rel, atol=1e-7)
 
 
 def test_reward_of_resized_scene_matches_resized_masks() -> None:

@@ -1,4 +1,5 @@
-"""The simulated cell as a LeRobot robot, our dough-schema record command and LeRobot's stock lerobot-record."""
+"""The simulated cell as a LeRobot robot, our dough-schema record command (``lerobot_dough.scripts.record``) and
+LeRobot's stock lerobot-record."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from lerobot.utils.errors import DeviceNotConnectedError
 from lerobot_dough.constants import ACTION, DISPLAY_IMAGE_HW, DONE, OBS_GOAL, OBS_IMAGE, OBS_STATE, REWARD
 from lerobot_dough.reward import make_goal
 from lerobot_dough.robots import DoughSim, DoughSimConfig
-from lerobot_dough.robots.record import RecordConfig, ScriptedSource, main, record
+from lerobot_dough.scripts.record import RecordConfig, ScriptedSource, main, record
 
 HERE = Path(__file__).parent
 
@@ -116,18 +117,38 @@ def test_record_config_errors() -> None:  # configs only: no robot is built, not
         RecordConfig(robot=DoughSimConfig(), goals=["heart"])
 
 
-def test_scripted_source_dents_where_dough_stands_above_the_goal(sim: DoughSim) -> None:
+def test_scripted_source_plays_the_dataset_demonstrator(sim: DoughSim) -> None:
+    """``--source=scripted`` is the dataset's scripted player, fed the robot's policy image, goal and state."""
+    from lerobot_dough.actions import action_to_dict
+    from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
+    from lerobot_dough.reward import compute_reward
+    from lerobot_dough.robots.features import policy_image, state_from_observation
+
     sim.reset(seed=1)
     goal = make_goal("dent")
-    action = ScriptedSource(np.random.default_rng(0), noise=0.0)(sim.get_observation(), goal)
-    assert action.shape == (4,) and action[2] == 0 and action[3] == 0
-    assert 0.0 < action[0] < 1.0 and 0.0 < action[1] < 1.0
+    source = ScriptedSource(np.random.default_rng(0), max_steps=20)
+    rng = np.random.default_rng(0)
+    expert = ScriptedDemonstrator(PlayerProfile.sample(rng, 20), rng)
+    for episode in range(2):
+        source.reset()
+        expert.reset()
+        for step in range(4):
+            obs = sim.get_observation()
+            image, state = policy_image(obs["front"]), state_from_observation(obs)
+            if step:
+                expert.wants_next_goal(float(compute_reward(image, goal).iou))
+            action = source(obs, goal)
+            expected = expert.next_action(image, goal, state).action
+            assert action.shape == (4,) and action.dtype == np.float64, (episode, step)
+            np.testing.assert_allclose(action, expected, atol=1e-6)
+            assert np.all(action >= 0.0) and np.all(action[[0, 1, 3]] <= 1.0)
+            sim.send_action(action_to_dict(action))
 
 
 def test_calibrate_command_parses_and_sim_needs_no_calibration(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from lerobot_dough.cli import main as cli
+    from lerobot_dough.scripts.cli import main as cli
 
     cli(
         [
@@ -191,7 +212,7 @@ def test_teleop_and_policy_sources_drive_the_same_loop(sim: DoughSim, tmp_path: 
     from lerobot_dough.constants import SOURCE, SOURCE_CODES
     from lerobot_dough.dataset.recorder import DoughRecorder
     from lerobot_dough.policies.iql import IQLConfig
-    from lerobot_dough.robots.record import PolicySource, TeleopSource, record_episodes
+    from lerobot_dough.scripts.record import PolicySource, TeleopSource, record_episodes
 
     root = tmp_path / "ds"
     base = dict(
@@ -216,7 +237,7 @@ def test_teleop_and_policy_sources_drive_the_same_loop(sim: DoughSim, tmp_path: 
     post.save_pretrained(ckpt)
     policy_cfg = RecordConfig(**base, source="policy", policy_path=ckpt)
     source = PolicySource(ckpt)
-    assert source.relative_output  # IQL hands on relative actions: the source adds the state back
+    assert source.runner.relative_output  # IQL hands on relative actions: the runner adds the state back
     with DoughRecorder.create("local/src", root, robot_type=sim.name) as rec:
         record_episodes(sim, source, policy_cfg, rec)
     ds = LeRobotDataset("local/src", root=root)

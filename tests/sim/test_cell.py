@@ -35,11 +35,11 @@ def test_same_seed_and_actions_give_identical_images() -> None:
 @pytest.mark.parametrize(
     ("action", "match"),
     [
-        ([0.5, 0.5, 0.0], "shape"),
-        ([0.5, np.nan, 0.0, 0.5], "non-finite"),
-        ([0.5, 0.5, np.inf, 0.5], "non-finite"),
-        ([0.5, 0.5, 1.7, 0.5], "gamma"),
-        ([[0.5, 0.5, 0.0, 0.5]], "shape"),
+        ([0.5, 0.5, 0.0], r"expected 4 values .* shape \(3,\)"),
+        ([0.5, np.nan, 0.0, 0.5], r"\['y'\] NaN or infinite"),
+        ([0.5, 0.5, np.inf, 0.5], r"\['gamma'\] NaN or infinite"),
+        ([0.5, 0.5, 1.7, 0.5], "gamma=1.7 does not round"),
+        ([[0.5, 0.5, 0.0, 0.5], [0.5, 0.5, 0.0, 0.5]], r"shape \(2, 4\)"),
     ],
 )
 def test_bad_actions_raise_clear_errors(action, match: str) -> None:
@@ -167,7 +167,7 @@ def test_batched_cell_matches_single_cells_on_cpu() -> None:
 
 
 def test_sim_info_command_prints_and_writes_a_preview(tmp_path, capsys) -> None:
-    from lerobot_dough.sim.info import main
+    from lerobot_dough.scripts.sim_info import main
 
     out = tmp_path / "preview.png"
     main([f"--output={out}", "--cell.grid_res=48", "--cell.dt=5e-4"])

@@ -20,7 +20,7 @@ from lerobot_dough.constants import (
     SOURCE_CODES,
 )
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend, to_display
-from lerobot_dough.teleoperators.dough_game.game import GameError, check_action
+from lerobot_dough.teleoperators.dough_game.game import GameError
 from lerobot_dough.teleoperators.dough_game.play import build_game
 
 
@@ -110,12 +110,26 @@ def test_correction_mode_needs_a_policy(play_config) -> None:
         game.accept()
 
 
-@pytest.mark.parametrize(
-    "action", [[0.5, 0.5, 0.5, 0.5], [1.2, 0.5, 0, 0.5], [0.5, 0.5, 0, float("nan")], [0.5, 0.5, 0]]
-)
-def test_out_of_range_actions_are_refused(action) -> None:
-    with pytest.raises(GameError):
-        check_action(action)
+def test_invalid_and_out_of_range_actions_are_refused_before_anything_moves(play_config) -> None:
+    game, recorder = _game(play_config)
+    game.start("Ann", "game")
+    state0 = game.obs.state.copy()
+    refused = {
+        "gamma=1.6 does not round": [0.5, 0.5, 1.6, 0.5],
+        "outside the absolute range": [1.2, 0.5, 0, 0.5],
+        r"\['d'\] NaN or infinite": [0.5, 0.5, 0, float("nan")],
+        "expected 4 values": [0.5, 0.5, 0],
+        r"missing key\(s\) \['d'\]": {"x": 0.5, "y": 0.5, "gamma": 0},
+    }
+    for message, action in refused.items():
+        with pytest.raises(GameError, match=message):
+            game.click(action)
+    assert game.session.turn == 0 and game.obs.state == pytest.approx(state0)
+    # The one action rule: a near-integer gamma is rounded, float32 round-off past the range clipped.
+    game.click({"x": 0.5, "y": 0.6, "gamma": 0.9999, "d": 1.0 + 5e-7})
+    assert game.last_action.tolist() == [0.5, pytest.approx(0.6), 1.0, 1.0]
+    assert game.session.turn == 1
+    recorder.close()
 
 
 def test_to_display_crops_wide_camera_images_to_4_3() -> None:
@@ -129,16 +143,9 @@ def test_to_display_crops_wide_camera_images_to_4_3() -> None:
         to_display(np.zeros((10, 10), np.uint8))
 
 
-@pytest.mark.parametrize(
-    ("relative", "state", "expected"),
-    [
-        ([0.1, -0.2, 0, 0.3], [0.5, 0.5, 0, 0.5], [0.6, 0.3, 0, 0.8]),
-        ([0.0, 0.0, 1, 0.0], [0.5, 0.5, 1, 0.5], [0.5, 0.5, -1, 0.5]),  # +90 -> (cyclic step) -> -90
-        ([0.0, 0.0, -1, 0.0], [0.5, 0.5, -1, 0.5], [0.5, 0.5, 1, 0.5]),
-        ([0.9, 0.9, 0, 0.9], [0.5, 0.5, 0, 0.5], [1.0, 1.0, 0, 1.0]),  # clipped to the workspace
-    ],
-)
-def test_relative_policy_outputs_become_absolute_actions(relative, state, expected) -> None:
-    from lerobot_dough.teleoperators.dough_game.correction import relative_to_absolute
-
-    assert relative_to_absolute(np.array(relative), np.array(state)) == pytest.approx(expected)
+def test_correction_proposals_are_clamped_to_the_workspace(play_config) -> None:
+    """A policy's raw output may leave the workspace: the game clamps it before proposing it."""
+    game, _ = _game(play_config, proposer=lambda inputs: np.array([1.3, -0.2, 0.9, 1.5]))
+    game.start("Ann", "correction")
+    assert game.proposal == pytest.approx([1.0, 0.0, 1.0, 1.0])
+    assert game.proposal.dtype == np.float32

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
+from lerobot_dough.actions import as_action
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend
 from lerobot_dough.teleoperators.dough_game.config import DoughGameConfig, ServerSettings
+from lerobot_dough.teleoperators.dough_game.protocol import Click, parse_client_message
 from lerobot_dough.teleoperators.dough_game.store import GameStore
 
 from .helpers import FlakyBackend, WsDriver, session_of
@@ -29,6 +31,13 @@ BAD_MESSAGES = [
     ("[1, 2]", "JSON object"),
     ('{"type": "ping", "t": 0.0, "pad": "' + "x" * 3000 + '"}', "too long"),
 ]
+
+
+def test_a_click_parses_into_the_action_dict_the_game_executes() -> None:
+    msg = parse_client_message('{"type": "click", "x": 0.25, "y": 0.5, "gamma": -1, "d": 1}')
+    assert isinstance(msg, Click)
+    assert msg.action == {"x": 0.25, "y": 0.5, "gamma": -1, "d": 1.0}
+    np.testing.assert_array_equal(as_action(msg.action, in_range=True), [0.25, 0.5, -1.0, 1.0])
 
 
 class CountingBackend(SimCellBackend):

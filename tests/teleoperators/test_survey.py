@@ -6,6 +6,7 @@ from typing import Any
 
 import pytest
 
+from lerobot_dough.scripts.survey_report import main
 from lerobot_dough.teleoperators.dough_game.questionnaire import (
     ITEMS,
     SUS_KEYS,
@@ -17,7 +18,7 @@ from lerobot_dough.teleoperators.dough_game.questionnaire import (
     validate_answers,
 )
 from lerobot_dough.teleoperators.dough_game.store import GameStore
-from lerobot_dough.teleoperators.dough_game.survey import SurveyReportConfig, main, survey_report
+from lerobot_dough.teleoperators.dough_game.survey import SurveyReportConfig, survey_report
 
 
 def full_answers(

@@ -32,6 +32,7 @@ from lerobot_dough.constants import (
     ACTION_DIM,
     ACTION_NAMES,
     GAMMA_INDEX,
+    GOAL_WIDTH,
     OBS_GOAL,
     OBS_IMAGE,
     OBS_IOU,
@@ -43,6 +44,10 @@ NON_INPUT_KEYS: tuple[str, ...] = (OBS_IOU,)
 
 #: ``relief_frame`` values (``relief.py``): the image's columns, or a window centred on the gripper.
 RELIEF_FRAMES: tuple[str, ...] = ("image", "gripper")
+#: Samples per relief in the window: about one per image column (128 px over 1.5 widths: 1.2 px apart).
+RELIEF_SAMPLES: int = GOAL_WIDTH
+#: Length of ``observation.relief``: the dough's relief (or window), then the goal's.
+RELIEF_DIM: int = 2 * RELIEF_SAMPLES
 #: Policy extraction rules of ``IQLConfig.policy_extraction``.
 POLICY_EXTRACTIONS: tuple[str, ...] = ("awr", "ddpg_bc")
 
@@ -262,8 +267,6 @@ class IQLConfig(PreTrainedConfig):
     def add_derived_features(self) -> None:
         """Declare the inputs the pre-processor derives from the dataset's (``observation.relief``)."""
         if self.relief_input and self.input_features and OBS_RELIEF not in self.input_features:
-            from lerobot_dough.policies.iql.relief import relief_feature
-
             self.input_features[OBS_RELIEF] = relief_feature()
 
     def validate_features(self) -> None:
@@ -317,3 +320,8 @@ class IQLConfig(PreTrainedConfig):
 
     def get_scheduler_preset(self) -> None:
         return None
+
+
+def relief_feature() -> PolicyFeature:
+    """The policy feature of ``observation.relief`` (an environment-state vector, not normalised: no stats)."""
+    return PolicyFeature(type=FeatureType.ENV, shape=(RELIEF_DIM,))

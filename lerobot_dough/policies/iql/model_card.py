@@ -203,7 +203,7 @@ def evaluation_record(
 ) -> dict[str, Any]:
     """What the card shows of an evaluation: per task the attempts and the mean last/best improvements of
     ``policy`` (and pi_random's last-state mean, from ``random_policies``). ``results``: ``AttemptResult``s."""
-    from lerobot_dough.experiment.metrics import mean_table
+    from lerobot_dough.reward.metrics import mean_table
 
     last, best = mean_table(results, "last"), mean_table(results, "best")
     randoms = [last[name] for name in random_policies if name in last]

@@ -39,8 +39,9 @@ from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, rand
 logger = logging.getLogger(__name__)
 
 N_GAMMA_CLASSES = len(GAMMA_VALUES)
-#: Observation key of precomputed image-encoder features (a frozen encoder's output, see ``features.py``):
-#: when a batch carries it, the networks use it instead of running their image encoder.
+#: Observation key of precomputed image-encoder features (a frozen encoder's output, see
+#: ``training/features.py``): when a batch carries it, the networks use it instead of running their image
+#: encoder.
 IMAGE_FEATURES = "observation.image_features"
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 

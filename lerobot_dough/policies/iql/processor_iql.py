@@ -30,10 +30,11 @@ from lerobot.processor import (
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 from torch import Tensor
 
-from lerobot_dough.actions import relative_reward, to_absolute_action, to_relative_action
+from lerobot_dough.actions import to_absolute_action, to_relative_action
 from lerobot_dough.constants import OBS_GOAL, OBS_IOU, OBS_STATE
 from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, IQLConfig
 from lerobot_dough.policies.iql.relief import DoughReliefProcessorStep
+from lerobot_dough.reward.iou import relative_reward
 
 # --- Dough action steps (their registry names are saved in checkpoints: keep them) ------------------------
 

@@ -23,23 +23,24 @@ from typing import Any
 
 import numpy as np
 import torch
-from lerobot.configs import FeatureType, PipelineFeatureType, PolicyFeature
+from lerobot.configs import PipelineFeatureType, PolicyFeature
 from lerobot.lerobot_types import EnvTransition, TransitionKey
 from lerobot.processor import ProcessorStep, ProcessorStepRegistry
 from torch import Tensor
 
 from lerobot_dough.constants import GOAL_WIDTH, OBS_GOAL, OBS_IMAGE, OBS_RELIEF, OBS_STATE
-from lerobot_dough.policies.iql.configuration_iql import RELIEF_FRAMES
+from lerobot_dough.policies.iql.configuration_iql import (
+    RELIEF_DIM,
+    RELIEF_FRAMES,
+    RELIEF_SAMPLES,
+    relief_feature,
+)
 from lerobot_dough.reward.goals import relief_from_mask, resample_goal
 from lerobot_dough.reward.mask import dough_mask
 
 #: Width of the gripper-centred window, in image widths: 0.75 either side reaches every column from any gripper
 #: place in the middle of the image (Place R's goal is 0.2 away from its block, a game goal up to ~0.6).
 RELIEF_WINDOW: float = 1.5
-#: Samples per relief in the window: about one per image column (128 px over 1.5 widths: 1.2 px apart).
-RELIEF_SAMPLES: int = GOAL_WIDTH
-#: Length of ``observation.relief``: the dough's relief (or window), then the goal's.
-RELIEF_DIM: int = 2 * RELIEF_SAMPLES
 
 
 def image_relief(images: Tensor) -> Tensor:
@@ -123,8 +124,3 @@ class DoughReliefProcessorStep(ProcessorStep):
         if self.enabled:
             features.setdefault(PipelineFeatureType.OBSERVATION, {})[OBS_RELIEF] = relief_feature()
         return features
-
-
-def relief_feature() -> PolicyFeature:
-    """The policy feature of ``observation.relief`` (an environment-state vector, not normalised: no stats)."""
-    return PolicyFeature(type=FeatureType.ENV, shape=(RELIEF_DIM,))

@@ -4,6 +4,10 @@ Features are exactly ``ur5_robotiq``'s (``lerobot_dough.robots.features``): acti
 observation the same state keys plus the display-size camera image under the same key. So recording,
 teleoperation and evaluation run the same code on the simulated and the real cell.
 
+The cell is stepped and scored by ``lerobot_dough.envs.sim_cell.SimulatedCell``, as the env and the game step
+it, with the display camera: the policy image is the resize of the display frame, as for the real camera.
+Actions only move the cell; it renders when an observation is asked for.
+
 Beyond the Robot API, for recorders and the game: ``reset(layout, gripper, seed)`` (new dough), ``set_goal`` /
 ``goal`` and ``iou()`` (IoU of the current image with the goal, through the same reward pipeline a real image
 goes through), ``last_report`` (the simulator's ``MotionReport`` of the last action: clamped, contact, ...) and
@@ -16,21 +20,22 @@ import logging
 import time
 from dataclasses import replace
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from lerobot.lerobot_types import RobotAction, RobotObservation
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
+from lerobot_dough.actions import action_to_dict, as_action
 from lerobot_dough.robots.dough_sim.config_dough_sim import DoughSimConfig
 from lerobot_dough.robots.features import (
-    action_to_array,
-    array_to_action,
     dough_action_features,
     dough_observation_features,
-    policy_image,
 )
+
+if TYPE_CHECKING:
+    from lerobot_dough.envs.sim_cell import SimulatedCell
 
 logger = logging.getLogger(__name__)
 
@@ -45,7 +50,7 @@ class DoughSim(Robot):
         super().__init__(config)
         self.config = config
         self.cameras: dict[str, Any] = {}  # rendered, not a LeRobot camera (lerobot-record counts these)
-        self._cell: Any = None
+        self._sim: SimulatedCell | None = None
         self._goal: np.ndarray | None = None
         self.last_report: Any = None
 
@@ -60,7 +65,7 @@ class DoughSim(Robot):
 
     @property
     def is_connected(self) -> bool:
-        return self._cell is not None
+        return self._sim is not None
 
     @property
     def is_calibrated(self) -> bool:
@@ -77,8 +82,9 @@ class DoughSim(Robot):
 
     # --- connection -------------------------------------------------------------------------------------------
     def connect(self, calibrate: bool = True) -> None:
-        if self._cell is not None:
+        if self._sim is not None:
             raise DeviceAlreadyConnectedError(f"{self} is already connected")
+        from lerobot_dough.envs.sim_cell import SimulatedCell
         from lerobot_dough.sim import CellConfig, DoughCell
 
         cfg = CellConfig.preset(self.config.fidelity)  # type: ignore[arg-type]
@@ -89,32 +95,32 @@ class DoughSim(Robot):
             randomize_colors=self.config.randomize_appearance,
             camera_noise_std=self.config.camera_noise_std,
         )
-        self._cell = DoughCell(cfg, seed=self.config.seed)
-        self._cell.reset(seed=self.config.seed)
+        self._sim = SimulatedCell(DoughCell(cfg, seed=self.config.seed), display=True)
+        self._sim.reset(seed=self.config.seed, observe=False)
         logger.info("%s connected (fidelity %s, device %s)", self, self.config.fidelity, self.config.device)
 
     def disconnect(self) -> None:
-        if self._cell is None:
+        if self._sim is None:
             raise DeviceNotConnectedError(f"{self} is not connected")
-        self._cell = None
+        self._sim = None
 
-    def _require(self) -> Any:
-        if self._cell is None:
+    def _require(self) -> SimulatedCell:
+        if self._sim is None:
             raise DeviceNotConnectedError(f"{self} is not connected; run connect() first")
-        return self._cell
+        return self._sim
 
     # --- Robot API --------------------------------------------------------------------------------------------
     def get_observation(self) -> RobotObservation:
-        cell = self._require()
-        obs: dict[str, Any] = array_to_action(cell.gripper_state)
-        obs[self.config.camera_key] = cell.render_display()
+        seen = self._require().observe()
+        obs: dict[str, Any] = action_to_dict(seen.state)
+        obs[self.config.camera_key] = seen.display
         return obs
 
     def send_action(self, action: RobotAction) -> RobotAction:
-        cell = self._require()
-        arr = action_to_array(action)
+        sim = self._require()
+        arr = as_action(action)
         t0 = time.monotonic()
-        report = cell.step(arr)
+        report = sim.step(arr, observe=False).report
         self.last_report = report
         if report.clamped:
             logger.warning(
@@ -124,17 +130,17 @@ class DoughSim(Robot):
             )
         if self.config.realtime:
             time.sleep(max(0.0, float(report.duration) - (time.monotonic() - t0)))
-        return array_to_action(report.executed)
+        return action_to_dict(report.executed)
 
     # --- extras for recorders and the game ------------------------------------------------------------------
     @property
     def cell(self) -> Any:
         """The underlying ``DoughCell`` (connected robots only)."""
-        return self._require()
+        return self._require().cell
 
     def reset(self, layout: Any = None, gripper: np.ndarray | None = None, seed: int | None = None) -> None:
         """Put new dough in the cell (``lerobot_dough.sim.DoughLayout``; default: one block) and move the gripper."""
-        self._require().reset(layout, gripper, seed)
+        self._require().reset(layout, gripper, seed, observe=False)
 
     def set_goal(self, goal: np.ndarray | None) -> None:
         """The goal relief used by ``iou()`` (None clears it)."""
@@ -151,10 +157,7 @@ class DoughSim(Robot):
 
     def iou(self, goal: np.ndarray | None = None) -> float:
         """IoU of the current (policy-size) camera image with ``goal`` (default: the goal set with set_goal)."""
-        from lerobot_dough.reward import compute_reward
-
         goal = self._goal if goal is None else goal
         if goal is None:
             raise ValueError("no goal: pass one or call set_goal() first")
-        image = policy_image(self._require().render_display())
-        return float(compute_reward(image, goal).iou)
+        return float(self._require().observe(goal).iou)

@@ -16,7 +16,7 @@ from lerobot.robots.config import RobotConfig
 
 from lerobot_dough.constants import CAMERA_NATIVE_HW
 from lerobot_dough.robots.features import CAMERA_KEY
-from lerobot_dough.robots.ur5_robotiq.fake import TOOL_ACCELERATION_MAX, TOOL_SPEED_MAX
+from lerobot_dough.robots.ur5_robotiq.limits import TOOL_ACCELERATION_MAX, TOOL_SPEED_MAX
 from lerobot_dough.robots.ur5_robotiq.robotiq_modbus import READ_ADDRESS_LEGACY, WRITE_ADDRESS_LEGACY
 
 #: Tag on the middle fingertip facing the camera, in the TCP frame of the default 'tool down' orientation
@@ -168,7 +168,9 @@ class UR5RobotiqConfig(RobotConfig):
                 f"{self.max_acceleration_m_s2}]"
             )
         if not 0 < self.stop_deceleration_m_s2 <= TOOL_ACCELERATION_MAX:
-            raise ValueError(f"stop_deceleration_m_s2={self.stop_deceleration_m_s2} must be in (0, 150]")
+            raise ValueError(
+                f"stop_deceleration_m_s2={self.stop_deceleration_m_s2} must be in (0, {TOOL_ACCELERATION_MAX}]"
+            )
         for name in ("workspace_x", "workspace_y", "workspace_y_m", "workspace_z_m"):
             lo_hi = getattr(self, name)
             if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:

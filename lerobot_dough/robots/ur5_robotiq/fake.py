@@ -18,13 +18,12 @@ from typing import Any
 import numpy as np
 
 from lerobot_dough.robots.geometry import make_transform, matrix_to_rotvec, rotvec_to_matrix
-
-#: ur-rtde's range checks for moveL (UR tool speed and acceleration limits).
-TOOL_SPEED_MAX: float = 3.0
-TOOL_ACCELERATION_MAX: float = 150.0
-#: UR5 reach (m); poses closer than the inner radius are refused as singular.
-UR5_REACH_M: float = 0.85
-UR5_INNER_RADIUS_M: float = 0.12
+from lerobot_dough.robots.ur5_robotiq.limits import (
+    TOOL_ACCELERATION_MAX,
+    TOOL_SPEED_MAX,
+    UR5_INNER_RADIUS_M,
+    UR5_REACH_M,
+)
 
 
 class FakeURController:

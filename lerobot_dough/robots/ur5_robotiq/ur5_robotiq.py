@@ -33,6 +33,7 @@ from lerobot.lerobot_types import RobotAction, RobotObservation
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
+from lerobot_dough.actions import action_to_dict, as_action
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, GAMMA_INDEX
 from lerobot_dough.robots.calibration import CameraCalibration, TagDetector, collect_views, solve_base_camera
 from lerobot_dough.robots.errors import (
@@ -42,8 +43,6 @@ from lerobot_dough.robots.errors import (
     RobotSafetyError,
 )
 from lerobot_dough.robots.features import (
-    action_to_array,
-    array_to_action,
     dough_action_features,
     dough_observation_features,
 )
@@ -340,7 +339,7 @@ class UR5Robotiq(Robot):
                 "--robot.type=ur5_robotiq ...` first"
             )
         cfg = self.config
-        requested = action_to_array(action)
+        requested = as_action(action)
         sent = requested.copy()
         reasons: list[str] = []
         for i, (name, (lo, hi)) in enumerate(
@@ -381,7 +380,7 @@ class UR5Robotiq(Robot):
         self.gripper.move(report.gripper_position, cfg.gripper_speed, cfg.gripper_force, wait=False)
         self.arm.move_l(report.pose)
         self.gripper.wait_until_stopped(report.gripper_position, timeout_s=cfg.gripper_motion_timeout_s)
-        return array_to_action(report.sent)
+        return action_to_dict(report.sent)
 
     def _camera_image(self) -> np.ndarray:
         cam = self.cameras[self.config.camera_key]
@@ -413,6 +412,6 @@ class UR5Robotiq(Robot):
     def get_observation(self) -> RobotObservation:
         if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected; run connect() first")
-        obs: dict[str, Any] = array_to_action(self.measured_state())
+        obs: dict[str, Any] = action_to_dict(self.measured_state())
         obs[self.config.camera_key] = self._camera_image()
         return obs

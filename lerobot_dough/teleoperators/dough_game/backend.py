@@ -14,12 +14,15 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 
 from lerobot_dough.constants import ACTION_NAMES, DISPLAY_IMAGE_HW, STATE_NAMES
+
+if TYPE_CHECKING:
+    from lerobot_dough.envs.sim_cell import CellStep, SimulatedCell
 
 logger = logging.getLogger(__name__)
 
@@ -89,41 +92,61 @@ class CellBackend(Protocol):
 
 
 class SimCellBackend:
-    """The simulated cell (``lerobot_dough.sim.DoughCell``), driven in-process."""
+    """The simulated cell (``lerobot_dough.sim.DoughCell``), driven in-process through the stepping loop that the
+    env and the ``dough_sim`` robot use (``lerobot_dough.envs.sim_cell.SimulatedCell``, display camera)."""
 
     live = False
 
     def __init__(self, cell: Any = None, seed: int = 0, config: Any = None):
-        self._cell = cell
+        self._sim: SimulatedCell | None = None
+        if cell is not None:
+            self._sim = _display_cell(cell)
         self._config = config
         self._seed = seed
 
     @property
-    def cell(self) -> Any:
-        if self._cell is None:
+    def sim(self) -> SimulatedCell:
+        """The stepping loop (connected backends only)."""
+        if self._sim is None:
             raise CellOutage("the simulated cell is not connected")
-        return self._cell
+        return self._sim
+
+    @property
+    def cell(self) -> Any:
+        """The ``DoughCell`` itself (connected backends only)."""
+        return self.sim.cell
 
     def connect(self) -> None:
-        if self._cell is None:
+        if self._sim is None:
             from lerobot_dough.sim import CellConfig, DoughCell
 
-            self._cell = DoughCell(self._config or CellConfig(), seed=self._seed)
-            self._cell.reset(seed=self._seed)  # the cell holds no dough (and renders nothing) before a reset
+            self._sim = _display_cell(DoughCell(self._config or CellConfig(), seed=self._seed))
+            # the cell holds no dough (and renders nothing) before a reset
+            self._sim.reset(seed=self._seed, observe=False)
 
     def reset(self, seed: int | None = None) -> CellObservation:
-        self.cell.reset(seed=seed)
-        return self.observe()
+        return _cell_observation(self.sim.reset(seed=seed))
 
     def observe(self) -> CellObservation:
-        return CellObservation.make(self.cell.render_display(), self.cell.gripper_state)
+        return _cell_observation(self.sim.observe())
 
     def act(self, action: np.ndarray) -> CellObservation:
-        self.cell.step(np.asarray(action, dtype=np.float32))
-        return self.observe()
+        # float32, as the game records the action: the cell executes exactly what the dataset holds
+        return _cell_observation(self.sim.step(np.asarray(action, dtype=np.float32)))
 
     def disconnect(self) -> None:
-        self._cell = None
+        self._sim = None
+
+
+def _display_cell(cell: Any) -> SimulatedCell:
+    from lerobot_dough.envs.sim_cell import SimulatedCell
+
+    return SimulatedCell(cell, display=True)
+
+
+def _cell_observation(seen: CellStep) -> CellObservation:
+    assert seen.display is not None  # a display cell renders the display image
+    return CellObservation.make(seen.display, seen.state)
 
 
 class RobotBackend:

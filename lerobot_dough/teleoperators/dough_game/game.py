@@ -18,13 +18,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from lerobot_dough.actions import InvalidActionError, as_action
 from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
     ABS_ACTION_LOW,
     DISPLAY_IMAGE_HW,
     FREE_MODE_TASK,
     GAMMA_INDEX,
-    GAMMA_VALUES,
     GOAL_LINE_COLORS,
     GOAL_LINE_DASH,
     GOAL_LINE_WIDTH,
@@ -77,20 +77,6 @@ class Session:
     episode_transitions: int = 0
     proposals: list[list[float]] = field(default_factory=list)
     episodes: list[int] = field(default_factory=list)
-
-
-def check_action(action: Any) -> np.ndarray:
-    """Validate an absolute action <x, y, gamma, d> (finite, in range, gamma in {-1, 0, 1})."""
-    arr = np.asarray(action, dtype=np.float32).reshape(-1)
-    if arr.shape != (4,) or not np.all(np.isfinite(arr)):
-        raise GameError(f"an action is 4 finite values <x, y, gamma, d>, got {np.asarray(action).tolist()}")
-    if (
-        np.any(arr < ABS_ACTION_LOW)
-        or np.any(arr > ABS_ACTION_HIGH)
-        or float(arr[GAMMA_INDEX]) not in GAMMA_VALUES
-    ):
-        raise GameError(f"action {arr.tolist()} is out of range (x, y, d in [0, 1]; gamma in {{-1, 0, 1}})")
-    return arr
 
 
 class GameController:
@@ -304,8 +290,16 @@ class GameController:
 
     # --- turns ---------------------------------------------------------------------------------------------
     def click(self, action: Any, *, correction: bool | None = None) -> None:
-        """Execute a player's action and record the transition (thesis 5.1: one click = one turn)."""
-        act = check_action(action)
+        """Execute a player's action and record the transition (thesis 5.1: one click = one turn).
+
+        ``action`` is an absolute <x, y, gamma, d> (a 4-sequence or an ``{x, y, gamma, d}`` dict); one that
+        is not valid or out of range raises :class:`GameError` before anything moves.
+        """
+        try:
+            # float32: the dtype the dataset and the backends store, so proposals compare exactly.
+            act = as_action(action, in_range=True).astype(np.float32)
+        except InvalidActionError as exc:
+            raise GameError(str(exc)) from None
         with self._lock:
             s = self._require_session()
             self._require_idle()
@@ -406,7 +400,7 @@ class GameController:
             raw = np.asarray(self.proposer(self.policy_inputs()), dtype=np.float32).reshape(-1)
             proposal = np.clip(raw, ABS_ACTION_LOW, ABS_ACTION_HIGH)
             proposal[GAMMA_INDEX] = float(np.clip(np.round(proposal[GAMMA_INDEX]), -1, 1))
-            self.proposal = check_action(proposal)
+            self.proposal = as_action(proposal, name="policy proposal", in_range=True).astype(np.float32)
         except Exception as exc:  # a broken policy must not end the session: the player just corrects
             logger.warning("policy proposal failed: %s", exc)
             self.proposal = None

@@ -120,13 +120,3 @@ def _write_card(cfg: PlayConfig) -> None:
         write_dataset_card(LeRobotDataset(cfg.repo_id, root=cfg.root))
     except Exception as err:  # cleanup after the server stopped: must not hide why it stopped
         logger.warning("could not write the dataset card of %s: %s", cfg.root, err)
-
-
-def main(argv: list[str] | None = None) -> None:
-    from lerobot_dough.utils.cli import run_command
-
-    run_command(PlayConfig, play, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -10,10 +10,7 @@ from __future__ import annotations
 import json
 from typing import Annotated, Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
-
-from lerobot_dough.constants import ABS_ACTION_HIGH, ABS_ACTION_LOW, GAMMA_VALUES
 
 #: Largest text frame accepted from a browser; real messages are well under 200 bytes.
 MAX_MESSAGE_BYTES = 2048
@@ -46,16 +43,10 @@ class Click(_Message):
     gamma: Gamma
     d: Unit
 
-    def as_array(self) -> np.ndarray:
-        action = np.array([self.x, self.y, self.gamma, self.d], dtype=np.float32)
-        # Belt and braces: the schema already bounds each field, this guards the constants' contract.
-        if (
-            np.any(action < ABS_ACTION_LOW)
-            or np.any(action > ABS_ACTION_HIGH)
-            or self.gamma not in GAMMA_VALUES
-        ):
-            raise ValueError(f"action {action.tolist()} is out of range")
-        return action
+    @property
+    def action(self) -> dict[str, float]:
+        """The click as an action dict; the game checks it with ``lerobot_dough.actions.as_action``."""
+        return {"x": self.x, "y": self.y, "gamma": self.gamma, "d": self.d}
 
 
 class Accept(_Message):

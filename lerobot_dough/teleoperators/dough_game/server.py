@@ -307,7 +307,7 @@ class GameHub:
                 if self.game.session is None and self.game.outage is None:
                     self.controller_id = None
             elif isinstance(msg, Click):
-                await self.run_in_worker(self.game.click, msg.as_array())
+                await self.run_in_worker(self.game.click, msg.action)
             elif isinstance(msg, Accept):
                 await self.run_in_worker(self.game.accept)
             elif isinstance(msg, Next):

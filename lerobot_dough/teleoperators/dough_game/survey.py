@@ -175,13 +175,3 @@ def survey_report(cfg: SurveyReportConfig) -> SurveySummary:
     print(f"SUS items with a mean contribution below 3: {', '.join(weak) or 'none'}")
     logger.info("figures written to %s", cfg.output_dir)
     return summary
-
-
-def main(argv: list[str] | None = None) -> None:
-    from lerobot_dough.utils.cli import run_command
-
-    run_command(SurveyReportConfig, survey_report, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -7,14 +7,14 @@ import csv
 import numpy as np
 import pytest
 
-from lerobot_dough.experiment.metrics import (
+from lerobot_dough.experiment.report import markdown_table, write_report_files
+from lerobot_dough.reward.metrics import (
     AttemptResult,
     best_improvement,
     improvement_band,
     last_improvement,
     mean_table,
 )
-from lerobot_dough.experiment.report import markdown_table, write_report_files
 
 
 def test_last_and_best_improvement() -> None:

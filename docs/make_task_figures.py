@@ -1,6 +1,6 @@
 """Figures of docs/tasks.md: the five goal shapes (thesis Fig. 4.5) and the evaluation tasks (Fig. 6.6).
 
-``python -m lerobot_dough.envs.figures --out docs/images`` renders ``goals.png`` and ``tasks.png``: every task's
+``python docs/make_task_figures.py --out docs/images`` renders ``goals.png`` and ``tasks.png``: every task's
 start state s_0 with its goal outline (magenta, dashed) next to the state its reference script reaches.
 """
 

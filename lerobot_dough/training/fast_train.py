@@ -1,4 +1,4 @@
-"""``lerobot-dough train``: fast IQL training for small offline datasets.
+"""Fast IQL training for small offline datasets (the command: ``lerobot-dough train``, ``scripts/train.py``).
 
 Same policy, losses and processors as ``lerobot-train --policy.type=iql``, but the whole dataset is decoded
 once into a pre-processed tensor replay buffer on the training device, batches are gathered with device-side
@@ -50,31 +50,25 @@ from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK, PRETR
 from lerobot.utils.random_utils import set_seed
 from tqdm import tqdm
 
-from lerobot_dough.dataset.splits import SPLITS_FILE, load_splits
+from lerobot_dough.dataset.splits import choose_test_episodes
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-from lerobot_dough.policies.iql.features import (
+from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.training.data import FastDatasetConfig, open_dataset
+from lerobot_dough.training.features import (
     FeatureEncoder,
     FeatureViewConfig,
     encoder_digest,
     load_cache,
     save_cache,
 )
-from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
-from lerobot_dough.policies.iql.replay_buffer import ReplayBuffer
-from lerobot_dough.policies.iql.train_step import TrainStep
-from lerobot_dough.utils.cli import run_command
+from lerobot_dough.training.replay_buffer import ReplayBuffer
+from lerobot_dough.training.train_step import TrainStep
 
 logger = logging.getLogger(__name__)
 
-
-@dataclass
-class FastDatasetConfig:
-    #: Dataset repo id (``user/name``), as in ``lerobot-train --dataset.repo_id``.
-    repo_id: str = "local/dough"
-    #: Local dataset folder (LeRobot v3 layout); None = the LeRobot home / Hub cache.
-    root: str | None = None
-    #: Train on these episodes only (default: all of them).
-    episodes: list[int] | None = None
+#: Seed of the random hold-out without --test_episodes or a split file: fixed, not --seed, so that runs with
+#: different seeds are measured on the same episodes.
+SPLIT_SEED = 0
 
 
 @dataclass
@@ -97,10 +91,11 @@ class FastTrainConfig:
     save_freq: int = 0
     #: Held-out action MAE every N steps (0 = only at the end).
     eval_freq: int = 5000
-    #: Episodes held out for the action MAE; empty = the dataset's split (meta/dough_splits.json), else the last
-    #: ``test_fraction`` of the episodes.
+    #: Episodes held out for the action MAE; empty = the dataset's split (meta/dough_splits.json), else a
+    #: seeded random ``test_fraction`` of the episodes.
     test_episodes: list[int] = field(default_factory=list)
-    #: Fraction of the episodes held out (the last ones) without --test_episodes or a split file.
+    #: Fraction of the episodes held out (random, the same for every --seed) without --test_episodes or a split
+    #: file; 0 = none.
     test_fraction: float = 0.1
     #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
     #: the dataset's ``keyframe`` column, if it has one.
@@ -159,27 +154,13 @@ class FastTrainConfig:
 def _split_episodes(
     buffer: ReplayBuffer, cfg: FastTrainConfig
 ) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-    """(train frames, test frames, test episodes): ``--test_episodes``, else the dataset's split file, else the
-    last ``--test_fraction`` of the episodes."""
-    episodes = sorted(int(e) for e in torch.unique(buffer.episode_index).tolist())
-    split_file = Path(cfg.dataset.root) / SPLITS_FILE if cfg.dataset.root else None
-    if cfg.test_episodes:
-        test, source = sorted(cfg.test_episodes), "--test_episodes"
-    elif split_file is not None and split_file.is_file():
-        test, source = sorted(int(e) for e in load_splits(cfg.dataset.root)["test"]), str(split_file)
-    else:
-        n_test = int(len(episodes) * cfg.test_fraction)
-        test = episodes[len(episodes) - n_test :] if n_test > 0 else []
-        source = f"the last {cfg.test_fraction:.0%} of the episodes"
-    unknown = sorted(set(test) - set(episodes))
-    if unknown:
-        raise ValueError(
-            f"test episodes {unknown} (from {source}) are not in the dataset (episodes "
-            f"{episodes[0]}..{episodes[-1]})."
-        )
-    train = [e for e in episodes if e not in set(test)]
-    if not train:
-        raise ValueError("no training episodes left after holding out the test episodes.")
+    """(train frames, test frames, test episodes) by the shared rule (``dataset.splits.choose_test_episodes``):
+    ``--test_episodes``, else the dataset's split file, else a random ``--test_fraction`` of the episodes,
+    seeded by ``SPLIT_SEED`` rather than ``--seed`` so that every training seed holds out the same ones."""
+    episodes = torch.unique(buffer.episode_index).tolist()
+    train, test, source = choose_test_episodes(
+        episodes, cfg.test_episodes or None, cfg.dataset.root, cfg.test_fraction, SPLIT_SEED
+    )
     if test:
         logger.info("Held out %d of %d episodes for the action MAE (%s)", len(test), len(episodes), source)
     else:
@@ -316,23 +297,6 @@ def _feature_buffer(
     return buffer
 
 
-def open_dataset(repo_id: str, root: str | Path | None, episodes: list[int] | None = None) -> LeRobotDataset:
-    """A training dataset; a dough dataset (one declaring a goal column) is checked against the dough schema
-    first, so that a wrong goal width, a damaged file or a missing ``meta/info.json`` is named, not hit later."""
-    from lerobot_dough.constants import OBS_GOAL
-    from lerobot_dough.dataset.schema import load_dough_dataset
-
-    if root is not None:
-        info = Path(root) / "meta" / "info.json"
-        try:
-            features = json.loads(info.read_text()).get("features", {}) if info.is_file() else None
-        except (ValueError, UnicodeDecodeError):
-            features = None  # damaged: load_dough_dataset says how
-        if features is None or OBS_GOAL in features:
-            return load_dough_dataset(repo_id, root=root, episodes=episodes)
-    return LeRobotDataset(repo_id, root=root, episodes=episodes)
-
-
 def build_buffer(
     cfg: FastTrainConfig, dataset: LeRobotDataset, policy: IQLPolicy, preprocessor, device: torch.device
 ) -> ReplayBuffer:
@@ -438,7 +402,7 @@ def _evaluate(
 def _evaluate_env(
     policy: IQLPolicy, preprocessor, postprocessor, env, cfg: FastTrainConfig, step: int
 ) -> dict:
-    from lerobot_dough.policies.iql.gym_eval import env_returns
+    from lerobot_dough.training.gym_eval import env_returns
 
     returns = env_returns(policy, preprocessor, postprocessor, env, cfg.eval_episodes, cfg.eval_env_seed)
     row = {"step": step, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns))}
@@ -490,7 +454,7 @@ def train(cfg: FastTrainConfig) -> Path:
 
     env = None
     if cfg.eval_env:
-        from lerobot_dough.policies.iql.gym_eval import check_env_matches, make_eval_env
+        from lerobot_dough.training.gym_eval import check_env_matches, make_eval_env
 
         env = make_eval_env(cfg.eval_env)
         check_env_matches(policy, env, cfg.eval_env)
@@ -545,14 +509,3 @@ def train(cfg: FastTrainConfig) -> Path:
     if env is not None:
         env.close()
     return ckpt
-
-
-def main(argv: list[str] | None = None) -> None:
-    from lerobot_dough.policies.iql.train_args import normalize_args
-
-    # lerobot-train's habits: --policy.type=iql and its config files (see train_args.py).
-    run_command(FastTrainConfig, train, argv, rewrite_args=normalize_args)
-
-
-if __name__ == "__main__":
-    main()

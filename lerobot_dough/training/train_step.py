@@ -22,14 +22,14 @@ from collections.abc import Callable
 import torch
 from torch import Tensor, nn
 
-from lerobot_dough.policies.iql.adam import (
+from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+from lerobot_dough.training.adam import (
     adam_bias_corrections,
     adam_update_,
     init_adam_state,
     steps_in_lockstep,
     supports_adam_update,
 )
-from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 
 
 class _Loss(nn.Module):
@@ -93,7 +93,7 @@ class TrainStep:
                 torch._dynamo.reset()
             if compile and compile_mode == "default":
                 # imports Inductor
-                from lerobot_dough.policies.iql.compile_passes import (
+                from lerobot_dough.training.compile_passes import (
                     UnfuseBiasAddmm,
                     skip_module_structure_guards,
                 )

@@ -22,8 +22,8 @@ from torch import Tensor
 from tqdm import tqdm
 
 from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, OBS_RELIEF, REWARD
-from lerobot_dough.policies.iql.features import FeatureEncoder
 from lerobot_dough.policies.iql.modeling_iql import IMAGE_FEATURES
+from lerobot_dough.training.features import FeatureEncoder
 
 logger = logging.getLogger(__name__)
 

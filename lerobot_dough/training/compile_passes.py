@@ -1,4 +1,11 @@
-"""Inductor graph passes for the compiled IQL step (imported only when compiling: Inductor is slow to import)."""
+"""Inductor graph passes for the compiled IQL step (imported only when compiling: Inductor is slow to import).
+
+Private PyTorch API: ``torch._inductor.custom_graph_pass`` (``CustomGraphPass``, ``get_hash_for_files``), the
+only way to hand Inductor a post-grad graph pass (its ``post_grad_custom_post_pass`` option) that its FX graph
+cache can key on; and Dynamo's guard entries (``guard_type``, ``orig_guard.source``) for ``guard_filter_fn``.
+Both may change between PyTorch releases; the compiled-step tests (tests/policies/test_iql_train_step.py)
+catch it.
+"""
 
 from __future__ import annotations
 

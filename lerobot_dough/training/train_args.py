@@ -39,7 +39,8 @@ def _lerobot_train_only() -> tuple[set[str], set[str]]:
     from lerobot.configs.default import DatasetConfig
     from lerobot.configs.train import TrainPipelineConfig
 
-    from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, FastTrainConfig
+    from lerobot_dough.training.data import FastDatasetConfig
+    from lerobot_dough.training.fast_train import FastTrainConfig
 
     return (
         _field_names(TrainPipelineConfig) - _field_names(FastTrainConfig),

@@ -6,10 +6,11 @@ policy-size image, the absolute state, the goal, the absolute action actually se
 next image with the goal, and a terminal frame per episode. IoU is computed from the camera image with
 ``lerobot_dough.reward`` for every robot, so sim and real go through the same code.
 
-Action sources (``--source``): ``random`` (uniform actions), ``scripted`` (a simple goal-directed dent/push
-heuristic on the image-derived dough mask), ``teleop`` (any LeRobot teleoperator, e.g. ``--teleop.type=dough_game``)
-and ``policy`` (a LeRobot checkpoint ``--policy_path=.../pretrained_model`` whose post-processor returns absolute
-actions). Episodes follow the game: the goals of ``--goals`` in order, one episode each, x offset randomised.
+Action sources (``--source``): ``random`` (uniform actions), ``scripted`` (the dataset's scripted player,
+``lerobot_dough.dataset.demonstrator``, on the image-derived dough mask: what ``lerobot-dough collect`` plays),
+``teleop`` (any LeRobot teleoperator, e.g. ``--teleop.type=dough_game``) and ``policy`` (a LeRobot checkpoint
+``--policy_path=.../pretrained_model``, run by ``lerobot_dough.policies.runner``, which makes relative outputs
+absolute). Episodes follow the game: the goals of ``--goals`` in order, one episode each, x offset randomised.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from lerobot.robots.config import RobotConfig
 from lerobot.teleoperators.config import TeleoperatorConfig
 from tqdm import tqdm
 
+from lerobot_dough.actions import action_to_dict, as_action
 from lerobot_dough.constants import (
     DATASET_FPS,
     GOAL_NAMES,
@@ -34,12 +36,7 @@ from lerobot_dough.constants import (
     POLICY_IMAGE_SIZE,
     TABLE_ROW_FRACTION,
 )
-from lerobot_dough.robots.features import (
-    action_to_array,
-    array_to_action,
-    policy_image,
-    state_from_observation,
-)
+from lerobot_dough.robots.features import policy_image, state_from_observation
 
 logger = logging.getLogger(__name__)
 
@@ -109,6 +106,9 @@ class RecordConfig:
 
 # --- action sources ---------------------------------------------------------------------------------------------
 class ActionSource(Protocol):
+    """Absolute actions for a robot observation and the episode's goal."""
+
+    def reset(self) -> None: ...  # a new episode (goal) starts
     def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray: ...
     def close(self) -> None: ...
 
@@ -118,6 +118,9 @@ class RandomSource:
 
     def __init__(self, rng: np.random.Generator) -> None:
         self.rng = rng
+
+    def reset(self) -> None:
+        pass
 
     def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
         r = self.rng
@@ -130,29 +133,33 @@ class RandomSource:
 
 
 class ScriptedSource:
-    """Dent where the dough stands highest above the goal, with the closed gripper, plus noise.
+    """The dataset's scripted player (``ScriptedDemonstrator``, one sampled ``PlayerProfile``) on a robot.
 
-    Reads only what a player sees: the dough mask of the policy image and the goal relief.
+    It reads only what a player sees: the policy image, the goal and the gripper state, plus the running score
+    (the IoU of the image with the goal) after each of its actions. Episode ends stay the command's
+    (``--iou_target``, ``--max_steps``), not the player's "Next goal".
     """
 
-    def __init__(self, rng: np.random.Generator, noise: float = 0.02) -> None:
-        self.rng, self.noise = rng, noise
+    def __init__(self, rng: np.random.Generator, max_steps: int | None = None) -> None:
+        from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
+
+        self.demonstrator = ScriptedDemonstrator(PlayerProfile.sample(rng, max_steps), rng)
+        self._acted = False
+
+    def reset(self) -> None:
+        self.demonstrator.reset()
+        self._acted = False
 
     def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
-        from lerobot_dough.reward import dough_mask, relief_from_mask, resample_goal
+        from lerobot_dough.reward import compute_reward
 
         image = policy_image(_camera_image(observation))
-        relief = relief_from_mask(dough_mask(image))
-        target = resample_goal(np.asarray(goal, dtype=np.float32), relief.shape[0])
-        excess = relief - target
-        col = int(np.argmax(excess))
-        x = (col + 0.5) / relief.shape[0]
-        y = TABLE_ROW_FRACTION - float(max(target[col], 0.0))
-        if excess[col] <= 0.01:  # nothing sticks out: push the lowest-missing column's neighbour sideways
-            x = float(self.rng.uniform(0.2, 0.8))
-            y = TABLE_ROW_FRACTION - 0.05
-        jitter = self.rng.normal(0.0, self.noise, 2)
-        return np.array([x + jitter[0], y + jitter[1], 0.0, 0.0])
+        goal = np.asarray(goal, dtype=np.float32)
+        if self._acted:  # the score its last action reached: the player's progress bookkeeping
+            self.demonstrator.wants_next_goal(float(compute_reward(image, goal).iou))
+        self._acted = True
+        planned = self.demonstrator.next_action(image, goal, state_from_observation(observation))
+        return as_action(planned.action)
 
     def close(self) -> None:
         pass
@@ -167,10 +174,13 @@ class TeleopSource:
         self.teleop = make_teleoperator_from_config(config)
         self.teleop.connect()
 
+    def reset(self) -> None:
+        pass
+
     def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
         if self.teleop.feedback_features:
             self.teleop.send_feedback(dict(observation))
-        return action_to_array(self.teleop.get_action())
+        return as_action(self.teleop.get_action())
 
     def close(self) -> None:
         if self.teleop.is_connected:
@@ -178,46 +188,23 @@ class TeleopSource:
 
 
 class PolicySource:
-    """A LeRobot policy checkpoint with its saved pre/post-processors.
+    """A LeRobot policy checkpoint (``PolicyRunner``) fed the robot's observation under the dough keys."""
 
-    The post-processor's output is used as the absolute action, unless the policy's config says it hands on
-    relative dough actions (``output_to="relative"`` with relative actions, e.g. our IQL's default): then the
-    observed state is added back with ``lerobot_dough.actions.to_absolute_action``.
-    """
+    def __init__(self, path: Path, device: str | None = None) -> None:
+        from lerobot_dough.policies.runner import PolicyRunner
 
-    def __init__(self, path: Path) -> None:
-        from lerobot.configs.policies import PreTrainedConfig
-        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+        self.runner = PolicyRunner.from_checkpoint(path, device=device)
 
-        self.config = PreTrainedConfig.from_pretrained(path)
-        self.config.device = "cpu" if self.config.device is None else self.config.device
-        self.policy = get_policy_class(self.config.type).from_pretrained(path, config=self.config)
-        self.policy.eval()
-        self.pre, self.post = make_pre_post_processors(self.config, pretrained_path=str(path))
-        self.relative_output = bool(getattr(self.config, "uses_relative_actions", False)) and (
-            getattr(self.config, "output_to", "absolute") == "relative"
-        )
-        self.policy.reset()
+    def reset(self) -> None:
+        self.runner.reset()
 
     def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
-        import torch
-
-        image = policy_image(_camera_image(observation))
-        state = state_from_observation(observation)
-        batch = {
-            OBS_IMAGE: torch.from_numpy(image).permute(2, 0, 1).float().div(255.0),
-            OBS_STATE: torch.from_numpy(state),
-            OBS_GOAL: torch.from_numpy(np.asarray(goal, dtype=np.float32)),
+        inputs = {
+            OBS_IMAGE: policy_image(_camera_image(observation)),
+            OBS_STATE: state_from_observation(observation),
+            OBS_GOAL: np.asarray(goal, dtype=np.float32),
         }
-        with torch.inference_mode():
-            action = self.post(self.policy.select_action(self.pre(batch)))
-        action = np.asarray(action.detach().cpu() if hasattr(action, "detach") else action, dtype=np.float64)
-        action = action.reshape(-1)
-        if self.relative_output:
-            from lerobot_dough.actions import to_absolute_action
-
-            action = to_absolute_action(action, state.astype(np.float64))
-        return action_to_array(action)
+        return self.runner.act(inputs)
 
     def close(self) -> None:
         pass
@@ -234,7 +221,7 @@ def make_source(cfg: RecordConfig, rng: np.random.Generator) -> ActionSource:
     if cfg.source == "random":
         return RandomSource(rng)
     if cfg.source == "scripted":
-        return ScriptedSource(rng)
+        return ScriptedSource(rng, max_steps=cfg.max_steps)
     if cfg.source == "teleop":
         assert cfg.teleop is not None
         return TeleopSource(cfg.teleop)
@@ -256,6 +243,7 @@ def record_episodes(robot: Any, source: ActionSource, cfg: RecordConfig, recorde
             robot.reset(seed=cfg.seed + e)
         if hasattr(robot, "set_goal"):
             robot.set_goal(goal)
+        source.reset()
         obs = robot.get_observation()
         image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
         iou = float(compute_reward(image, goal).iou)
@@ -271,7 +259,7 @@ def record_episodes(robot: Any, source: ActionSource, cfg: RecordConfig, recorde
             for _ in range(cfg.max_steps):
                 state = state_from_observation(obs)
                 action = source(obs, goal)
-                sent = action_to_array(robot.send_action(array_to_action(action)))
+                sent = as_action(robot.send_action(action_to_dict(action)))
                 obs = robot.get_observation()
                 next_image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
                 next_iou = float(compute_reward(next_image, goal).iou)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Command:
-    #: Module exposing ``main(argv: list[str] | None = None) -> None``.
+    #: The command's module in ``lerobot_dough.scripts``, exposing ``main(argv: list[str] | None = None) -> None``.
     module: str
     #: One line for ``lerobot-dough --help``.
     help: str
@@ -29,68 +29,73 @@ class Command:
 #: command name -> its module, summary and config class
 COMMANDS: dict[str, Command] = {
     "collect": Command(
-        "lerobot_dough.dataset.collect",
+        "lerobot_dough.scripts.collect",
         "Record scripted demonstrations in the simulated cell.",
         config="CollectConfig",
     ),
     "import-arrays": Command(
-        "lerobot_dough.dataset.arrays",
+        "lerobot_dough.scripts.import_arrays",
         "A LeRobot dataset from offline-RL arrays (.npz: observations, actions, rewards, terminals).",
         config="ImportArraysConfig",
     ),
     "augment": Command(
-        "lerobot_dough.augment.generate",
+        "lerobot_dough.scripts.augment",
         "Turn a dough dataset into an augmented one (crop/model).",
         config="AugmentConfig",
     ),
     "train-world-model": Command(
-        "lerobot_dough.augment.train_models",
+        "lerobot_dough.scripts.train_world_model",
         "Train the dynamics U-Net and the re-projection diffusion model.",
         config="TrainWorldModelConfig",
     ),
+    "convert-world-model": Command(
+        "lerobot_dough.scripts.convert_world_model",
+        "Rewrite an older models folder's world_model.pt / diffusion.pt as safetensors + JSON.",
+        config="ConvertWorldModelConfig",
+    ),
     "evaluate-model": Command(
-        "lerobot_dough.augment.evaluate_model",
+        "lerobot_dough.scripts.evaluate_model",
         "Thesis Table 6.1: IoU of predicted vs. true test trajectories.",
         config="EvaluateModelConfig",
     ),
     "pretrain": Command(
-        "lerobot_dough.policies.iql.pretrain",
+        "lerobot_dough.scripts.pretrain",
         "Contrastive pre-training of the IQL encoder.",
         config="PretrainConfig",
     ),
     "train": Command(
-        "lerobot_dough.policies.iql.fast_train",
+        "lerobot_dough.scripts.train",
         "Fast IQL training on a small offline dataset.",
         config="FastTrainConfig",
     ),
     "evaluate": Command(
-        "lerobot_dough.experiment.evaluate",
+        "lerobot_dough.scripts.evaluate",
         "Run policies on the 8 evaluation tasks (Tables 6.3/6.4).",
         config="EvaluateConfig",
     ),
     "experiment": Command(
-        "lerobot_dough.experiment.pipeline",
+        "lerobot_dough.scripts.experiment",
         "The thesis's whole protocol as one command.",
         config="ExperimentConfig",
     ),
     "play": Command(
-        "lerobot_dough.teleoperators.dough_game.play",
+        "lerobot_dough.scripts.play",
         "Start the gamified web UI and record.",
         config="PlayConfig",
     ),
     "survey-report": Command(
-        "lerobot_dough.teleoperators.dough_game.survey",
+        "lerobot_dough.scripts.survey_report",
         "SUS / NASA-TLX scores and figures.",
         config="SurveyReportConfig",
     ),
     "record": Command(
-        "lerobot_dough.robots.record", "Record dough-schema episodes from a robot.", config="RecordConfig"
+        "lerobot_dough.scripts.record", "Record dough-schema episodes from a robot.", config="RecordConfig"
     ),
     "calibrate": Command(
-        "lerobot_dough.robots.calibration", "AprilTag camera-to-base calibration.", config="CalibrateConfig"
+        "lerobot_dough.scripts.calibrate", "AprilTag camera-to-base calibration.", config="CalibrateConfig"
     ),
     "sim-info": Command(
-        "lerobot_dough.sim.info",
+        "lerobot_dough.scripts.sim_info",
         "Print the simulated cell's parameters and render a preview.",
         config="SimInfoConfig",
     ),

@@ -28,8 +28,7 @@ from tqdm import tqdm
 from lerobot_dough.constants import OBS_GOAL, OBS_IMAGE
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder
-from lerobot_dough.policies.iql.fast_train import FastDatasetConfig, open_dataset
-from lerobot_dough.utils.cli import run_command
+from lerobot_dough.training.data import FastDatasetConfig, open_dataset
 from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
@@ -210,11 +209,3 @@ def _write_curve(out: Path, history: list[tuple[int, float]], loss_name: str) ->
     fig.tight_layout()
     fig.savefig(out / "loss.png", dpi=120)
     plt.close(fig)
-
-
-def main(argv: list[str] | None = None) -> None:
-    run_command(PretrainConfig, pretrain, argv)
-
-
-if __name__ == "__main__":
-    main()

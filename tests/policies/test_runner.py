@@ -1,0 +1,202 @@
+"""``PolicyRunner``: one loader and one relative/absolute rule for the evaluation, the record command and the
+game's correction mode, through both front-ends (env observations and dough dataset keys)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from iql_data import SMALL
+
+from lerobot_dough.actions import to_absolute_action
+from lerobot_dough.constants import DISPLAY_IMAGE_HW, GOAL_WIDTH, OBS_GOAL, OBS_IMAGE, OBS_STATE
+from lerobot_dough.policies.iql.configuration_iql import IQLConfig
+from lerobot_dough.policies.runner import PolicyRunner, outputs_relative
+
+#: (output_to, relative_actions) of the three kinds of checkpoint.
+KINDS: dict[str, tuple[str, bool]] = {
+    "relative_output": ("relative", True),  # the IQL default: the post-processor hands on relative actions
+    "absolute_output": ("absolute", True),  # the post-processor adds the state back itself
+    "absolute_policy": (
+        "relative",
+        False,
+    ),  # learned absolute actions: nothing to add, whatever output_to says
+}
+STATE = np.array([0.3, 0.4, 1.0, 0.2], dtype=np.float32)
+#: What the stubbed network outputs (a relative action for the relative policies, an absolute one otherwise).
+NET_OUT = np.array([0.25, 0.125, 1.0, 0.5], dtype=np.float32)
+#: NET_OUT made absolute with STATE: x, y, d add up; gamma takes the cyclic step +1 from +90 deg to -90 deg.
+NET_OUT_FROM_STATE = np.array([0.55, 0.525, -1.0, 0.7])
+EXPECTED = {
+    "relative_output": NET_OUT_FROM_STATE,
+    "absolute_output": NET_OUT_FROM_STATE,
+    "absolute_policy": NET_OUT,
+}
+
+
+@pytest.fixture(scope="module")
+def checkpoints(dough_like_root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Untrained tiny IQL checkpoints of each kind, with identical weights (same seed, same architecture)."""
+    from lerobot.datasets import LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    meta = LeRobotDatasetMetadata("test/dough_like", root=dough_like_root)
+    out = {}
+    for kind, (output_to, relative) in KINDS.items():
+        cfg = IQLConfig(device="cpu", output_to=output_to, relative_actions=relative, **SMALL)
+        torch.manual_seed(0)
+        policy = make_policy(cfg, ds_meta=meta)
+        pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+        path = tmp_path_factory.mktemp(kind) / "pretrained_model"
+        for part in (policy, pre, post):
+            part.save_pretrained(path)
+        out[kind] = path
+    return out
+
+
+def _image(seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (128, 128, 3), dtype=np.uint8)
+
+
+def _goal() -> np.ndarray:
+    goal = np.zeros(GOAL_WIDTH, dtype=np.float32)
+    goal[40:90] = 0.3
+    return goal
+
+
+def _env_obs() -> dict[str, np.ndarray]:
+    return {"pixels": _image(), "agent_pos": STATE.copy(), "environment_state": _goal()}
+
+
+def _dough_inputs() -> dict[str, np.ndarray]:
+    return {OBS_IMAGE: _image(), OBS_STATE: STATE.copy(), OBS_GOAL: _goal()}
+
+
+def _run_env(path: Path) -> np.ndarray:
+    runner = PolicyRunner.from_checkpoint(path)
+    runner.reset()
+    return runner.act_env(_env_obs(), "dent")
+
+
+def _run_dough_keys(path: Path) -> np.ndarray:
+    runner = PolicyRunner.from_checkpoint(path)
+    runner.reset()
+    return runner.act(_dough_inputs())
+
+
+def _run_evaluation(path: Path) -> np.ndarray:
+    from lerobot_dough.experiment.policies import LeRobotCheckpointPolicy, PolicySpec, load_policy
+
+    policy = load_policy(PolicySpec(name="p", path=str(path)), None, seed=0)
+    assert isinstance(policy, LeRobotCheckpointPolicy)
+    policy.reset()
+    return policy.act(_env_obs(), "dent")
+
+
+def _run_correction(path: Path) -> np.ndarray:
+    from lerobot_dough.teleoperators.dough_game.correction import PolicyProposer
+
+    return PolicyProposer(path)(_dough_inputs())
+
+
+def _run_record(path: Path) -> np.ndarray:
+    from lerobot_dough.scripts.record import PolicySource
+
+    observation: dict[str, object] = dict(zip(("x", "y", "gamma", "d"), STATE.tolist(), strict=True))
+    observation["front"] = np.zeros((*DISPLAY_IMAGE_HW, 3), dtype=np.uint8)
+    source = PolicySource(path, device="cpu")
+    source.reset()
+    return source(observation, _goal())
+
+
+FRONT_ENDS: dict[str, Callable[[Path], np.ndarray]] = {
+    "env": _run_env,
+    "dough_keys": _run_dough_keys,
+    "evaluation": _run_evaluation,
+    "correction": _run_correction,
+    "record": _run_record,
+}
+
+
+@pytest.fixture
+def policy_sees(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, torch.Tensor]]:
+    """Stubs IQL's ``select_action`` with ``NET_OUT``; returns the pre-processed batches it was given."""
+    from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
+
+    seen: list[dict[str, torch.Tensor]] = []
+
+    def select_action(self: IQLPolicy, batch: dict[str, object]) -> torch.Tensor:
+        seen.append({k: v.clone() for k, v in batch.items() if isinstance(v, torch.Tensor)})
+        return torch.from_numpy(NET_OUT).unsqueeze(0)
+
+    monkeypatch.setattr(IQLPolicy, "select_action", select_action)
+    return seen
+
+
+@pytest.mark.parametrize("front_end", list(FRONT_ENDS))
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_every_front_end_returns_the_absolute_action(
+    checkpoints: dict[str, Path], policy_sees: list, kind: str, front_end: str
+) -> None:
+    action = FRONT_ENDS[front_end](checkpoints[kind])
+    assert len(policy_sees) == 1  # one select_action per decision
+    assert action.shape == (4,) and action.dtype == np.float64
+    np.testing.assert_allclose(action, EXPECTED[kind], atol=1e-6)
+
+
+def test_both_front_ends_feed_the_policy_the_same_batch(
+    checkpoints: dict[str, Path], policy_sees: list
+) -> None:
+    runner = PolicyRunner.from_checkpoint(checkpoints["relative_output"])
+    runner.act_env(_env_obs(), "dent")
+    runner.act(_dough_inputs())
+    from_env, from_keys = policy_sees
+    assert set(from_env) == set(from_keys) >= {OBS_IMAGE, OBS_STATE, OBS_GOAL}
+    for key in from_env:
+        torch.testing.assert_close(from_env[key], from_keys[key], rtol=0, atol=0)
+    image = from_keys[OBS_IMAGE]
+    assert image.shape == (1, 3, 128, 128) and image.dtype == torch.float32
+    torch.testing.assert_close(image[0], torch.from_numpy(_image()).permute(2, 0, 1).float() / 255)
+
+
+def test_real_networks_agree_on_the_absolute_action(checkpoints: dict[str, Path]) -> None:
+    """The same weights, unstubbed: the absolute-action policy shows the network's raw output; the relative ones
+    must come out as that output applied to the state, whichever of them adds the state."""
+    raw = _run_env(checkpoints["absolute_policy"])
+    assert raw[2] in (-1.0, 0.0, 1.0)
+    expected = to_absolute_action(raw.astype(np.float32), STATE)
+    for kind in ("relative_output", "absolute_output"):
+        for front_end in ("env", "dough_keys"):
+            action = FRONT_ENDS[front_end](checkpoints[kind])
+            np.testing.assert_allclose(action, expected, atol=1e-6, err_msg=f"{kind} via {front_end}")
+    np.testing.assert_allclose(_run_dough_keys(checkpoints["absolute_policy"]), raw, atol=1e-6)
+
+
+def test_outputs_relative_is_the_one_rule() -> None:
+    def iql(**kwargs: object) -> IQLConfig:
+        return IQLConfig(device="cpu", dough_actions=True, **kwargs)
+
+    assert outputs_relative(iql(output_to="relative", relative_actions=True))
+    assert not outputs_relative(iql(output_to="absolute", relative_actions=True))
+    assert not outputs_relative(iql(output_to="relative", relative_actions=False))
+    assert not outputs_relative(IQLConfig(device="cpu", dough_actions=False, output_to="relative"))
+    assert not outputs_relative(SimpleNamespace(type="act"))  # other policy types: absolute actions
+
+
+def test_runner_errors_name_the_problem(
+    checkpoints: dict[str, Path], tmp_path: Path, policy_sees: list
+) -> None:
+    with pytest.raises(FileNotFoundError, match=r"no config\.json"):
+        PolicyRunner.from_checkpoint(tmp_path)
+    runner = PolicyRunner.from_checkpoint(checkpoints["relative_output"])
+    assert runner.relative_output
+    inputs = _dough_inputs()
+    with pytest.raises(ValueError, match="uint8 image"):
+        runner.act({**inputs, OBS_IMAGE: inputs[OBS_IMAGE].astype(np.float32)})
+    runner.preprocessor = lambda batch: batch  # no state in the batch: the conversion has none to add
+    with pytest.raises(KeyError, match="needs the state"):
+        runner.act({k: v for k, v in inputs.items() if k != OBS_STATE})
