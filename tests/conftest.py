@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import logging
 import os
+from collections.abc import Iterator
 
 # Nothing may reach the Hub from tests; LeRobot reads these at import time.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -23,3 +25,17 @@ def _lerobot_home(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.
     home = tmp_path_factory.mktemp("lerobot_home")
     monkeypatch.setenv("HF_LEROBOT_HOME", str(home))
     monkeypatch.setenv("HF_LEROBOT_CALIBRATION", str(home / "calibration"))
+
+
+@pytest.fixture(autouse=True)
+def _root_logging() -> Iterator[None]:
+    """Undo what a command run in-process did to the root logger (``basicConfig(force=True)``).
+
+    Its handler writes to the stream the test had: with ``capsys`` a buffer closed after the test, so any later
+    log record in the same worker (a Modbus server's "listening") would end in logging's "--- Logging error ---".
+    """
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
