@@ -106,10 +106,11 @@ class RecordConfig:
 
 # --- action sources ---------------------------------------------------------------------------------------------
 class ActionSource(Protocol):
-    """Absolute actions for a robot observation and the episode's goal."""
+    """Absolute actions for a robot observation, the episode's goal and the observation's IoU with it (the loop
+    computes it once for the dataset; the scripted player reads it as its score)."""
 
     def reset(self) -> None: ...  # a new episode (goal) starts
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray: ...
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray: ...
     def close(self) -> None: ...
 
 
@@ -122,7 +123,7 @@ class RandomSource:
     def reset(self) -> None:
         pass
 
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
         r = self.rng
         return np.array(
             [r.uniform(0.1, 0.9), r.uniform(0.25, TABLE_ROW_FRACTION), r.choice([-1, 0, 1]), r.uniform(0, 1)]
@@ -150,13 +151,11 @@ class ScriptedSource:
         self.demonstrator.reset()
         self._acted = False
 
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
-        from lerobot_dough.reward import compute_reward
-
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
         image = policy_image(_camera_image(observation))
         goal = np.asarray(goal, dtype=np.float32)
         if self._acted:  # the score its last action reached: the player's progress bookkeeping
-            self.demonstrator.wants_next_goal(float(compute_reward(image, goal).iou))
+            self.demonstrator.wants_next_goal(iou)
         self._acted = True
         planned = self.demonstrator.next_action(image, goal, state_from_observation(observation))
         return as_action(planned.action)
@@ -177,7 +176,7 @@ class TeleopSource:
     def reset(self) -> None:
         pass
 
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
         if self.teleop.feedback_features:
             self.teleop.send_feedback(dict(observation))
         return as_action(self.teleop.get_action())
@@ -198,7 +197,7 @@ class PolicySource:
     def reset(self) -> None:
         self.runner.reset()
 
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray) -> np.ndarray:
+    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
         inputs = {
             OBS_IMAGE: policy_image(_camera_image(observation)),
             OBS_STATE: state_from_observation(observation),
@@ -258,7 +257,7 @@ def record_episodes(robot: Any, source: ActionSource, cfg: RecordConfig, recorde
         try:
             for _ in range(cfg.max_steps):
                 state = state_from_observation(obs)
-                action = source(obs, goal)
+                action = source(obs, goal, iou)
                 sent = as_action(robot.send_action(action_to_dict(action)))
                 obs = robot.get_observation()
                 next_image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)

@@ -110,7 +110,7 @@ def _run_record(path: Path) -> np.ndarray:
     observation["front"] = np.zeros((*DISPLAY_IMAGE_HW, 3), dtype=np.uint8)
     source = PolicySource(path, device="cpu")
     source.reset()
-    return source(observation, _goal())
+    return source(observation, _goal(), 0.0)
 
 
 FRONT_ENDS: dict[str, Callable[[Path], np.ndarray]] = {

@@ -135,9 +135,10 @@ def test_scripted_source_plays_the_dataset_demonstrator(sim: DoughSim) -> None:
         for step in range(4):
             obs = sim.get_observation()
             image, state = policy_image(obs["front"]), state_from_observation(obs)
+            iou = float(compute_reward(image, goal).iou)
             if step:
-                expert.wants_next_goal(float(compute_reward(image, goal).iou))
-            action = source(obs, goal)
+                expert.wants_next_goal(iou)
+            action = source(obs, goal, iou)
             expected = expert.next_action(image, goal, state).action
             assert action.shape == (4,) and action.dtype == np.float64, (episode, step)
             np.testing.assert_allclose(action, expected, atol=1e-6)
