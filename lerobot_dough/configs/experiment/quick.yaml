@@ -5,7 +5,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: quick
 settings:
-  expected_time: "about 6 min on 2 CPU cores (docs/results/quick: 5 min 51 s)"
+  expected_time: "about 6 min on 2 CPU cores (docs/results/quick: 5 min 33 s)"
   device: cpu
   # D_src: 100 scripted game episodes of up to 8 steps, 96 practice episodes of up to 12
   collect_preset: quick
@@ -37,13 +37,15 @@ settings:
   # The CPU presets' IQL settings (the same in study.yaml): relative rewards (IoU changes, thesis 5.1.3)
   # scaled so that advantages of a few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount
   # (episodes are 4-10 steps). The frozen encoder gives 64 features, not the thesis's 16, and the heads also
-  # read the dough's relief from the image; docs/results/README.md has the measurements behind both.
+  # read the dough's relief from the image, with Adam at 1e-3 rather than LeRobot's 3e-4;
+  # docs/results/README.md has the measurements behind all three.
   iql_options:
     relative_rewards: true
     reward_scale: 30.0
     discount: 0.9
     encoder_feature_dim: 64
     relief_input: true
+    optimizer_lr: 0.001
   bc_steps: 3000
   seeds: [0]
   # one attempt per task on the fast-fidelity cell

@@ -8,7 +8,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 90 min on 2 CPU cores (docs/results/study: 89 min 29 s)"
+  expected_time: "about 95 min on 2 CPU cores (docs/results/study: 93 min 59 s)"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
@@ -43,6 +43,7 @@ settings:
     discount: 0.9
     encoder_feature_dim: 64
     relief_input: true
+    optimizer_lr: 0.001
   bc_steps: 10000
   seeds: [0, 1, 2, 3, 4]
   n_attempts: 3
