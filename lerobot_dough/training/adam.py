@@ -7,6 +7,8 @@ plain tensor operations, so it compiles into the gradient step's graph while the
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor
 
@@ -43,11 +45,12 @@ def steps_in_lockstep(optimizer: torch.optim.Optimizer) -> bool:
 
 
 def adam_bias_corrections(optimizer: torch.optim.Optimizer) -> Tensor:
-    """``[[lr / (1 - beta1^t), sqrt(1 - beta2^t)], ...]`` per parameter group for the coming step ``t``.
+    """``[[lr / (1 - beta1^t), sqrt(1 - beta2^t), lr], ...]`` per parameter group for the coming step ``t``.
 
     Computed before the compiled step and passed in: inside the graph, the compiler would recompute the two
     powers for every vector of every parameter (a fifth of Adam's time on a CPU). Each group's parameters
-    share one step count (``adam_update_`` advances them together). Step counts on the CPU (torch's default)
+    share one step count (``adam_update_`` advances them together). The rate travels as a tensor too, so a
+    learning-rate schedule changes no constant of the compiled graph (no recompiling). Step counts on the CPU (torch's default)
     are read there, in double precision as torch.optim does; device-side ones (``capturable``) stay there.
     """
     device = optimizer.param_groups[0]["params"][0].device
@@ -57,24 +60,59 @@ def adam_bias_corrections(optimizer: torch.optim.Optimizer) -> Tensor:
         beta1, beta2 = group["betas"]
         if step.device.type == "cpu":
             t = float(step) + 1
-            rows.append(torch.tensor([group["lr"] / (1 - beta1**t), (1 - beta2**t) ** 0.5]))
+            rows.append(torch.tensor([group["lr"] / (1 - beta1**t), (1 - beta2**t) ** 0.5, group["lr"]]))
         else:
             t = step + 1
-            rows.append(torch.stack([group["lr"] / (1 - beta1**t), (1 - beta2**t).sqrt()]))
+            lr = torch.as_tensor(group["lr"], dtype=step.dtype, device=step.device)
+            rows.append(torch.stack([lr / (1 - beta1**t), (1 - beta2**t).sqrt(), lr]))
     return torch.stack(rows).to(device, torch.float32)
 
 
-def adam_update_(optimizer: torch.optim.Optimizer, grads: list[Tensor], corrections: Tensor) -> None:
+@dataclass(frozen=True)
+class AdamGroup:
+    """A parameter group's fixed settings, read once: a compiled step that read ``param_groups`` itself
+    would guard on every entry of the group, its learning rate included, and recompile whenever a
+    schedule changes it (the rate comes in with ``adam_bias_corrections`` instead)."""
+
+    params: tuple[Tensor, ...]
+    betas: tuple[float, float]
+    eps: float
+    weight_decay: float
+    decoupled: bool
+
+
+def adam_groups(optimizer: torch.optim.Optimizer) -> list[AdamGroup]:
+    """``optimizer``'s parameter groups as ``AdamGroup`` (in ``param_groups`` order)."""
+    return [
+        AdamGroup(
+            params=tuple(group["params"]),
+            betas=tuple(group["betas"]),
+            eps=group["eps"],
+            weight_decay=group["weight_decay"],
+            decoupled=type(optimizer) is torch.optim.AdamW
+            or bool(group.get("decoupled_weight_decay", False)),
+        )
+        for group in optimizer.param_groups
+    ]
+
+
+def adam_update_(
+    optimizer: torch.optim.Optimizer,
+    grads: list[Tensor],
+    corrections: Tensor,
+    groups: list[AdamGroup] | None = None,
+) -> None:
     """One Adam / AdamW step of ``optimizer`` with ``grads`` (in ``param_groups`` order) and this step's
     ``adam_bias_corrections``, in place on the parameters and the optimiser's own state (``step``,
-    ``exp_avg``, ``exp_avg_sq``): torch.optim's rule."""
+    ``exp_avg``, ``exp_avg_sq``): torch.optim's rule. A compiled caller passes its ``adam_groups``, read
+    once outside the graph."""
     grad_iter = iter(grads)
-    for group, (step_size, bias2_sqrt) in zip(optimizer.param_groups, corrections, strict=True):
-        lr, (beta1, beta2), eps, decay = group["lr"], group["betas"], group["eps"], group["weight_decay"]
-        decoupled = type(optimizer) is torch.optim.AdamW or group.get("decoupled_weight_decay", False)
-        for p in group["params"]:
+    groups = adam_groups(optimizer) if groups is None else groups
+    for group, (step_size, bias2_sqrt, lr) in zip(groups, corrections, strict=True):
+        (beta1, beta2), eps, decay = group.betas, group.eps, group.weight_decay
+        for p in group.params:
             state, g = optimizer.state[p], next(grad_iter)
-            if decay and decoupled:
+            if decay and group.decoupled:
                 p.mul_(1 - lr * decay)
             elif decay:
                 g = g + decay * p

@@ -353,7 +353,23 @@ def build_optimizer(policy: IQLPolicy, fused: bool = True) -> torch.optim.Optimi
     return type(optimizer)(policy.get_optim_params(), **defaults)
 
 
-def _save(policy: IQLPolicy, preprocessor, postprocessor, optimizer, cfg: FastTrainConfig, step: int) -> Path:
+def build_scheduler(
+    policy: IQLPolicy, optimizer: torch.optim.Optimizer, steps: int
+) -> torch.optim.lr_scheduler.LRScheduler | None:
+    """The policy's scheduler preset over ``steps`` steps (as lerobot-train builds it), or None."""
+    preset = policy.config.get_scheduler_preset()
+    return None if preset is None else preset.build(optimizer, steps)
+
+
+def _save(
+    policy: IQLPolicy,
+    preprocessor,
+    postprocessor,
+    optimizer,
+    scheduler,
+    cfg: FastTrainConfig,
+    step: int,
+) -> Path:
     ckpt = get_step_checkpoint_dir(Path(cfg.output_dir), cfg.steps, step)
     pretrained = ckpt / PRETRAINED_MODEL_DIR
     pretrained.mkdir(parents=True, exist_ok=True)
@@ -363,7 +379,7 @@ def _save(policy: IQLPolicy, preprocessor, postprocessor, optimizer, cfg: FastTr
     policy.save_pretrained(pretrained)
     preprocessor.save_pretrained(pretrained)
     postprocessor.save_pretrained(pretrained)
-    save_training_state(ckpt, step, optimizer, batch_size=cfg.batch_size)
+    save_training_state(ckpt, step, optimizer, scheduler, batch_size=cfg.batch_size)
     update_last_checkpoint(ckpt)
     logger.info("Checkpoint at step %d: %s", step, ckpt)
     return ckpt
@@ -416,6 +432,20 @@ def _evaluate_env(
     return row
 
 
+def _check_schedule_length(policy_cfg: IQLConfig, pretrained: Path, steps: int) -> None:
+    """A learning-rate schedule spans the run's --steps: a resume with other steps would change its rate."""
+    if policy_cfg.get_scheduler_preset() is None:
+        return
+    with open(pretrained / "fast_train_config.json") as f:
+        planned = json.load(f)["steps"]
+    if planned != steps:
+        raise ValueError(
+            f"--steps={steps} but the run being resumed planned {planned} steps, and its "
+            f"optimizer_lr_schedule={policy_cfg.optimizer_lr_schedule!r} spans them: resume with "
+            f"--steps={planned}, or start a new output_dir."
+        )
+
+
 def train(cfg: FastTrainConfig) -> Path:
     """Train IQL on ``cfg.dataset`` and return the last checkpoint folder."""
     output_dir = Path(cfg.output_dir)
@@ -433,6 +463,7 @@ def train(cfg: FastTrainConfig) -> Path:
         policy_cfg = IQLConfig.from_pretrained(last / PRETRAINED_MODEL_DIR)
         policy_cfg.pretrained_path = last / PRETRAINED_MODEL_DIR
         policy_cfg.device = cfg.policy.device
+        _check_schedule_length(policy_cfg, last / PRETRAINED_MODEL_DIR, cfg.steps)
     else:
         policy_cfg = cfg.policy
     policy: IQLPolicy = make_policy(policy_cfg, ds_meta=dataset.meta)
@@ -460,9 +491,10 @@ def train(cfg: FastTrainConfig) -> Path:
         check_env_matches(policy, env, cfg.eval_env)
 
     optimizer = build_optimizer(policy, fused=not cfg.compile)
+    scheduler = build_scheduler(policy, optimizer, cfg.steps)
     step = 0
     if cfg.resume:
-        step, optimizer, _ = load_training_state(last.resolve(), optimizer, None)
+        step, optimizer, scheduler = load_training_state(last.resolve(), optimizer, scheduler)
         logger.info("Resumed from %s at step %d", last.resolve(), step)
     train_step = TrainStep(
         policy,
@@ -482,6 +514,8 @@ def train(cfg: FastTrainConfig) -> Path:
         while step < cfg.steps:
             idx = train_idx[torch.randint(n_train, (cfg.batch_size,), device=device)]
             metrics = train_step(*buffer.batch(idx))
+            if scheduler is not None:
+                scheduler.step()  # the compiled step reads the rate from the optimiser each step
             step += 1
             bar.update(1)
             acc = metrics.clone() if acc is None else acc + metrics
@@ -491,6 +525,7 @@ def train(cfg: FastTrainConfig) -> Path:
                 means = (acc / acc_steps).tolist()  # the one host sync of the log interval
                 row = {"step": step, **dict(zip(names, means, strict=True))}
                 row["steps_per_s"] = acc_steps / (time.perf_counter() - t0)
+                row["lr"] = optimizer.param_groups[0]["lr"]
                 logger.info(" ".join(f"{k}:{v:.4g}" for k, v in row.items()))
                 _append_csv(output_dir / "train_metrics.csv", row)
                 acc, acc_steps, t0 = None, 0, time.perf_counter()
@@ -505,7 +540,7 @@ def train(cfg: FastTrainConfig) -> Path:
                         _evaluate_env(policy, preprocessor, postprocessor, env, cfg, step),
                     )
             if (cfg.save_freq > 0 and step % cfg.save_freq == 0) or step == cfg.steps:
-                ckpt = _save(policy, preprocessor, postprocessor, optimizer, cfg, step)
+                ckpt = _save(policy, preprocessor, postprocessor, optimizer, scheduler, cfg, step)
     if env is not None:
         env.close()
     return ckpt

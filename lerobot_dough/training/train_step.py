@@ -25,6 +25,7 @@ from torch import Tensor, nn
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 from lerobot_dough.training.adam import (
     adam_bias_corrections,
+    adam_groups,
     adam_update_,
     init_adam_state,
     steps_in_lockstep,
@@ -85,6 +86,7 @@ class TrainStep:
             if self.in_graph_adam:
                 names = {id(p): name for name, p in self.named.items()}
                 self._adam_order = [names[id(p)] for p in self.params]
+                self._adam_groups = adam_groups(optimizer)
             self._step = self._functional_step
             if compile:
                 # Dynamo keys compiled code by the function's code object, shared by every TrainStep: after
@@ -146,7 +148,12 @@ class TrainStep:
             grads = {name: g * scale for name, g in grads.items()}
             metrics = torch.cat([metrics, norm[None]])
         if adam_corrections is not None:
-            adam_update_(self.optimizer, [grads[name] for name in self._adam_order], adam_corrections)
+            adam_update_(
+                self.optimizer,
+                [grads[name] for name in self._adam_order],
+                adam_corrections,
+                self._adam_groups,
+            )
         else:
             for name, p in self.named.items():
                 p.grad = grads[name]

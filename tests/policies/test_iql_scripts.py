@@ -71,8 +71,9 @@ def test_lerobot_train_resume_then_lerobot_eval_on_dough(dough_like_root: Path, 
     assert list(eval_out.rglob("eval_info.json"))
 
 
-def test_lerobot_train_with_the_relief_input(dent_data: Path, tmp_path: Path):
-    """The pre-processor's relief step also takes lerobot-train's [current, next] frames (B, 2, ...)."""
+def test_lerobot_train_with_the_relief_input_and_the_cosine_schedule(dent_data: Path, tmp_path: Path):
+    """The pre-processor's relief step also takes lerobot-train's [current, next] frames (B, 2, ...), and
+    lerobot-train takes the policy's cosine learning-rate schedule as its scheduler preset."""
     out = tmp_path / "run"
     _run(
         [
@@ -80,6 +81,7 @@ def test_lerobot_train_with_the_relief_input(dent_data: Path, tmp_path: Path):
             "--policy.type=iql",
             "--policy.relief_input=true",
             "--policy.relief_frame=gripper",
+            "--policy.optimizer_lr_schedule=cosine",
             "--dataset.repo_id=test/dent",
             f"--dataset.root={dent_data}",
             "--policy.device=cpu",
@@ -96,6 +98,10 @@ def test_lerobot_train_with_the_relief_input(dent_data: Path, tmp_path: Path):
         tmp_path,
     )
     model = out / "checkpoints" / "000002" / "pretrained_model"
+    train_config = json.loads((model / "train_config.json").read_text())
+    assert train_config["scheduler"]["type"] == "cosine_annealing_with_warmup"
+    scheduler = json.loads((model.parent / "training_state" / "scheduler_state.json").read_text())
+    assert scheduler["last_epoch"] == 2 and scheduler["_last_lr"] == [0.0]  # the end of the cosine
     config = json.loads((model / "config.json").read_text())
     assert config["relief_input"] and config["input_features"]["observation.relief"]["shape"] == [256]
     # The heads' first layers take the relief: 256 inputs more than the encoder features and the state.

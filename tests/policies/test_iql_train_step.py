@@ -81,14 +81,17 @@ def test_functional_step_is_the_eager_step(data, extraction, request):
     assert eager.reward_abs_max > 0
 
 
-def test_compiled_training_matches_eager(point_mass_root: Path, tmp_path: Path):
-    """``lerobot-dough train --compile=true``: the same steps, logs and a loadable checkpoint."""
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+@torch._dynamo.config.patch(recompile_limit=1, fail_on_recompile_limit_hit=True)
+def test_compiled_training_matches_eager(point_mass_root: Path, tmp_path: Path, schedule: str):
+    """``lerobot-dough train --compile=true``: the same steps, logs and a loadable checkpoint; a learning-rate
+    schedule changes the rate of the compiled step without recompiling it."""
     runs = {}
     for compiled in (False, True):
         out = tmp_path / f"compile_{compiled}"
         cfg = FastTrainConfig(
             dataset=FastDatasetConfig(repo_id="test/point_mass", root=str(point_mass_root)),
-            policy=IQLConfig(device="cpu", hidden_dims=(32, 32)),
+            policy=IQLConfig(device="cpu", hidden_dims=(32, 32), optimizer_lr_schedule=schedule),
             output_dir=str(out),
             steps=STEPS,
             batch_size=16,

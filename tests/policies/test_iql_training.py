@@ -1,15 +1,22 @@
-"""IQL learning behaviour through the fast trainer: losses fall, critics stay bounded, beats random, exact resume."""
+"""IQL learning behaviour through the fast trainer: losses fall, critics stay bounded, beats random, exact resume,
+the learning-rate schedule."""
 
 from __future__ import annotations
 
 import csv
+import math
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from iql_data import point_mass_return
+from lerobot.common.train_utils import get_step_checkpoint_dir
+from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 from lerobot.policies.factory import make_pre_post_processors
+from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK
 from safetensors.torch import load_file
 
 from lerobot_dough.constants import OBS_STATE
@@ -115,3 +122,53 @@ def test_fast_trainer_refuses_to_overwrite_and_bad_resume(point_mass_root: Path,
     cfg.resume = True
     with pytest.raises(FileNotFoundError):
         train(cfg)
+
+
+def _rows(out: Path) -> list[dict[str, float]]:
+    with open(out / "train_metrics.csv") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def test_cosine_schedule_decays_to_zero_and_resumes_exactly(point_mass_root: Path, tmp_path: Path):
+    """optimizer_lr_schedule=cosine: the rate follows the cosine over --steps, and a run killed half-way
+    resumes onto the same schedule (the same weights as the run that was not killed)."""
+    steps, lr = 20, 1e-3
+
+    def cfg(out: Path, **kwargs) -> FastTrainConfig:
+        c = _cfg(point_mass_root, out, steps, optimizer_lr=lr, optimizer_lr_schedule="cosine")
+        c.log_freq, c.eval_freq = 1, 0
+        for key, value in kwargs.items():
+            setattr(c, key, value)
+        return c
+
+    straight = train(cfg(tmp_path / "a"))
+    rates = [row["lr"] for row in _rows(tmp_path / "a")]
+    # Row t is logged after step t, which ran at lr(t - 1); the logged rate is the next step's.
+    expected = [lr * 0.5 * (1 + math.cos(math.pi * t / steps)) for t in range(1, steps + 1)]
+    assert rates == pytest.approx(expected, rel=1e-6, abs=1e-12)
+    assert rates[-1] == pytest.approx(0.0, abs=1e-12)
+
+    # Killed after the checkpoint at step 10: the folder as that kill leaves it.
+    train(cfg(tmp_path / "b", save_freq=10))
+    ckpts = tmp_path / "b" / CHECKPOINTS_DIR
+    last = ckpts / LAST_CHECKPOINT_LINK
+    shutil.rmtree(last.resolve())
+    last.unlink()
+    os.symlink(get_step_checkpoint_dir(tmp_path / "b", steps, 10).name, last)
+    resumed = train(cfg(tmp_path / "b", resume=True))
+    a = load_file(str(straight / "pretrained_model" / "model.safetensors"))
+    b = load_file(str(resumed / "pretrained_model" / "model.safetensors"))
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+
+    # A resume that would stretch the schedule is refused, naming the steps.
+    with pytest.raises(ValueError, match="planned 20 steps"):
+        train(cfg(tmp_path / "b", resume=True, steps=30))
+
+
+def test_schedule_setting_is_checked_and_reaches_lerobot_train():
+    assert IQLConfig().get_scheduler_preset() is None
+    preset = IQLConfig(optimizer_lr_schedule="cosine").get_scheduler_preset()
+    assert isinstance(preset, CosineAnnealingWithWarmupSchedulerConfig) and preset.num_warmup_steps == 0
+    with pytest.raises(ValueError, match="optimizer_lr_schedule must be one of"):
+        IQLConfig(optimizer_lr_schedule="linear")

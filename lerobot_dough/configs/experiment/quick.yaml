@@ -46,6 +46,7 @@ settings:
     encoder_feature_dim: 64
     relief_input: true
     optimizer_lr: 0.001
+    optimizer_lr_schedule: cosine
   bc_steps: 3000
   seeds: [0]
   # one attempt per task on the fast-fidelity cell

@@ -44,6 +44,7 @@ settings:
     encoder_feature_dim: 64
     relief_input: true
     optimizer_lr: 0.001
+    optimizer_lr_schedule: cosine
   bc_steps: 10000
   seeds: [0, 1, 2, 3, 4]
   n_attempts: 3

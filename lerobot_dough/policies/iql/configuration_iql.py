@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamConfig
+from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig, LRSchedulerConfig
 
 from lerobot_dough.constants import (
     ACTION,
@@ -50,6 +51,8 @@ RELIEF_SAMPLES: int = GOAL_WIDTH
 RELIEF_DIM: int = 2 * RELIEF_SAMPLES
 #: Policy extraction rules of ``IQLConfig.policy_extraction``.
 POLICY_EXTRACTIONS: tuple[str, ...] = ("awr", "ddpg_bc")
+#: Learning-rate schedules of ``optimizer_lr_schedule``.
+LR_SCHEDULES: tuple[str, ...] = ("constant", "cosine")
 
 #: ``output_to`` values of the post-processor.
 OUTPUT_ABSOLUTE = "absolute"
@@ -168,6 +171,10 @@ class IQLConfig(PreTrainedConfig):
 
     # Learning rate of the one Adam over actor, twin Q and V.
     optimizer_lr: float = 3e-4
+    # "constant", or "cosine": from optimizer_lr down to 0 over the run's steps, no warm-up (the IQL paper's
+    # actor schedule; LeRobot's cosine_annealing_with_warmup, so lerobot-train applies it too). The decay
+    # lets the heads settle instead of ending on one noisy step at the full rate (docs/results).
+    optimizer_lr_schedule: str = "constant"
     # Gradient-norm clip of that Adam step (10, the thesis's; the IQL paper clips nothing: 0 turns it off).
     optimizer_grad_clip_norm: float = 10.0
 
@@ -186,6 +193,10 @@ class IQLConfig(PreTrainedConfig):
         if self.policy_extraction not in POLICY_EXTRACTIONS:
             raise ValueError(
                 f"policy_extraction must be one of {POLICY_EXTRACTIONS}, got {self.policy_extraction!r}."
+            )
+        if self.optimizer_lr_schedule not in LR_SCHEDULES:
+            raise ValueError(
+                f"optimizer_lr_schedule must be one of {LR_SCHEDULES}, got {self.optimizer_lr_schedule!r}."
             )
         if self.ddpg_bc_alpha < 0:
             raise ValueError(f"ddpg_bc_alpha must be >= 0, got {self.ddpg_bc_alpha}.")
@@ -318,7 +329,9 @@ class IQLConfig(PreTrainedConfig):
     def get_optimizer_preset(self) -> AdamConfig:
         return AdamConfig(lr=self.optimizer_lr, grad_clip_norm=self.optimizer_grad_clip_norm)
 
-    def get_scheduler_preset(self) -> None:
+    def get_scheduler_preset(self) -> LRSchedulerConfig | None:
+        if self.optimizer_lr_schedule == "cosine":
+            return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=0)
         return None
 
 
