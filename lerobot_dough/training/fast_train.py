@@ -32,6 +32,7 @@ import hashlib
 import json
 import logging
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -432,6 +433,18 @@ def _evaluate_env(
     return row
 
 
+def _step_scheduler(scheduler: torch.optim.lr_scheduler.LRScheduler, first: bool) -> None:
+    """The rate for the next step (the compiled step reads it from the optimiser). The compiled step updates
+    the parameters without ``optimizer.step()``, so torch's check that it ran before the first scheduler
+    step would warn, wrongly: the schedule loses no value."""
+    if not first:
+        scheduler.step()
+        return
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Detected call of `lr_scheduler\.step\(\)` before")
+        scheduler.step()
+
+
 def _check_schedule_length(policy_cfg: IQLConfig, pretrained: Path, steps: int) -> None:
     """A learning-rate schedule spans the run's --steps: a resume with other steps would change its rate."""
     if policy_cfg.get_scheduler_preset() is None:
@@ -510,12 +523,13 @@ def train(cfg: FastTrainConfig) -> Path:
     acc_steps = 0
     t0 = time.perf_counter()
     ckpt = last
+    start = step
     with tqdm(total=cfg.steps, initial=step, desc="IQL", unit="step") as bar:
         while step < cfg.steps:
             idx = train_idx[torch.randint(n_train, (cfg.batch_size,), device=device)]
             metrics = train_step(*buffer.batch(idx))
             if scheduler is not None:
-                scheduler.step()  # the compiled step reads the rate from the optimiser each step
+                _step_scheduler(scheduler, first=step == start)
             step += 1
             bar.update(1)
             acc = metrics.clone() if acc is None else acc + metrics

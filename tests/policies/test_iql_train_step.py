@@ -83,7 +83,7 @@ def test_functional_step_is_the_eager_step(data, extraction, request):
 
 @pytest.mark.parametrize("schedule", ["constant", "cosine"])
 @torch._dynamo.config.patch(recompile_limit=1, fail_on_recompile_limit_hit=True)
-def test_compiled_training_matches_eager(point_mass_root: Path, tmp_path: Path, schedule: str):
+def test_compiled_training_matches_eager(point_mass_root: Path, tmp_path: Path, schedule: str, recwarn):
     """``lerobot-dough train --compile=true``: the same steps, logs and a loadable checkpoint; a learning-rate
     schedule changes the rate of the compiled step without recompiling it."""
     runs = {}
@@ -104,6 +104,8 @@ def test_compiled_training_matches_eager(point_mass_root: Path, tmp_path: Path, 
         with open(out / "train_metrics.csv") as f:
             rows = [{k: float(v) for k, v in r.items() if k != "steps_per_s"} for r in csv.DictReader(f)]
         runs[compiled] = load_file(str(ckpt / "pretrained_model" / "model.safetensors")), rows
+    # The compiled step never calls optimizer.step(): torch's scheduler-order warning would be noise.
+    assert not [w for w in recwarn if "lr_scheduler.step()" in str(w.message)]
     (eager, eager_rows), (compiled, compiled_rows) = runs[False], runs[True]
     assert len(compiled_rows) == STEPS and all(r["grad_norm"] > 0 for r in compiled_rows)
     for e, c in zip(eager_rows, compiled_rows, strict=True):

@@ -8,7 +8,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 95 min on 2 CPU cores (docs/results/study: 93 min 59 s)"
+  expected_time: "about 100 min on 2 CPU cores (docs/results/study: 102 min 14 s)"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
