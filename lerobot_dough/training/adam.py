@@ -50,8 +50,9 @@ def adam_bias_corrections(optimizer: torch.optim.Optimizer) -> Tensor:
     Computed before the compiled step and passed in: inside the graph, the compiler would recompute the two
     powers for every vector of every parameter (a fifth of Adam's time on a CPU). Each group's parameters
     share one step count (``adam_update_`` advances them together). The rate travels as a tensor too, so a
-    learning-rate schedule changes no constant of the compiled graph (no recompiling). Step counts on the CPU (torch's default)
-    are read there, in double precision as torch.optim does; device-side ones (``capturable``) stay there.
+    learning-rate schedule changes no constant of the compiled graph (no recompiling). Step counts on the
+    CPU (torch's default) are read there, in double precision as torch.optim does; device-side ones
+    (``capturable``) stay there.
     """
     device = optimizer.param_groups[0]["params"][0].device
     rows = []
