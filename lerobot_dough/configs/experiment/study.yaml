@@ -8,7 +8,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 100 min on 2 CPU cores (docs/results/study: 102 min 14 s)"
+  expected_time: "about 115 min on 2 CPU cores"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
@@ -17,12 +17,14 @@ settings:
   practice_max_steps: 20
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
-  # a 64 px U_theta (2000 steps or 15 min); f_model without re-projection (K = 0)
-  world_model_steps: 2000
+  # a 64 px U_theta, 1400 steps (about 15 min here); f_model without re-projection (K = 0). The steps, not
+  # the time budget, end the run, so D_model is the same from run to run; the budget only stops a slower
+  # machine early.
+  world_model_steps: 1400
   diffusion_steps: 0
   world_model_image_size: 64
   world_model_batch: 16
-  world_model_time_budget_s: 900.0
+  world_model_time_budget_s: 1200.0
   world_model_channels: 16
   diffusion_channels: 16
   model_k: 0
@@ -32,7 +34,9 @@ settings:
   frozen_encoder: true
   encoder_downsample: 2
   feature_views: 2
-  iql_steps: 10000
+  # 15k IQL steps: on this study's data the critics and the actor still gain after 10k (iql_model1, 5 paired
+  # seeds: last-state sum +1.003 against +0.605 at 10k); BC's held-out MAE has settled by 7.5k, so BC stays at 10k.
+  iql_steps: 15000
   iql_batch: 64
   iql_eval_freq: 2500
   iql_compile: true
