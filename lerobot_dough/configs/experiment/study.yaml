@@ -17,8 +17,8 @@ settings:
   practice_max_steps: 20
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
-  # a 64 px U_theta, 1000 steps (about 15 min here: 500 one-step steps at about 0.4 s, then 500 unrolled ones
-  # at about 1.45 s); f_model without re-projection (K = 0). The steps, not the time budget, end the run and
+  # a 64 px U_theta, 1000 steps (about 15-16 min here: 500 one-step steps at 0.41 s, then 500 unrolled ones
+  # at 1.46 s); f_model without re-projection (K = 0). The steps, not the time budget, end the run and
   # drive its schedules, so D_model is the same from run to run; the budget only stops a slower machine.
   world_model_steps: 1000
   diffusion_steps: 0
