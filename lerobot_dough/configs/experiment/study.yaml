@@ -8,7 +8,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 100 min on 2 CPU cores (docs/results/study: 102 min 14 s)"
+  expected_time: "about 100 min on 2 CPU cores (docs/results/study: 97 min 16 s)"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
@@ -17,8 +17,8 @@ settings:
   practice_max_steps: 20
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
-  # a 64 px U_theta, 1000 steps (about 15-16 min here: 500 one-step steps at 0.41 s, then 500 unrolled ones
-  # at 1.46 s); f_model without re-projection (K = 0). The steps, not the time budget, end the run and
+  # a 64 px U_theta, 1000 steps (859 s in docs/results/study: 500 one-step steps at about 0.4 s, then 500
+  # unrolled ones at about 1.3 s); f_model without re-projection (K = 0). The steps, not the time budget, end the run and
   # drive its schedules, so D_model is the same from run to run; the budget only stops a slower machine.
   world_model_steps: 1000
   diffusion_steps: 0
@@ -34,8 +34,9 @@ settings:
   frozen_encoder: true
   encoder_downsample: 2
   feature_views: 2
-  # 10k IQL steps. 15k lift the last state (iql_model1 on docs/results/study's data, 5 paired seeds: +1.003
-  # against +0.605; best state +1.480 against +1.418) but add about 11 min, more than the 2 h leave room for.
+  # 10k IQL steps. 15k lift the last state (iql_model1 on the study before's data, 5 paired seeds: +1.003
+  # against +0.605; best state +1.480 against +1.418) but add about 14 min (IQL and BC took 28 of the 97): too
+  # close to the 2 h on a machine a fifth slower.
   iql_steps: 10000
   iql_batch: 64
   iql_eval_freq: 2500
