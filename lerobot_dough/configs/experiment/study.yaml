@@ -18,8 +18,9 @@ settings:
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
   # a 64 px U_theta, 1000 steps (859 s in docs/results/study: 500 one-step steps at about 0.4 s, then 500
-  # unrolled ones at about 1.3 s); f_model without re-projection (K = 0). The steps, not the time budget, end the run and
-  # drive its schedules, so D_model is the same from run to run; the budget only stops a slower machine.
+  # unrolled ones at about 1.3 s); f_model without re-projection (K = 0). The steps, not the time budget,
+  # end the run and drive its schedules, so D_model is the same from run to run; the budget only stops a
+  # slower machine.
   world_model_steps: 1000
   diffusion_steps: 0
   world_model_image_size: 64
