@@ -128,6 +128,11 @@ class IQLConfig(PreTrainedConfig):
     # LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away (the
     # thesis's runs diverged without; the IQL paper has none: false).
     critic_layer_norm: bool = True
+    # Gaussian components of the actor's head for the continuous dims: 1 = one Gaussian (the thesis's); K > 1 a
+    # mixture with state-dependent weights, acting on the most likely component's mean. From one state the
+    # demonstrations start different steps (lower the block, or open); one Gaussian's mean averages them into
+    # a step that does neither (docs/results).
+    actor_components: int = 1
     # Lower bound of the Gaussian head's state-independent log-std.
     log_std_min: float = -5.0
     # Upper bound of the Gaussian head's state-independent log-std.
@@ -197,6 +202,13 @@ class IQLConfig(PreTrainedConfig):
         if self.optimizer_lr_schedule not in LR_SCHEDULES:
             raise ValueError(
                 f"optimizer_lr_schedule must be one of {LR_SCHEDULES}, got {self.optimizer_lr_schedule!r}."
+            )
+        if self.actor_components < 1:
+            raise ValueError(f"actor_components must be >= 1, got {self.actor_components}.")
+        if self.actor_components > 1 and self.policy_extraction == "ddpg_bc":
+            raise ValueError(
+                "policy_extraction='ddpg_bc' needs one Gaussian (actor_components=1): its squared-error "
+                f"pull to the data has no mixture form, got actor_components={self.actor_components}."
             )
         if self.ddpg_bc_alpha < 0:
             raise ValueError(f"ddpg_bc_alpha must be >= 0, got {self.ddpg_bc_alpha}.")

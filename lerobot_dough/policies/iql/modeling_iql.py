@@ -44,6 +44,9 @@ N_GAMMA_CLASSES = len(GAMMA_VALUES)
 #: encoder.
 IMAGE_FEATURES = "observation.image_features"
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+#: A mixture head's initial mean biases, uniform in +- this (before the tanh), and initial log-std.
+MIXTURE_INIT_SPREAD = 1.0
+MIXTURE_INIT_LOG_STD = math.log(0.3)
 
 
 class ObservationEncoder(nn.Module):
@@ -99,7 +102,14 @@ class Critic(nn.Module):
 
 
 class Actor(nn.Module):
-    """Gaussian head for the continuous action dims (+ categorical head for gamma when it is discrete)."""
+    """Gaussian head for the continuous action dims (+ categorical head for gamma when it is discrete).
+
+    With ``config.actor_components`` K > 1 the continuous head is a mixture of K Gaussians (tanh means and
+    state-independent stds per component, state-dependent weights): where the data starts two different
+    steps from one state (lower the block, or open the gripper), a single Gaussian's mean averages them
+    into a step that does neither; the mixture keeps them apart, and the deterministic action is the mean
+    of the most likely component.
+    """
 
     def __init__(self, config: IQLConfig, action_dim: int) -> None:
         super().__init__()
@@ -107,6 +117,7 @@ class Actor(nn.Module):
         self.gamma_index = config.gamma_index
         self.action_dim = action_dim
         self.continuous_idx = [i for i in range(action_dim) if i != self.gamma_index]
+        self.n_components = config.actor_components
         width = config.hidden_dims[-1] if config.hidden_dims else self.encoder.output_dim
         body = (
             mlp(self.encoder.output_dim, config.hidden_dims[:-1], width)
@@ -114,28 +125,62 @@ class Actor(nn.Module):
             else nn.Identity()
         )
         self.body = nn.Sequential(body, nn.ReLU()) if config.hidden_dims else body
-        self.mean = nn.Linear(width, len(self.continuous_idx))
-        self.log_std = nn.Parameter(torch.zeros(len(self.continuous_idx)))
+        n_cont, k = len(self.continuous_idx), self.n_components
+        # K = 1 keeps the single Gaussian's parameter shapes, so its checkpoints load as before.
+        self.mean = nn.Linear(width, n_cont * k)
+        self.log_std = nn.Parameter(torch.zeros(n_cont) if k == 1 else torch.zeros(k, n_cont))
+        self.mixture_logits = nn.Linear(width, k) if k > 1 else None
+        if k > 1:
+            # Components that start alike get alike gradients and stay together (the mixture's symmetric
+            # saddle): spread their means over the action range, and start them narrower than the range.
+            with torch.no_grad():
+                self.mean.bias.uniform_(-MIXTURE_INIT_SPREAD, MIXTURE_INIT_SPREAD)
+                self.log_std.fill_(MIXTURE_INIT_LOG_STD)
         self.logits = nn.Linear(width, N_GAMMA_CLASSES) if self.gamma_index is not None else None
         self.log_std_min, self.log_std_max = config.log_std_min, config.log_std_max
 
     def forward(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor | None]:
-        """-> (tanh mean of the continuous dims, their std, gamma logits or None)."""
+        """-> (tanh mean of the continuous dims, their std, gamma logits or None).
+
+        The mean and std are those of the most likely component when the head is a mixture.
+        """
+        mean, std, mix, logits = self.components(obs)
+        if mix is None:
+            return mean, std, logits
+        best = mix.argmax(-1)
+        return _pick(mean, best), std[best], logits
+
+    def components(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor | None, Tensor | None]:
+        """-> (means, stds, mixture log-weights or None, gamma logits or None).
+
+        A single Gaussian: means (B, C), stds (C,); a mixture: means (B, K, C), stds (K, C), weights (B, K).
+        """
         h = self.body(self.encoder(obs))
         std = self.log_std.clamp(self.log_std_min, self.log_std_max).exp()
         logits = self.logits(h) if self.logits is not None else None
-        return torch.tanh(self.mean(h)), std, logits
+        mean = torch.tanh(self.mean(h))
+        if self.mixture_logits is None:
+            return mean, std, None, logits
+        mean = mean.unflatten(-1, (self.n_components, -1))
+        return mean, std, F.log_softmax(self.mixture_logits(h), -1), logits
 
     def log_prob(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor]:
         """Log-likelihood of dataset actions, and the deterministic action for the same observations."""
-        mean, std, logits = self(obs)
+        mean, std, mix, logits = self.components(obs)
         cont = self._continuous(action)
-        # Normal log-density written out: torch.distributions' argument checks cost more than the maths here.
-        logp = (-0.5 * ((cont - mean) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
+        if mix is None:
+            # Normal log-density written out: torch.distributions' argument checks cost more than the maths.
+            logp = (-0.5 * ((cont - mean) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
+            act_mean = mean
+        else:
+            z = (cont[:, None] - mean) / std
+            per_component = (-0.5 * z.square() - std.log() - _HALF_LOG_2PI).sum(-1)
+            logp = torch.logsumexp(mix + per_component, -1)
+            act_mean = _pick(mean, mix.argmax(-1))
         if logits is not None:
             target = gamma_to_class(action[:, self.gamma_index])
             logp = logp + torch.gather(F.log_softmax(logits, -1), 1, target[:, None]).squeeze(1)
-        return logp, self._assemble(mean, logits)
+        return logp, self._assemble(act_mean, logits)
 
     def ddpg_bc_terms(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """TD3+BC's data term per sample, the actor's action for the critics and its deterministic action.
@@ -174,6 +219,12 @@ class Actor(nn.Module):
         g = self.gamma_index
         gamma = logits.argmax(-1, keepdim=True).to(mean.dtype) - 1.0
         return torch.cat([mean[:, :g], gamma, mean[:, g:]], dim=1)
+
+
+def _pick(means: Tensor, component: Tensor) -> Tensor:
+    """(B, K, C) component means, (B,) component indices -> (B, C)."""
+    index = component[:, None, None].expand(-1, 1, means.shape[-1])
+    return torch.gather(means, 1, index).squeeze(1)
 
 
 def gamma_to_class(gamma: Tensor) -> Tensor:
