@@ -229,7 +229,7 @@ def play_sessions(
             if practice or not cfg.warmup:  # practice: the gripper starts next to the dough
                 profile = replace(profile, warmup_moves=0)
             if start is not None:
-                profile = replace(profile, shortcuts=start.shortcuts)
+                profile = replace(profile, shortcuts=start.shortcuts, carry_hops=start.carry_hops)
             player = f"scripted-{session:03d}"
             sim = SimulatedCell(
                 DoughCell(CellConfig.preset(fidelity).validate(), seed=int(rng.integers(2**31)))

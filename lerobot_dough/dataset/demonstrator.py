@@ -85,6 +85,8 @@ SETTLE_BELOW_SATISFIED: float = 0.15
 SHORTCUT_X: float = 0.02
 #: ... and at least this far above the dough's top there (room for the fingertips to come down).
 SHORTCUT_ABOVE: float = 0.05
+#: Where a two-move carry (``PlayerProfile.carry_hops``) stops on the way, as a share of the distance.
+HOP_SHARE: tuple[float, float] = (0.3, 0.7)
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,10 @@ class PlayerProfile:
     #: at, instead of first lifting it to the travel height (``SAFE_Y``). Half of the practice episodes
     #: (``lerobot_dough.dataset.practice``); the game's players lift first.
     shortcuts: bool = False
+    #: Moves the player carries lifted dough over in: 1 = straight to the goal; 2 = it stops once on the way, at
+    #: a random share (``HOP_SHARE``) of the distance, and goes on from there. Half of the practice
+    #: episodes: a policy that stops short then meets states the data holds, with the move that goes on.
+    carry_hops: int = 1
 
     @classmethod
     def sample(cls, rng: np.random.Generator, step_limit: int | None = None) -> PlayerProfile:
@@ -359,9 +365,11 @@ class ScriptedDemonstrator:
         open_d = min(1.0, (width + 2 * CLEARANCE) / OPENING_WIDTH)
         closed_d = max(0.0, (width - GRIP_BITE) / OPENING_WIDTH)
         y, to = TABLE_Y, x + shift
+        hops = [x + shift * float(self.rng.uniform(*HOP_SHARE))] if self.profile.carry_hops == 2 else []
         return [
             *_close_on(x, y, open_d, closed_d),
             PlannedAction(np.array([x, LIFT_Y, 0.0, closed_d])),
+            *(PlannedAction(np.array([hop, LIFT_Y, 0.0, closed_d])) for hop in hops),
             PlannedAction(np.array([to, LIFT_Y, 0.0, closed_d])),
             PlannedAction(np.array([to, y, 0.0, closed_d])),
             PlannedAction(np.array([to, y, 0.0, open_d])),

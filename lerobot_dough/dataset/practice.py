@@ -8,7 +8,8 @@ with the whole scene (dough, gripper and goal) shifted sideways by a random amou
 jittered, played by the same demonstrator. Every other round of the 8 tasks the player comes straight down
 when the gripper already hangs over the dough (``PlayerProfile.shortcuts``) instead of lifting it first: the
 tasks start that way, and a critic trained on both can tell which pays, where AWR can only re-weight actions the
-data holds (docs/results, "Where the policies fail at Place R"). The evaluation itself keeps the tasks' exact, unshifted start states
+data holds (docs/results, "Where the policies fail at Place R"). Every other pair of rounds the player carries
+lifted dough over in two moves (``PlayerProfile.carry_hops``). The evaluation itself keeps the tasks' exact, unshifted start states
 and start-state seeds no collection uses.
 """
 
@@ -41,6 +42,7 @@ class PracticeStart:
     gripper: np.ndarray  #: absolute <x, y, gamma, d>
     goal_offset: float
     shortcuts: bool = False  #: the player comes straight down from the start (``PlayerProfile.shortcuts``)
+    carry_hops: int = 1  #: moves a carry takes (``PlayerProfile.carry_hops``)
 
     def goal(self, width: int = GOAL_WIDTH) -> np.ndarray:
         return make_goal(self.task.goal_name, width, self.goal_offset)
@@ -74,4 +76,5 @@ def practice_start(index: int, rng: np.random.Generator) -> PracticeStart:
     gripper[1] += float(rng.uniform(-MAX_LIFT, MAX_LIFT))
     gripper = np.clip(gripper, ABS_ACTION_LOW, ABS_ACTION_HIGH)
     shortcuts = (index // len(EVAL_TASKS)) % 2 == 1
-    return PracticeStart(task, shift, layout, gripper, task.goal_offset + shift, shortcuts)
+    hops = 2 if (index // (2 * len(EVAL_TASKS))) % 2 == 1 else 1  # every other pair of rounds
+    return PracticeStart(task, shift, layout, gripper, task.goal_offset + shift, shortcuts, hops)
