@@ -8,6 +8,7 @@ from conftest import synthetic_frame, synthetic_goal
 
 from lerobot_dough.constants import REWARD
 from lerobot_dough.dataset.demonstrator import (
+    LIFT_Y,
     MIN_BAR,
     NEAR_ZERO,
     SAFE_Y,
@@ -319,4 +320,35 @@ def test_shortcut_player_comes_straight_down_from_place_r_start(shortcuts: bool)
         if demo.wants_next_goal(compute_reward(image, goal).iou):
             break
         cell.step(demo.next_action(image, goal, cell.gripper_state).action)
+    assert compute_reward(cell.render(), goal).iou > 0.5
+
+
+@pytest.mark.parametrize("hops", [1, 2])
+def test_a_two_move_carry_stops_on_the_way_and_still_places_the_block(hops: int) -> None:
+    """Place R's block, lifted, goes to the goal in one move or stops once in between (``carry_hops``)."""
+    from lerobot_dough.envs.tasks import EVAL_TASKS
+    from lerobot_dough.sim import CellConfig, DoughCell
+
+    task = EVAL_TASKS["place_r"]
+    cell = DoughCell(CellConfig.preset("fast").validate(), seed=1)
+    cell.reset(task.layout, seed=2, gripper=task.gripper)
+    goal = task.goal()
+    demo = ScriptedDemonstrator(_profile(carry_hops=hops), np.random.default_rng(0))
+    lifted_xs = []  # gripper x of each action that moves the lifted, closed gripper sideways
+    for _ in range(task.horizon):
+        image = cell.render()
+        if demo.wants_next_goal(compute_reward(image, goal).iou):
+            break
+        before = cell.gripper_state.copy()
+        action = demo.next_action(image, goal, before).action
+        lifted = abs(action[1] - LIFT_Y) < 0.03 and abs(before[1] - LIFT_Y) < 0.03
+        if lifted and abs(action[0] - before[0]) > 0.02:
+            lifted_xs.append(float(action[0]))
+        cell.step(action)
+    assert len(lifted_xs) == hops, lifted_xs
+    start_x = float(task.gripper[0])
+    if hops == 2:
+        first, last = lifted_xs
+        share = (first - start_x) / (last - start_x)
+        assert 0.2 < share < 0.8, (start_x, lifted_xs)  # a stop on the way, not at either end
     assert compute_reward(cell.render(), goal).iou > 0.5

@@ -40,6 +40,17 @@ def test_every_other_round_of_the_tasks_takes_the_shortcut_down() -> None:
     assert flags == [False] * n + [True] * n + [False] * n + [True] * n  # each task both ways, in turn
 
 
+def test_every_other_pair_of_rounds_carries_in_two_moves() -> None:
+    n = len(EVAL_TASKS)
+    starts = [practice_start(p, np.random.default_rng(p)) for p in range(8 * n)]
+    hops = [s.carry_hops for s in starts]
+    assert hops == ([1] * 2 * n + [2] * 2 * n) * 2
+    # ... crossed with the shortcut: every task is played each of the four ways
+    assert {(s.shortcuts, s.carry_hops) for s in starts[: 4 * n]} == {
+        (a, b) for a in (False, True) for b in (1, 2)
+    }
+
+
 def test_warmup_moves_shrink_with_the_step_limit() -> None:
     full = [PlayerProfile.sample(np.random.default_rng(s)) for s in range(20)]
     short = [PlayerProfile.sample(np.random.default_rng(s), step_limit=10) for s in range(20)]
