@@ -133,6 +133,18 @@ class IQLConfig(PreTrainedConfig):
     # demonstrations start different steps (lower the block, or open); one Gaussian's mean averages them into
     # a step that does neither (docs/results).
     actor_components: int = 1
+    # Relative steps smaller than this in x, y or d are executed as no step in that dim (0 = off; at execution
+    # only, training is unchanged). The Gaussian mean averages a state's hold with its neighbours' moves into
+    # steps of 0.01-0.02, smaller than any the data takes on purpose (the opening d never changes by less than
+    # 0.03; x and y steps that small are click jitter), and such steps add up over an episode into strokes that
+    # spoil a shape already made. 0.02 was chosen on start states apart from the evaluation's (docs/results).
+    deadband: float = 0.0
+    # A hold head: the actor also predicts whether the data holds still (a zero relative step, 14 % of the
+    # practice frames) or moves, a Bernoulli next to the Gaussian that is fitted on the moves only; it acts
+    # with the zero step where a hold is likelier. A Gaussian alone averages a hold with the neighbouring
+    # states' moves into a small step, and such steps add up over an episode into strokes that spoil a shape
+    # already made (docs/results). Needs relative dough actions.
+    hold_head: bool = False
     # Lower bound of the Gaussian head's state-independent log-std.
     log_std_min: float = -5.0
     # Upper bound of the Gaussian head's state-independent log-std.
@@ -209,6 +221,13 @@ class IQLConfig(PreTrainedConfig):
             raise ValueError(
                 "policy_extraction='ddpg_bc' needs one Gaussian (actor_components=1): its squared-error "
                 f"pull to the data has no mixture form, got actor_components={self.actor_components}."
+            )
+        if not 0.0 <= self.deadband < 1.0:
+            raise ValueError(f"deadband must lie in [0, 1), got {self.deadband}.")
+        if self.hold_head and self.policy_extraction == "ddpg_bc":
+            raise ValueError(
+                "policy_extraction='ddpg_bc' has no hold head (its squared-error pull has no form for a hold "
+                "or move choice): set hold_head=false."
             )
         if self.ddpg_bc_alpha < 0:
             raise ValueError(f"ddpg_bc_alpha must be >= 0, got {self.ddpg_bc_alpha}.")
@@ -318,6 +337,18 @@ class IQLConfig(PreTrainedConfig):
             raise ValueError(
                 f"relative_rewards needs the dataset's {OBS_IOU!r} column (IoU of s_t); it has "
                 f"{sorted(self.input_features)}."
+            )
+        if self.deadband > 0 and not self.uses_relative_actions:
+            raise ValueError(
+                "deadband zeroes small relative steps: it needs relative dough actions (dough_actions and "
+                f"relative_actions), got dough_actions={self.dough_actions}, "
+                f"relative_actions={self.relative_actions}."
+            )
+        if self.hold_head and not self.uses_relative_actions:
+            raise ValueError(
+                "hold_head predicts a zero relative step: it needs relative dough actions (dough_actions and "
+                f"relative_actions), got dough_actions={self.dough_actions}, "
+                f"relative_actions={self.relative_actions}."
             )
         if self.uses_relative_actions and self.robot_state_feature is None:
             raise ValueError(

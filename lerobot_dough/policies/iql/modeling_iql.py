@@ -47,6 +47,11 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 #: A mixture head's initial mean biases, uniform in +- this (before the tanh), and initial log-std.
 MIXTURE_INIT_SPREAD = 1.0
 MIXTURE_INIT_LOG_STD = math.log(0.3)
+#: A relative step no larger than this in every continuous dim is a hold (relative conversion in float32
+#: leaves up to one ulp of 1, 1.2e-7; the smallest click steps in the data are about 1e-4).
+HOLD_TOLERANCE = 1e-5
+#: The orientation class of dgamma = 0 (classes are gamma + 1).
+GAMMA_HOLD_CLASS = 1
 
 
 class ObservationEncoder(nn.Module):
@@ -137,6 +142,8 @@ class Actor(nn.Module):
                 self.mean.bias.uniform_(-MIXTURE_INIT_SPREAD, MIXTURE_INIT_SPREAD)
                 self.log_std.fill_(MIXTURE_INIT_LOG_STD)
         self.logits = nn.Linear(width, N_GAMMA_CLASSES) if self.gamma_index is not None else None
+        # Logit of "hold still" (a zero relative step) against "move" (``config.hold_head``).
+        self.hold = nn.Linear(width, 1) if config.hold_head else None
         self.log_std_min, self.log_std_max = config.log_std_min, config.log_std_max
 
     def forward(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor | None]:
@@ -144,7 +151,11 @@ class Actor(nn.Module):
 
         The mean and std are those of the most likely component when the head is a mixture.
         """
-        mean, std, mix, logits = self.components(obs)
+        return self._likeliest(*self.components(obs))
+
+    def _likeliest(
+        self, mean: Tensor, std: Tensor, mix: Tensor | None, logits: Tensor | None
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
         if mix is None:
             return mean, std, logits
         best = mix.argmax(-1)
@@ -155,7 +166,9 @@ class Actor(nn.Module):
 
         A single Gaussian: means (B, C), stds (C,); a mixture: means (B, K, C), stds (K, C), weights (B, K).
         """
-        h = self.body(self.encoder(obs))
+        return self._components(self.body(self.encoder(obs)))
+
+    def _components(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor | None, Tensor | None]:
         std = self.log_std.clamp(self.log_std_min, self.log_std_max).exp()
         logits = self.logits(h) if self.logits is not None else None
         mean = torch.tanh(self.mean(h))
@@ -165,8 +178,13 @@ class Actor(nn.Module):
         return mean, std, F.log_softmax(self.mixture_logits(h), -1), logits
 
     def log_prob(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor]:
-        """Log-likelihood of dataset actions, and the deterministic action for the same observations."""
-        mean, std, mix, logits = self.components(obs)
+        """Log-likelihood of dataset actions, and the deterministic action for the same observations.
+
+        With a hold head the likelihood is that of a hurdle model: log p(hold) for the data's holds, and
+        log p(move) + the Gaussian's and the orientation's log-likelihood for its moves.
+        """
+        h = self.body(self.encoder(obs))
+        mean, std, mix, logits = self._components(h)
         cont = self._continuous(action)
         if mix is None:
             # Normal log-density written out: torch.distributions' argument checks cost more than the maths.
@@ -180,7 +198,26 @@ class Actor(nn.Module):
         if logits is not None:
             target = gamma_to_class(action[:, self.gamma_index])
             logp = logp + torch.gather(F.log_softmax(logits, -1), 1, target[:, None]).squeeze(1)
-        return logp, self._assemble(act_mean, logits)
+        pred = self._assemble(act_mean, logits)
+        if self.hold is None:
+            return logp, pred
+        hold_logit = self.hold(h).squeeze(-1)
+        logp = torch.where(self.is_hold(action), F.logsigmoid(hold_logit), F.logsigmoid(-hold_logit) + logp)
+        return logp, _hold_where(hold_logit, pred)
+
+    def apply_deadband(self, action: Tensor, deadband: float) -> Tensor:
+        """``action`` with its continuous (relative) steps smaller than ``deadband`` set to 0."""
+        small = action.abs() < deadband
+        if self.gamma_index is not None:
+            small[:, self.gamma_index] = False  # the orientation step is a class, -1, 0 or 1
+        return torch.where(small, torch.zeros_like(action), action)
+
+    def is_hold(self, action: Tensor) -> Tensor:
+        """(B,) True where a (relative) action holds still: no step in x, y, d and none in the orientation."""
+        still = (self._continuous(action).abs() <= HOLD_TOLERANCE).all(-1)
+        if self.gamma_index is None:
+            return still
+        return still & (gamma_to_class(action[:, self.gamma_index]) == GAMMA_HOLD_CLASS)
 
     def ddpg_bc_terms(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """TD3+BC's data term per sample, the actor's action for the critics and its deterministic action.
@@ -203,9 +240,12 @@ class Actor(nn.Module):
         return data_term, q_action, self._assemble(mean.detach(), logits)
 
     def act(self, obs: dict[str, Tensor]) -> Tensor:
-        """Deterministic action: the Gaussian mean and the most likely orientation class."""
-        mean, _, logits = self(obs)
-        return self._assemble(mean, logits)
+        """Deterministic action: the Gaussian mean and the most likely orientation class, or the zero step
+        where the hold head finds a hold likelier than a move."""
+        h = self.body(self.encoder(obs))
+        mean, _, logits = self._likeliest(*self._components(h))
+        action = self._assemble(mean, logits)
+        return action if self.hold is None else _hold_where(self.hold(h).squeeze(-1), action)
 
     # Slices and a concatenation rather than a list index and an indexed write: the same values, and a
     # graph Inductor's CPU code generator compiles (it fails on the gather with a constant index list).
@@ -219,6 +259,11 @@ class Actor(nn.Module):
         g = self.gamma_index
         gamma = logits.argmax(-1, keepdim=True).to(mean.dtype) - 1.0
         return torch.cat([mean[:, :g], gamma, mean[:, g:]], dim=1)
+
+
+def _hold_where(hold_logit: Tensor, action: Tensor) -> Tensor:
+    """The zero (relative) step where the hold logit is positive, else ``action``."""
+    return torch.where((hold_logit > 0)[:, None], torch.zeros_like(action), action)
 
 
 def _pick(means: Tensor, component: Tensor) -> Tensor:
@@ -398,7 +443,10 @@ class IQLPolicy(PreTrainedPolicy):
             if x.ndim == len(shape):
                 x = x.unsqueeze(0)
             obs[key] = x.reshape(x.shape[0], *shape) if shape == (1,) else x
-        return self.actor.act(obs)
+        action = self.actor.act(obs)
+        if self.config.deadband > 0:
+            action = self.actor.apply_deadband(action, self.config.deadband)
+        return action
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict[str, float]]:
         """LeRobot training batch (observations with a [current, next] time axis) -> loss, logged scalars."""
