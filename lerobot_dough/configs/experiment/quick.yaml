@@ -37,8 +37,9 @@ settings:
   # The CPU presets' IQL settings (the same in study.yaml): relative rewards (IoU changes, thesis 5.1.3)
   # scaled so that advantages of a few hundredths of IoU weigh in the AWR loss, and a horizon-sized discount
   # (episodes are 4-10 steps). The frozen encoder gives 64 features, not the thesis's 16, and the heads also
-  # read the dough's relief from the image, with Adam at 1e-3 rather than LeRobot's 3e-4;
-  # docs/results/README.md has the measurements behind all three.
+  # read the dough's relief from the image, with Adam at 1e-3 rather than LeRobot's 3e-4; the policies
+  # (BC too) execute relative steps under 0.02 as none (IQLConfig.deadband); docs/results/README.md has the
+  # measurements behind all four.
   iql_options:
     relative_rewards: true
     reward_scale: 30.0
@@ -47,6 +48,7 @@ settings:
     relief_input: true
     optimizer_lr: 0.001
     optimizer_lr_schedule: cosine
+    deadband: 0.02
   bc_steps: 3000
   seeds: [0]
   # one attempt per task on the fast-fidelity cell

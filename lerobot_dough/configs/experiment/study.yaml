@@ -51,6 +51,7 @@ settings:
     relief_input: true
     optimizer_lr: 0.001
     optimizer_lr_schedule: cosine
+    deadband: 0.02
   bc_steps: 10000
   seeds: [0, 1, 2, 3, 4]
   n_attempts: 3
