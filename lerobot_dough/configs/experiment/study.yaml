@@ -8,7 +8,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: study
 settings:
-  expected_time: "about 100 min on 2 CPU cores (docs/results/study: 109 min 33 s, with tests running beside it)"
+  expected_time: "about 100 min on 2 CPU cores (docs/results/study: 102 min 48 s)"
   device: cpu
   collect_preset: thesis
   collect_episodes: 100
