@@ -5,7 +5,7 @@
 # `lerobot-dough experiment --help`); override one on the command line with --settings.<field>=<value>.
 preset: quick
 settings:
-  expected_time: "about 6 min on 2 CPU cores (docs/results/quick: 5 min 16 s)"
+  expected_time: "about 7 min on 2 CPU cores (docs/results/quick: 6 min 40 s)"
   device: cpu
   # D_src: 100 scripted game episodes of up to 8 steps, 96 practice episodes of up to 12
   collect_preset: quick
