@@ -139,7 +139,7 @@ class IQLConfig(PreTrainedConfig):
     # 0.03; x and y steps that small are click jitter), and such steps add up over an episode into strokes that
     # spoil a shape already made. 0.02 was chosen on start states apart from the evaluation's (docs/results).
     deadband: float = 0.0
-    # A hold head: the actor also predicts whether the data holds still (a zero relative step, 14 % of the
+    # A hold head: the actor also predicts whether the data holds still (a zero relative step, one in seven of the
     # study's D_src frames) or moves, a Bernoulli next to the Gaussian that is fitted on the moves only; it
     # acts with the zero step where a hold is likelier. On the study it did not lift the last state (its
     # moves are full strokes where a hold is not the likelier choice; docs/results). Needs relative dough
