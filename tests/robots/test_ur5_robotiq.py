@@ -235,17 +235,27 @@ def test_sigint_is_live_while_connected_and_given_back_after(ur5_parts, inherite
 # (`cmd &`; also nohup and some CI runners), which starts it with SIGINT ignored. Set explicitly, so the test does
 # not depend on how pytest itself was launched (a child inherits an ignored SIGINT).
 _SIGINT_AT_START = {"terminal": "SIG_DFL", "background_job": "SIG_IGN"}
+#: What the interrupted process raises: Ctrl-C a KeyboardInterrupt, SIGTERM/SIGHUP exit with 128 + the number.
+_RAISED = {
+    signal.SIGINT: "KeyboardInterrupt None",
+    signal.SIGTERM: f"Terminated {128 + signal.SIGTERM}",
+    signal.SIGHUP: f"Terminated {128 + signal.SIGHUP}",
+}
 
 
-@pytest.mark.parametrize("started_as", sorted(_SIGINT_AT_START))
-def test_real_sigint_during_motion_stops_and_disconnects(tmp_path, started_as) -> None:
-    """A real SIGINT to a process moving the robot: the arm is stopped and every link is closed."""
+def _signal_a_moving_robot(tmp_path: Path, started_as: str, sig: int, stop_hangs: bool = False) -> str:
+    """Run a robot that moves back and forth in a subprocess, send it ``sig`` mid-motion; its report line.
+
+    The report names the exception, the arm's last backend calls, whether robot and gripper are still connected
+    and the gripper's go bit (rGTO) as the Modbus device last received it. ``stop_hangs``: the controller stops
+    answering at the first ``stopL`` (the call never returns), and the process must exit all the same.
+    """
     script = tmp_path / "run_robot.py"
     script.write_text(
         textwrap.dedent(
             f"""
             import atexit, sys
-            # Registered first, so it runs last: after Python joined every thread (the arm's worker too).
+            # Registered first, so it runs last: after Python joined every non-daemon thread.
             atexit.register(print, "EXITED", flush=True)
             sys.path.insert(0, {str(HERE)!r})
             from pathlib import Path
@@ -254,9 +264,15 @@ def test_real_sigint_during_motion_stops_and_disconnects(tmp_path, started_as) -
             from robotiq_device import RobotiqServer
             from lerobot_dough.robots.ur5_robotiq import FakeURController, Robotiq3FGripper, UR5Robotiq
             from test_ur5_robotiq import _true_calibration
+
+            class Controller(FakeURController):
+                def stopL(self, *args):
+                    self.hang_next_call_s = 3600.0 if {stop_hangs} else 0.0  # a controller that stopped answering
+                    return super().stopL(*args)
+
             server = RobotiqServer().start()
             cfg = make_ur5_config(server.port, Path({str(tmp_path)!r}), speed_m_s=0.05, acceleration_m_s2=0.5)
-            arm = FakeURController(time_scale=1.0)
+            arm = Controller(time_scale=1.0)
             robot = UR5Robotiq(cfg, arm_backend=arm, gripper=Robotiq3FGripper("127.0.0.1", server.port),
                                cameras={{"front": TagCamera(cfg.cameras["front"], arm, np.eye(4), 0.06, 5)}})
             _true_calibration(robot)
@@ -267,17 +283,21 @@ def test_real_sigint_during_motion_stops_and_disconnects(tmp_path, started_as) -
                         print("moving", flush=True)
                         robot.send_action({{"x": 0.3 + 0.4 * (i % 2), "y": 0.5, "gamma": 0, "d": 1.0}})
                         i += 1
-            except KeyboardInterrupt:
+            except BaseException as exc:
                 names = [c[0] for c in arm.calls]
-                print("STOPPED", names[-2:], robot.is_connected, robot.gripper.is_connected, flush=True)
+                go = (server.model.request[0] >> 3) & 1
+                print("STOPPED", type(exc).__name__, getattr(exc, "code", None), names[-2:], robot.is_connected,
+                      robot.gripper.is_connected, f"rGTO={{go}}", flush=True)
+                raise
             """
         )
     )
     # The script imports this module, which imports from tests/ too.
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(HERE.parent)])}
-    # The disposition survives exec, exactly as a shell passes it on.
+    # The dispositions survive exec, exactly as a shell passes them on.
     launcher = (
         f"import os, signal, sys; signal.signal(signal.SIGINT, signal.{_SIGINT_AT_START[started_as]}); "
+        "signal.signal(signal.SIGTERM, signal.SIG_DFL); signal.signal(signal.SIGHUP, signal.SIG_DFL); "
         f"os.execv(sys.executable, [sys.executable, {str(script)!r}])"
     )
     proc = subprocess.Popen(
@@ -287,15 +307,35 @@ def test_real_sigint_during_motion_stops_and_disconnects(tmp_path, started_as) -
     try:
         lines.until("moving", timeout=300)  # start-up (imports) is slow on a loaded machine
         time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         stopped = lines.until("STOPPED", timeout=60)
         # Not the process's end: the kernel then frees its large (torch) address space, which can take minutes on
-        # a starved machine and says nothing about the robot.
+        # a starved machine and says nothing about the robot. With a hung stopL, a non-daemon worker thread would
+        # hold the interpreter here for the whole hour.
         lines.until("EXITED", timeout=60)
     finally:
         proc.kill()
         threading.Thread(target=proc.wait, daemon=True).start()  # reaped once the kernel is done
-    assert "STOPPED ['stopL', 'disconnect'] False False" in stopped, "".join(lines.seen)[-2000:]
+    return stopped + "".join(lines.seen)[-2000:]
+
+
+@pytest.mark.parametrize("started_as", sorted(_SIGINT_AT_START))
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_real_signal_during_motion_stops_arm_and_fingers(tmp_path, started_as, sig) -> None:
+    """Ctrl-C, SIGTERM or SIGHUP to a process moving the robot: arm and fingers stopped, every link closed."""
+    report = _signal_a_moving_robot(tmp_path, started_as, sig)
+    assert f"STOPPED {_RAISED[sig]} ['stopL', 'disconnect'] False False rGTO=0" in report, report
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_signal_with_a_hung_controller_still_stops_the_fingers_and_exits(tmp_path, sig) -> None:
+    """The controller never answers the stop: the gripper is stopped anyway and the process exits."""
+    report = _signal_a_moving_robot(tmp_path, "terminal", sig, stop_hangs=True)
+    assert f"STOPPED {_RAISED[sig]} " in report, report
+    stopped = report.splitlines()[0]
+    # stopL was sent (and hangs); nothing reaches the arm after it, since it is marked unusable.
+    assert "'stopL'] False False rGTO=0" in stopped, report
+    assert "could not stop the arm" in report or "stopL: UR controller did not answer" in report, report
 
 
 def test_calibration_from_views_matches_robot_procedure_inputs(ur5_parts) -> None:

@@ -4,7 +4,9 @@
 method names, units: metres, rotation vectors, m/s, m/s^2). ``RTDEArmBackend`` is the real one;
 ``lerobot_dough.robots.ur5_robotiq.fake.FakeURController`` a faithful stand-in for tests. ``URArm`` adds what
 ur-rtde does not: a wall-clock timeout on every call (a dead controller never hangs the caller), protective-stop
-detection before and during motion, speed/acceleration limits and a stop on Ctrl-C during a move.
+detection before and during motion, speed/acceleration limits and a stop when Ctrl-C, SIGTERM or SIGHUP
+(``signals.Terminated``) interrupts a move. The calls run on a daemon thread, so a hung ur-rtde call cannot keep
+the process from exiting.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 import concurrent.futures
 import logging
 import math
+import queue
+import threading
 import time
 from collections.abc import Callable
 from typing import Any, Protocol, TypeVar, runtime_checkable
@@ -20,6 +24,7 @@ import numpy as np
 
 from lerobot_dough.robots.errors import CommandTimeoutError, ProtectiveStopError, RobotSafetyError
 from lerobot_dough.robots.geometry import pose_to_transform, rotation_angle_deg
+from lerobot_dough.robots.ur5_robotiq.signals import deferred_signals
 
 logger = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -125,6 +130,47 @@ class RTDEArmBackend:
         return int(self._r().getSafetyMode())
 
 
+class _DaemonWorker:
+    """One daemon thread that runs the submitted calls in order.
+
+    Not a ``ThreadPoolExecutor``: Python joins its (non-daemon) threads at exit, so one ur-rtde call that never
+    returns would keep a stopped process alive.
+    """
+
+    def __init__(self, name: str) -> None:
+        self._queue: queue.SimpleQueue[
+            tuple[concurrent.futures.Future[Any], Callable[..., Any], tuple] | None
+        ]
+        self._queue = queue.SimpleQueue()
+        threading.Thread(target=self._run, name=name, daemon=True).start()
+
+    def submit(self, fn: Callable[..., T], *args: Any) -> concurrent.futures.Future[T]:
+        future: concurrent.futures.Future[T] = concurrent.futures.Future()
+        self._queue.put((future, fn, args))
+        return future
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            future, fn, args = item
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(fn(*args))
+            except BaseException as exc:
+                future.set_exception(exc)
+
+    def shutdown(self) -> None:
+        """Cancel what has not started and let the thread end after the call it runs (if that ever returns)."""
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if item is not None:
+                item[0].cancel()
+        self._queue.put(None)
+
+
 class URArm:
     """Safe, time-bounded access to an ``ArmBackend``.
 
@@ -153,7 +199,7 @@ class URArm:
         self.motion_timeout_margin_s = motion_timeout_margin_s
         self.position_tolerance_m, self.rotation_tolerance_deg = position_tolerance_m, rotation_tolerance_deg
         self.poll_interval_s = poll_interval_s
-        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
+        self._executor: _DaemonWorker | None = None
         self._broken: str | None = None
         self.connected = False
 
@@ -164,9 +210,7 @@ class URArm:
                 f"arm controller unusable after an earlier timeout ({self._broken}); reconnect"
             )
         if self._executor is None:
-            self._executor = concurrent.futures.ThreadPoolExecutor(
-                max_workers=1, thread_name_prefix="ur-rtde"
-            )
+            self._executor = _DaemonWorker("ur-rtde")
         future = self._executor.submit(fn, *args)
         limit = self.call_timeout_s if timeout is None else timeout
         try:
@@ -189,7 +233,7 @@ class URArm:
         finally:
             self.connected = False
             if self._executor is not None:
-                self._executor.shutdown(wait=False, cancel_futures=True)
+                self._executor.shutdown()
                 self._executor = None
 
     # --- state ------------------------------------------------------------------------------------------------
@@ -263,7 +307,11 @@ class URArm:
                         f"moveL did not reach its target within {budget:.1f} s; arm stopped"
                     )
                 time.sleep(self.poll_interval_s)
-        except KeyboardInterrupt:
-            logger.warning("interrupted during a motion: stopping the arm")
-            self.stop()
+        except (KeyboardInterrupt, SystemExit) as exc:  # Ctrl-C, SIGTERM/SIGHUP, sys.exit from a handler
+            logger.warning("interrupted during a motion (%s): stopping the arm", type(exc).__name__)
+            with deferred_signals():  # a second signal must not cut the stop short
+                try:
+                    self.stop()
+                except Exception as stop_error:  # the interrupt is what the caller must see
+                    logger.error("could not stop the arm: %s", stop_error)
             raise

@@ -13,9 +13,9 @@ absolute state. ``send_action``:
    stops, then waits for the fingers.
 
 Nothing moves before ``connect()`` succeeded and the camera calibration is loaded. ``emergency_stop()`` stops arm
-and fingers and latches until ``reset_emergency_stop()``. Ctrl-C during a move stops the arm, also in a process
-started with SIGINT ignored (``signals.SigintWhileConnected``); ``disconnect()`` (also from ``with robot:``) defers
-SIGINT/SIGTERM until the arm is stopped and every link is closed.
+and fingers and latches until ``reset_emergency_stop()``. Ctrl-C, SIGTERM or SIGHUP during a move stops the arm and the
+fingers, also in a process started with SIGINT ignored (``signals.StopSignalsWhileConnected``); ``disconnect()``
+(also from ``with robot:``) stops both again and defers these signals until every link is closed.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ from lerobot_dough.robots.geometry import (
 from lerobot_dough.robots.ur5_robotiq.arm import ArmBackend, RTDEArmBackend, URArm
 from lerobot_dough.robots.ur5_robotiq.config_ur5_robotiq import UR5RobotiqConfig
 from lerobot_dough.robots.ur5_robotiq.robotiq_modbus import GripperMode, Robotiq3FGripper
-from lerobot_dough.robots.ur5_robotiq.signals import SigintWhileConnected, deferred_signals
+from lerobot_dough.robots.ur5_robotiq.signals import StopSignalsWhileConnected, deferred_signals
 
 logger = logging.getLogger(__name__)
 
@@ -135,7 +135,7 @@ class UR5Robotiq(Robot):
         self.T_ee_tag = make_transform(rotvec_to_matrix(config.tag_rotvec), config.tag_offset_m)
         self._connected = False
         self._estopped = False
-        self._sigint = SigintWhileConnected()
+        self._signals = StopSignalsWhileConnected()
         self.last_command: CommandReport | None = None
         if self.camera_calibration is not None:
             self._build_mapper()
@@ -189,7 +189,7 @@ class UR5Robotiq(Robot):
     def connect(self, calibrate: bool = True) -> None:
         if self._connected:
             raise DeviceAlreadyConnectedError(f"{self} is already connected")
-        self._sigint.enable()  # before anything moves (the calibration moves too)
+        self._signals.enable()  # before anything moves (the calibration moves too)
         try:
             self.arm.connect()
             self.gripper.connect()
@@ -226,6 +226,11 @@ class UR5Robotiq(Robot):
                         self.arm.stop()
                     except Exception as exc:  # keep closing the rest
                         errors.append(f"stopL: {exc}")
+                if self.gripper.is_connected:
+                    try:
+                        self.gripper.stop()
+                    except Exception as exc:
+                        errors.append(f"gripper stop: {exc}")
                 for what, fn in (("gripper", self.gripper.disconnect), ("arm", self.arm.disconnect)):
                     try:
                         fn()
@@ -243,7 +248,7 @@ class UR5Robotiq(Robot):
                 else:
                     logger.info("%s disconnected", self)
         finally:
-            self._sigint.restore()
+            self._signals.restore()
 
     # --- calibration procedure --------------------------------------------------------------------------------
     def calibration_poses(self) -> list[list[float]]:
@@ -377,9 +382,17 @@ class UR5Robotiq(Robot):
             logger.warning("action clamped: %s", "; ".join(report.reasons))
         self.last_command = report
         cfg = self.config
-        self.gripper.move(report.gripper_position, cfg.gripper_speed, cfg.gripper_force, wait=False)
-        self.arm.move_l(report.pose)
-        self.gripper.wait_until_stopped(report.gripper_position, timeout_s=cfg.gripper_motion_timeout_s)
+        try:
+            self.gripper.move(report.gripper_position, cfg.gripper_speed, cfg.gripper_force, wait=False)
+            self.arm.move_l(report.pose)  # stops the arm itself when interrupted
+            self.gripper.wait_until_stopped(report.gripper_position, timeout_s=cfg.gripper_motion_timeout_s)
+        except (KeyboardInterrupt, SystemExit):  # Ctrl-C, SIGTERM/SIGHUP: the fingers stop too
+            with deferred_signals():
+                try:
+                    self.gripper.stop()
+                except Exception as exc:
+                    logger.error("could not stop the gripper: %s", exc)
+            raise
         return action_to_dict(report.sent)
 
     def _camera_image(self) -> np.ndarray:
