@@ -10,6 +10,7 @@ where there is nothing to match and the reward must be 0; and a non-empty goal a
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import cv2
@@ -44,13 +45,26 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return int(np.count_nonzero(a & b)) / union
 
 
+def check_reward_size(size: object) -> int | None:
+    """``size`` as an int, or None; a TypeError or ValueError naming the bad value otherwise."""
+    if size is None:
+        return None
+    if isinstance(size, bool) or not isinstance(size, numbers.Integral):
+        raise TypeError(
+            f"reward image size must be an int (pixels a side) or None (native size), got {size!r} "
+            f"({type(size).__name__})"
+        )
+    if size < 1:
+        raise ValueError(f"reward image size must be a positive number of pixels, got {size}")
+    return int(size)
+
+
 def resize_for_reward(image_rgb: np.ndarray, size: int | None = POLICY_IMAGE_SIZE) -> np.ndarray:
     """Scale an image to ``size x size`` (area interpolation; non-uniform for 4:3 images); None keeps it."""
+    size = check_reward_size(size)
     image = validate_image(image_rgb)
     if size is None or image.shape[:2] == (size, size):
         return image
-    if size < 1:
-        raise ValueError(f"reward image size must be positive, got {size}")
     interpolation = cv2.INTER_AREA if image.shape[0] >= size and image.shape[1] >= size else cv2.INTER_LINEAR
     return cv2.resize(image, (size, size), interpolation=interpolation)
 

@@ -14,6 +14,7 @@ resized mask.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import cv2
@@ -47,8 +48,16 @@ class MaskConfig:
     def __post_init__(self) -> None:
         for name in ("hsv_low", "hsv_high"):
             value = getattr(self, name)
-            if len(value) != 3:
+            if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 3:
                 raise ValueError(f"MaskConfig.{name} must have 3 entries (H, S, V), got {value!r}")
+            if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in value):
+                raise TypeError(f"MaskConfig.{name} must be 3 ints (H, S, V), got {value!r}")
+        for name in ("morph_kernel_fraction", "min_region_area_fraction"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise TypeError(f"MaskConfig.{name} must be a number in [0, 1), got {value!r}")
+        if not isinstance(self.reconstruct, bool | np.bool_):
+            raise TypeError(f"MaskConfig.reconstruct must be True or False, got {self.reconstruct!r}")
         limits = (179, 255, 255)
         for i, (lo, hi, top) in enumerate(zip(self.hsv_low, self.hsv_high, limits, strict=True)):
             if not (0 <= lo <= hi <= top):
@@ -69,7 +78,8 @@ class MaskConfig:
 
         Each side scales with its own image axis, because a 4:3 display image and the square policy image show
         the same field of view. Sizes are rounded to the nearest odd count: an even kernel has no centre and
-        shifts the mask by a pixel. (1, 1) means no opening.
+        shifts the mask by a pixel. (1, 1) means no opening: with the default fraction that is every axis under
+        86 px (the 64 px world-model images, say), where only the area threshold drops specks.
         """
         if self.morph_kernel_fraction == 0.0:
             return (1, 1)
@@ -145,6 +155,13 @@ def dough_mask_stages(image_rgb: np.ndarray, config: MaskConfig | None = None) -
     config = config or MaskConfig()
     image = validate_image(image_rgb)
     height, width = image.shape[:2]
+    kernel = config.kernel_shape(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)[0]
+    if kernel > 1 and min(height, width) < kernel:
+        raise ValueError(
+            f"image_rgb is {height}x{width} px, smaller than the dough mask's {kernel} px opening kernel "
+            f"(MaskConfig.morph_kernel_fraction={config.morph_kernel_fraction:g} of the {POLICY_IMAGE_SIZE} px "
+            f"policy image): pass an image of at least {kernel} px a side, or morph_kernel_fraction=0"
+        )
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
     threshold = cv2.inRange(hsv, np.array(config.hsv_low, np.uint8), np.array(config.hsv_high, np.uint8))
     opened = open_mask(threshold, config)
@@ -165,6 +182,6 @@ def dough_mask(image_rgb: np.ndarray, config: MaskConfig | None = None) -> np.nd
     """Boolean HxW mask of the dough in an RGB ``uint8`` image of any size.
 
     Raises:
-        ValueError: if the image is not an HxWx3 ``uint8`` array.
+        ValueError: if the image is not an HxWx3 ``uint8`` array, or a side is shorter than the opening kernel.
     """
     return dough_mask_stages(image_rgb, config).mask

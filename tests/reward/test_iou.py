@@ -115,9 +115,32 @@ def test_reward_rejects_bad_input() -> None:
         compute_reward(np.zeros((8, 8, 3), np.uint8), np.full(128, np.nan))
 
 
+@pytest.mark.parametrize("size", [True, 1.5, 128.0, "128", (128, 128), np.float32(64)])
+def test_reward_size_of_the_wrong_type_is_named(size: object) -> None:
+    image, goal = np.zeros((8, 8, 3), np.uint8), make_goal("block")
+    with pytest.raises(TypeError, match=r"reward image size must be an int \(pixels a side\) or None.*got"):
+        compute_reward(image, goal, size=size)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("size", [0, -128])
+def test_reward_size_out_of_range_is_named(size: int) -> None:
+    with pytest.raises(
+        ValueError, match=f"reward image size must be a positive number of pixels, got {size}"
+    ):
+        compute_reward(np.zeros((8, 8, 3), np.uint8), make_goal("block"), size=size)
+
+
+def test_reward_size_takes_numpy_ints_and_a_too_small_size_is_named() -> None:
+    goal = make_goal("block")
+    image = _scene(rasterize_goal(goal, 128, 128))
+    assert compute_reward(image, goal, size=np.int64(64)).mask.shape == (64, 64)
+    with pytest.raises(ValueError, match="2x2 px, smaller than the dough mask's 3 px opening kernel"):
+        compute_reward(image, goal, size=2)
+
+
 @settings(max_examples=60, deadline=None)
 @given(
-    image=st.tuples(st.integers(1, 40), st.integers(1, 40)).flatmap(
+    image=st.tuples(st.integers(3, 40), st.integers(3, 40)).flatmap(
         lambda hw: arrays(np.uint8, (hw[0], hw[1], 3), elements=st.integers(0, 255))
     ),
     goal=st.integers(1, 64).flatmap(lambda n: arrays(np.float32, n, elements=st.floats(0, 1, width=32))),

@@ -51,6 +51,36 @@ def test_config_rejects_bad_thresholds(kwargs: dict, match: str) -> None:
 
 
 @pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"reconstruct": "no"}, "MaskConfig.reconstruct must be True or False, got 'no'"),
+        ({"reconstruct": 0}, "MaskConfig.reconstruct must be True or False, got 0"),
+        ({"morph_kernel_fraction": "0.1"}, "MaskConfig.morph_kernel_fraction must be a number in"),
+        ({"min_region_area_fraction": None}, "MaskConfig.min_region_area_fraction must be a number in"),
+        ({"hsv_low": (35.5, 60, 30)}, r"MaskConfig.hsv_low must be 3 ints \(H, S, V\)"),
+    ],
+)
+def test_config_names_values_of_the_wrong_type(kwargs: dict, match: str) -> None:
+    with pytest.raises(TypeError, match=match):
+        MaskConfig(**kwargs)
+
+
+@pytest.mark.parametrize("hw", [(1, 1), (2, 40), (40, 2)])
+def test_images_smaller_than_the_opening_kernel_are_named(hw: tuple[int, int]) -> None:
+    image = np.zeros((*hw, 3), np.uint8)
+    image[:] = GREEN
+    with pytest.raises(
+        ValueError,
+        match=f"image_rgb is {hw[0]}x{hw[1]} px, smaller than the dough mask's 3 px opening kernel",
+    ):
+        dough_mask(image)
+    # Without the opening the mask is defined: the threshold with the area filter.
+    assert dough_mask(image, MaskConfig(morph_kernel_fraction=0.0)).all()
+    # At the kernel's own size the mask is computed.
+    assert dough_mask(np.full((3, 40, 3), GREEN, np.uint8)).all()
+
+
+@pytest.mark.parametrize(
     ("image", "match"),
     [
         (np.zeros((8, 8), np.uint8), r"shape \(H, W, 3\)"),
@@ -144,7 +174,7 @@ def test_photo_like_scene_at_native_resolution(photo_factory) -> None:
     assert iou(dough_mask(photo.image), photo.truth) > 0.9
 
 
-images = st.tuples(st.integers(1, 48), st.integers(1, 48)).flatmap(
+images = st.tuples(st.integers(3, 48), st.integers(3, 48)).flatmap(
     lambda hw: arrays(np.uint8, (hw[0], hw[1], 3), elements=st.integers(0, 255))
 )
 
@@ -170,4 +200,9 @@ def test_mask_never_crashes_with_any_valid_config(
     cfg = MaskConfig(
         hsv_low=low, hsv_high=(179, 255, 255), morph_kernel_fraction=kernel, min_region_area_fraction=area
     )
-    assert dough_mask(image, cfg).shape == image.shape[:2]
+    side = cfg.kernel_shape(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)[0]
+    if min(image.shape[:2]) < side:
+        with pytest.raises(ValueError, match=f"smaller than the dough mask's {side} px opening kernel"):
+            dough_mask(image, cfg)
+    else:
+        assert dough_mask(image, cfg).shape == image.shape[:2]
