@@ -128,23 +128,10 @@ class IQLConfig(PreTrainedConfig):
     # LayerNorm after every hidden layer of the critics (Q, V): keeps their targets from running away (the
     # thesis's runs diverged without; the IQL paper has none: false).
     critic_layer_norm: bool = True
-    # Gaussian components of the actor's head for the continuous dims: 1 = one Gaussian (the thesis's); K > 1 a
-    # mixture with state-dependent weights, acting on the most likely component's mean. From one state the
-    # demonstrations start different steps (lower the block, or open); one Gaussian's mean averages them into
-    # a step that does neither (docs/results).
-    actor_components: int = 1
     # Relative steps smaller than this in x, y or d are executed as no step in that dim (0 = off; at execution
-    # only, training is unchanged). The Gaussian mean averages a state's hold with its neighbours' moves into
-    # steps of 0.01-0.02, smaller than any the data takes on purpose (the opening d never changes by less than
-    # 0.03; x and y steps that small are click jitter), and such steps add up over an episode into strokes that
-    # spoil a shape already made. 0.02 was chosen on start states apart from the evaluation's (docs/results).
+    # only, training is unchanged): the Gaussian mean averages a state's hold with its neighbours' moves into
+    # small steps that add up over an episode into strokes that spoil a shape already made.
     deadband: float = 0.0
-    # A hold head: the actor also predicts whether the data holds still (a zero relative step, one in seven of the
-    # study's D_src frames) or moves, a Bernoulli next to the Gaussian that is fitted on the moves only; it
-    # acts with the zero step where a hold is likelier. On the study it did not lift the last state (its
-    # moves are full strokes where a hold is not the likelier choice; docs/results). Needs relative dough
-    # actions.
-    hold_head: bool = False
     # Lower bound of the Gaussian head's state-independent log-std.
     log_std_min: float = -5.0
     # Upper bound of the Gaussian head's state-independent log-std.
@@ -215,20 +202,8 @@ class IQLConfig(PreTrainedConfig):
             raise ValueError(
                 f"optimizer_lr_schedule must be one of {LR_SCHEDULES}, got {self.optimizer_lr_schedule!r}."
             )
-        if self.actor_components < 1:
-            raise ValueError(f"actor_components must be >= 1, got {self.actor_components}.")
-        if self.actor_components > 1 and self.policy_extraction == "ddpg_bc":
-            raise ValueError(
-                "policy_extraction='ddpg_bc' needs one Gaussian (actor_components=1): its squared-error "
-                f"pull to the data has no mixture form, got actor_components={self.actor_components}."
-            )
         if not 0.0 <= self.deadband < 1.0:
             raise ValueError(f"deadband must lie in [0, 1), got {self.deadband}.")
-        if self.hold_head and self.policy_extraction == "ddpg_bc":
-            raise ValueError(
-                "policy_extraction='ddpg_bc' has no hold head (its squared-error pull has no form for a hold "
-                "or move choice): set hold_head=false."
-            )
         if self.ddpg_bc_alpha < 0:
             raise ValueError(f"ddpg_bc_alpha must be >= 0, got {self.ddpg_bc_alpha}.")
         if self.output_to not in (OUTPUT_ABSOLUTE, OUTPUT_RELATIVE):
@@ -341,12 +316,6 @@ class IQLConfig(PreTrainedConfig):
         if self.deadband > 0 and not self.uses_relative_actions:
             raise ValueError(
                 "deadband zeroes small relative steps: it needs relative dough actions (dough_actions and "
-                f"relative_actions), got dough_actions={self.dough_actions}, "
-                f"relative_actions={self.relative_actions}."
-            )
-        if self.hold_head and not self.uses_relative_actions:
-            raise ValueError(
-                "hold_head predicts a zero relative step: it needs relative dough actions (dough_actions and "
                 f"relative_actions), got dough_actions={self.dough_actions}, "
                 f"relative_actions={self.relative_actions}."
             )

@@ -115,14 +115,9 @@ def _settings(config: IQLConfig, train: dict[str, Any] | None) -> list[tuple[str
         extraction = f"DDPG+BC on IQL's critics (alpha {config.ddpg_bc_alpha})"
     else:
         extraction = f"AWR, beta {config.beta}" + (" (BC)" if config.beta == 0 else "")
-    k = config.actor_components
-    actor = "one Gaussian" if k == 1 else f"a mixture of {k} Gaussians (acts on the likeliest one's mean)"
-    if config.hold_head:
-        actor += ", and a hold head (holds still where a hold is likelier than a move)"
     rows = [
         ("Expectile tau", str(config.expectile)),
         ("Policy extraction", extraction),
-        ("Actor head", actor),
         ("Deadband", f"relative steps under {config.deadband} executed as 0" if config.deadband else "off"),
         ("Discount", str(config.discount)),
         ("Actions learned", "relative to the state" if config.uses_relative_actions else "absolute"),

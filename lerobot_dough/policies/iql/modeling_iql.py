@@ -44,14 +44,6 @@ N_GAMMA_CLASSES = len(GAMMA_VALUES)
 #: encoder.
 IMAGE_FEATURES = "observation.image_features"
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
-#: A mixture head's initial mean biases, uniform in +- this (before the tanh), and initial log-std.
-MIXTURE_INIT_SPREAD = 1.0
-MIXTURE_INIT_LOG_STD = math.log(0.3)
-#: A relative step no larger than this in every continuous dim is a hold (relative conversion in float32
-#: leaves up to one ulp of 1, 1.2e-7; the smallest click steps in the data are about 1e-4).
-HOLD_TOLERANCE = 1e-5
-#: The orientation class of dgamma = 0 (classes are gamma + 1).
-GAMMA_HOLD_CLASS = 1
 
 
 class ObservationEncoder(nn.Module):
@@ -107,14 +99,7 @@ class Critic(nn.Module):
 
 
 class Actor(nn.Module):
-    """Gaussian head for the continuous action dims (+ categorical head for gamma when it is discrete).
-
-    With ``config.actor_components`` K > 1 the continuous head is a mixture of K Gaussians (tanh means and
-    state-independent stds per component, state-dependent weights): where the data starts two different
-    steps from one state (lower the block, or open the gripper), a single Gaussian's mean averages them
-    into a step that does neither; the mixture keeps them apart, and the deterministic action is the mean
-    of the most likely component.
-    """
+    """Gaussian head for the continuous action dims (+ categorical head for gamma when it is discrete)."""
 
     def __init__(self, config: IQLConfig, action_dim: int) -> None:
         super().__init__()
@@ -122,7 +107,6 @@ class Actor(nn.Module):
         self.gamma_index = config.gamma_index
         self.action_dim = action_dim
         self.continuous_idx = [i for i in range(action_dim) if i != self.gamma_index]
-        self.n_components = config.actor_components
         width = config.hidden_dims[-1] if config.hidden_dims else self.encoder.output_dim
         body = (
             mlp(self.encoder.output_dim, config.hidden_dims[:-1], width)
@@ -130,80 +114,32 @@ class Actor(nn.Module):
             else nn.Identity()
         )
         self.body = nn.Sequential(body, nn.ReLU()) if config.hidden_dims else body
-        n_cont, k = len(self.continuous_idx), self.n_components
-        # K = 1 keeps the single Gaussian's parameter shapes, so its checkpoints load as before.
-        self.mean = nn.Linear(width, n_cont * k)
-        self.log_std = nn.Parameter(torch.zeros(n_cont) if k == 1 else torch.zeros(k, n_cont))
-        self.mixture_logits = nn.Linear(width, k) if k > 1 else None
-        if k > 1:
-            # Components that start alike get alike gradients and stay together (the mixture's symmetric
-            # saddle): spread their means over the action range, and start them narrower than the range.
-            with torch.no_grad():
-                self.mean.bias.uniform_(-MIXTURE_INIT_SPREAD, MIXTURE_INIT_SPREAD)
-                self.log_std.fill_(MIXTURE_INIT_LOG_STD)
+        n_cont = len(self.continuous_idx)
+        self.mean = nn.Linear(width, n_cont)
+        self.log_std = nn.Parameter(torch.zeros(n_cont))
         self.logits = nn.Linear(width, N_GAMMA_CLASSES) if self.gamma_index is not None else None
-        # Logit of "hold still" (a zero relative step) against "move" (``config.hold_head``).
-        self.hold = nn.Linear(width, 1) if config.hold_head else None
         self.log_std_min, self.log_std_max = config.log_std_min, config.log_std_max
 
     def forward(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor | None]:
-        """-> (tanh mean of the continuous dims, their std, gamma logits or None).
+        """-> (tanh mean of the continuous dims, their std, gamma logits or None)."""
+        return self._heads(self.body(self.encoder(obs)))
 
-        The mean and std are those of the most likely component when the head is a mixture.
-        """
-        return self._likeliest(*self.components(obs))
-
-    def _likeliest(
-        self, mean: Tensor, std: Tensor, mix: Tensor | None, logits: Tensor | None
-    ) -> tuple[Tensor, Tensor, Tensor | None]:
-        if mix is None:
-            return mean, std, logits
-        best = mix.argmax(-1)
-        return _pick(mean, best), std[best], logits
-
-    def components(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor | None, Tensor | None]:
-        """-> (means, stds, mixture log-weights or None, gamma logits or None).
-
-        A single Gaussian: means (B, C), stds (C,); a mixture: means (B, K, C), stds (K, C), weights (B, K).
-        """
-        return self._components(self.body(self.encoder(obs)))
-
-    def _components(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor | None, Tensor | None]:
+    def _heads(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
         std = self.log_std.clamp(self.log_std_min, self.log_std_max).exp()
         logits = self.logits(h) if self.logits is not None else None
         mean = torch.tanh(self.mean(h))
-        if self.mixture_logits is None:
-            return mean, std, None, logits
-        mean = mean.unflatten(-1, (self.n_components, -1))
-        return mean, std, F.log_softmax(self.mixture_logits(h), -1), logits
+        return mean, std, logits
 
     def log_prob(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor]:
-        """Log-likelihood of dataset actions, and the deterministic action for the same observations.
-
-        With a hold head the likelihood is that of a hurdle model: log p(hold) for the data's holds, and
-        log p(move) + the Gaussian's and the orientation's log-likelihood for its moves.
-        """
-        h = self.body(self.encoder(obs))
-        mean, std, mix, logits = self._components(h)
+        """Log-likelihood of dataset actions, and the deterministic action for the same observations."""
+        mean, std, logits = self(obs)
         cont = self._continuous(action)
-        if mix is None:
-            # Normal log-density written out: torch.distributions' argument checks cost more than the maths.
-            logp = (-0.5 * ((cont - mean) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
-            act_mean = mean
-        else:
-            z = (cont[:, None] - mean) / std
-            per_component = (-0.5 * z.square() - std.log() - _HALF_LOG_2PI).sum(-1)
-            logp = torch.logsumexp(mix + per_component, -1)
-            act_mean = _pick(mean, mix.argmax(-1))
+        # Normal log-density written out: torch.distributions' argument checks cost more than the maths.
+        logp = (-0.5 * ((cont - mean) / std).square() - std.log() - _HALF_LOG_2PI).sum(-1)
         if logits is not None:
             target = gamma_to_class(action[:, self.gamma_index])
             logp = logp + torch.gather(F.log_softmax(logits, -1), 1, target[:, None]).squeeze(1)
-        pred = self._assemble(act_mean, logits)
-        if self.hold is None:
-            return logp, pred
-        hold_logit = self.hold(h).squeeze(-1)
-        logp = torch.where(self.is_hold(action), F.logsigmoid(hold_logit), F.logsigmoid(-hold_logit) + logp)
-        return logp, _hold_where(hold_logit, pred)
+        return logp, self._assemble(mean, logits)
 
     def apply_deadband(self, action: Tensor, deadband: float) -> Tensor:
         """``action`` with its continuous (relative) steps smaller than ``deadband`` set to 0."""
@@ -211,13 +147,6 @@ class Actor(nn.Module):
         if self.gamma_index is not None:
             small[:, self.gamma_index] = False  # the orientation step is a class, -1, 0 or 1
         return torch.where(small, torch.zeros_like(action), action)
-
-    def is_hold(self, action: Tensor) -> Tensor:
-        """(B,) True where a (relative) action holds still: no step in x, y, d and none in the orientation."""
-        still = (self._continuous(action).abs() <= HOLD_TOLERANCE).all(-1)
-        if self.gamma_index is None:
-            return still
-        return still & (gamma_to_class(action[:, self.gamma_index]) == GAMMA_HOLD_CLASS)
 
     def ddpg_bc_terms(self, obs: dict[str, Tensor], action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """TD3+BC's data term per sample, the actor's action for the critics and its deterministic action.
@@ -240,12 +169,9 @@ class Actor(nn.Module):
         return data_term, q_action, self._assemble(mean.detach(), logits)
 
     def act(self, obs: dict[str, Tensor]) -> Tensor:
-        """Deterministic action: the Gaussian mean and the most likely orientation class, or the zero step
-        where the hold head finds a hold likelier than a move."""
-        h = self.body(self.encoder(obs))
-        mean, _, logits = self._likeliest(*self._components(h))
-        action = self._assemble(mean, logits)
-        return action if self.hold is None else _hold_where(self.hold(h).squeeze(-1), action)
+        """Deterministic action: the Gaussian mean and the most likely orientation class."""
+        mean, _, logits = self(obs)
+        return self._assemble(mean, logits)
 
     # Slices and a concatenation rather than a list index and an indexed write: the same values, and a
     # graph Inductor's CPU code generator compiles (it fails on the gather with a constant index list).
@@ -259,17 +185,6 @@ class Actor(nn.Module):
         g = self.gamma_index
         gamma = logits.argmax(-1, keepdim=True).to(mean.dtype) - 1.0
         return torch.cat([mean[:, :g], gamma, mean[:, g:]], dim=1)
-
-
-def _hold_where(hold_logit: Tensor, action: Tensor) -> Tensor:
-    """The zero (relative) step where the hold logit is positive, else ``action``."""
-    return torch.where((hold_logit > 0)[:, None], torch.zeros_like(action), action)
-
-
-def _pick(means: Tensor, component: Tensor) -> Tensor:
-    """(B, K, C) component means, (B,) component indices -> (B, C)."""
-    index = component[:, None, None].expand(-1, 1, means.shape[-1])
-    return torch.gather(means, 1, index).squeeze(1)
 
 
 def gamma_to_class(gamma: Tensor) -> Tensor:
