@@ -5,36 +5,24 @@ and ``diffusion.safetensors`` + ``diffusion.json`` (U_psi). The JSON file is
 ``{"kind": ..., "format_version": 1, "config": {...}}``, the model config's fields (architecture, image size,
 training-time crop and loss settings), enough to rebuild the module before the weights are loaded. Neither file
 can run code when it is read, unlike a pickle.
-
-Folders written by older versions hold pickled ``world_model.pt`` / ``diffusion.pt`` instead. They still load,
-through ``torch.load(weights_only=False)`` and with a warning naming the file, when the safetensors pair is
-absent; :func:`convert_checkpoints` (``lerobot-dough convert-world-model --models_dir=FOLDER``) writes the pair next
-to them.
 """
 
 from __future__ import annotations
 
 import json
-import logging
-import warnings
 from dataclasses import asdict
 from pathlib import Path
 
-import torch
 from safetensors.torch import load_file, save_file
 
 from lerobot_dough.augment.diffusion import DiffusionConfig, ReprojectionModel
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
-
-logger = logging.getLogger(__name__)
 
 #: Stems of the two models' files in a models folder (``<stem>.safetensors`` + ``<stem>.json``).
 WORLD_MODEL = "world_model"
 DIFFUSION = "diffusion"
 WEIGHTS_SUFFIX = ".safetensors"
 CONFIG_SUFFIX = ".json"
-#: Suffix of the pickled checkpoints of older versions (read-only).
-LEGACY_SUFFIX = ".pt"
 WORLD_MODEL_FILE = WORLD_MODEL + WEIGHTS_SUFFIX
 DIFFUSION_FILE = DIFFUSION + WEIGHTS_SUFFIX
 FORMAT_VERSION = 1
@@ -77,41 +65,10 @@ def save_model(model: Model, path: str | Path) -> Path:
     return weights
 
 
-def _warn_legacy(path: Path) -> None:
-    message = (
-        f"{path} is a pickled checkpoint of an older version, loaded with torch.load(weights_only=False), which "
-        "can run code from the file. Convert its folder to safetensors + JSON with "
-        f"`lerobot-dough convert-world-model --models_dir={path.parent}`."
-    )
-    warnings.warn(message, DeprecationWarning, stacklevel=3)
-    logger.warning(message)
-
-
-def _load_legacy(path: Path, kind: str | None, warn: bool = True) -> Model:
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    if not isinstance(ckpt, dict) or "config" not in ckpt or "state_dict" not in ckpt:
-        raise ValueError(f"{path} is not a world-model or diffusion checkpoint")
-    found = ckpt.get("kind")
-    if kind is not None and found != kind:
-        raise ValueError(f"{path} holds a {found!r} model, not a {kind!r} one")
-    if warn:
-        _warn_legacy(path)
-    model = _build(found, ckpt["config"], path)
-    # The old diffusion checkpoints stored the U-Net's weights alone, the old world models the whole module's.
-    target = model.unet if isinstance(model, ReprojectionModel) else model
-    target.load_state_dict(ckpt["state_dict"])
-    return model
-
-
 def load_model(path: str | Path, kind: str | None = None) -> Model:
-    """The model saved at ``path``: a ``.safetensors`` file (or its ``.json``) written by :func:`save_model`, or
-    an older pickled ``.pt`` (with a warning). ``kind`` (``"world_model"`` / ``"diffusion"``), when given, must
-    match what the file holds."""
+    """The model saved at ``path``: a ``.safetensors`` file (or its ``.json``) written by :func:`save_model`.
+    ``kind`` (``"world_model"`` / ``"diffusion"``), when given, must match what the file holds."""
     path = Path(path)
-    if path.suffix == LEGACY_SUFFIX:
-        if not path.is_file():
-            raise FileNotFoundError(f"no checkpoint at {path}")
-        return _load_legacy(path, kind)
     weights, config = path.with_suffix(WEIGHTS_SUFFIX), path.with_suffix(CONFIG_SUFFIX)
     missing = [str(p) for p in (weights, config) if not p.is_file()]
     if missing:
@@ -129,12 +86,9 @@ def load_model(path: str | Path, kind: str | None = None) -> Model:
 
 def model_file(folder: str | Path, stem: str) -> Path | None:
     """The file to load ``stem`` (``world_model`` / ``diffusion``) from in a models folder: its safetensors
-    weights, else an older ``.pt``, else None."""
-    folder = Path(folder)
-    for candidate in (folder / (stem + WEIGHTS_SUFFIX), folder / (stem + LEGACY_SUFFIX)):
-        if candidate.is_file():
-            return candidate
-    return None
+    weights, or None."""
+    candidate = Path(folder) / (stem + WEIGHTS_SUFFIX)
+    return candidate if candidate.is_file() else None
 
 
 def load_world_model(folder: str | Path) -> WorldModel:
@@ -156,14 +110,3 @@ def load_diffusion(folder: str | Path, required_by: str | None = None) -> Reproj
             raise FileNotFoundError(f"{required_by} needs {DIFFUSION_FILE} in {folder}")
         return None
     return load_model(path, DIFFUSION)  # type: ignore[return-value]
-
-
-def convert_checkpoints(folder: str | Path) -> list[Path]:
-    """Write the safetensors + JSON pair of every older ``world_model.pt`` / ``diffusion.pt`` in ``folder`` (the
-    ``.pt`` files stay; the new pair is what loads from then on). Returns the weights files written."""
-    written = []
-    for stem in (WORLD_MODEL, DIFFUSION):
-        legacy = Path(folder) / (stem + LEGACY_SUFFIX)
-        if legacy.is_file():
-            written.append(save_model(_load_legacy(legacy, stem, warn=False), legacy))
-    return written

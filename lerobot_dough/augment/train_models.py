@@ -105,8 +105,8 @@ class TrainWorldModelConfig:
     test_fraction: float = 0.17
     #: Test episodes; default: the dataset's meta/dough_splits.json, else a seeded --test_fraction hold-out.
     test_episodes: list[int] | None = None
-    #: Fine-tune U_theta from this world_model.safetensors (or an older world_model.pt): its architecture and
-    #: crop settings replace the size flags; a fresh optimiser and schedule run over the new steps or budget.
+    #: Fine-tune U_theta from this world_model.safetensors: its architecture and crop settings replace the size
+    #: flags; a fresh optimiser and schedule run over the new steps or budget.
     init_dynamics: str | None = None
     #: Grow the --init_dynamics checkpoint this many times wider before training, computing the same function
     #: at the start (Net2WiderNet).

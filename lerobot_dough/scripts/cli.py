@@ -48,11 +48,6 @@ COMMANDS: dict[str, Command] = {
         "Train the dynamics U-Net and the re-projection diffusion model.",
         config="TrainWorldModelConfig",
     ),
-    "convert-world-model": Command(
-        "lerobot_dough.scripts.convert_world_model",
-        "Rewrite an older models folder's world_model.pt / diffusion.pt as safetensors + JSON.",
-        config="ConvertWorldModelConfig",
-    ),
     "evaluate-model": Command(
         "lerobot_dough.scripts.evaluate_model",
         "Thesis Table 6.1: IoU of predicted vs. true test trajectories.",

@@ -1,14 +1,8 @@
-"""U_theta / U_psi checkpoints: safetensors + JSON round trips, and the older pickled .pt files still load."""
+"""U_theta / U_psi checkpoints: safetensors + JSON round trips."""
 
 from __future__ import annotations
 
 import json
-import logging
-import os
-import subprocess
-import sys
-import warnings
-from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -17,7 +11,6 @@ import torch
 from lerobot_dough.augment.checkpoints import (
     DIFFUSION_FILE,
     WORLD_MODEL_FILE,
-    convert_checkpoints,
     load_diffusion,
     load_model,
     load_world_model,
@@ -51,19 +44,6 @@ def _outputs(world: WorldModel, diffusion: ReprojectionModel) -> tuple[torch.Ten
         return world(x, a, a), diffusion(x, torch.tensor([3, 40]))
 
 
-def _save_legacy(world: WorldModel, diffusion: ReprojectionModel, folder: Path) -> None:
-    """The pickled checkpoints older versions wrote (world: the module's state, diffusion: the U-Net's)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    torch.save(
-        {"kind": "world_model", "config": asdict(world.config), "state_dict": world.state_dict()},
-        folder / "world_model.pt",
-    )
-    torch.save(
-        {"kind": "diffusion", "config": asdict(diffusion.config), "state_dict": diffusion.unet.state_dict()},
-        folder / "diffusion.pt",
-    )
-
-
 def test_safetensors_and_json_round_trip_gives_the_same_outputs(tmp_path: Path) -> None:
     world, diffusion = _models()
     save_model(world, tmp_path / WORLD_MODEL_FILE)
@@ -89,50 +69,3 @@ def test_safetensors_and_json_round_trip_gives_the_same_outputs(tmp_path: Path) 
     assert load_diffusion(tmp_path / "none") is None
     with pytest.raises(FileNotFoundError, match=r"--reproject=all needs diffusion\.safetensors"):
         load_diffusion(tmp_path / "none", required_by="--reproject=all")
-
-
-def test_an_old_pickled_checkpoint_still_loads_with_a_warning_and_converts(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
-) -> None:
-    world, diffusion = _models()
-    _save_legacy(world, diffusion, tmp_path)
-    expected = _outputs(world, diffusion)
-    with (
-        caplog.at_level(logging.WARNING),
-        pytest.warns(DeprecationWarning, match=r"world_model\.pt") as record,
-    ):
-        world_back = load_world_model(tmp_path)
-    assert f"lerobot-dough convert-world-model --models_dir={tmp_path}" in str(record[0].message)
-    assert "world_model.pt" in caplog.text
-    with pytest.warns(DeprecationWarning, match=r"diffusion\.pt"):
-        diffusion_back = load_diffusion(tmp_path)
-    for got, want in zip(_outputs(world_back, diffusion_back), expected, strict=True):
-        torch.testing.assert_close(got, want, rtol=0, atol=0)
-
-    # The conversion the warning names, typed as it says (the real console script).
-    done = _convert(tmp_path)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert "wrote" in done.stderr and "world_model.safetensors" in done.stderr
-    assert (tmp_path / "world_model.json").is_file() and (tmp_path / "diffusion.json").is_file()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the converted pair loads without the warning
-        converted = load_world_model(tmp_path), load_diffusion(tmp_path)
-    for got, want in zip(_outputs(*converted), expected, strict=True):
-        torch.testing.assert_close(got, want, rtol=0, atol=0)
-    assert convert_checkpoints(tmp_path / "empty") == []
-    refused = _convert(tmp_path / "empty")
-    assert refused.returncode == 2 and "no world_model.pt or diffusion.pt" in refused.stderr
-    assert "Traceback" not in refused.stderr
-
-
-def _convert(folder: Path) -> subprocess.CompletedProcess[str]:
-    script = Path(sys.executable).parent / "lerobot-dough"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
-    return subprocess.run(
-        [str(script), "convert-world-model", f"--models_dir={folder}"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-        check=False,
-    )
