@@ -173,7 +173,7 @@ PRESETS: dict[str, Preset] = _load_presets()
 @dataclass
 class ExperimentConfig:
     #: Experiment preset: quick | study | thesis (quick: every stage at demo size, minutes on a CPU; study:
-    #: the CPU study, about 90 min on 2 cores; thesis: the thesis's sizes, for a GPU); its settings are read
+    #: the CPU study, under 2 h on 2 cores; thesis: the thesis's sizes, for a GPU); its settings are read
     #: from configs/experiment/<preset>.yaml. With --config_path, only the name the records and the report give.
     preset: str = "quick"
     #: The experiment's sizes and settings (default: those of --preset); one of them is changed with

@@ -27,8 +27,8 @@ from lerobot_dough.planning.receding import RecedingHorizon
 from lerobot_dough.sim import BatchedDoughCell, CellConfig
 from lerobot_dough.sim.cell import CellState
 
-#: Default search budget: 24 candidates x 3 steps x 2 iterations, elites a quarter of the candidates (2.05 s a
-#: decision, 2 evaluation workers on 2 CPU cores; docs/planning.md).
+#: Default search budget: 24 candidates x 3 steps x 2 iterations, elites a quarter of the candidates (sized for
+#: 2 evaluation workers on 2 CPU cores; docs/planning.md has the time a decision takes).
 ORACLE_BUDGET = CEMConfig(candidates=24, horizon=3, iterations=2, elites=6)
 
 

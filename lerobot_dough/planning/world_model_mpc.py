@@ -29,8 +29,8 @@ from lerobot_dough.constants import POLICY_IMAGE_SIZE
 from lerobot_dough.planning.cem import CEMConfig
 from lerobot_dough.planning.receding import RecedingHorizon
 
-#: Default search budget: 24 candidates x 2 steps x 2 iterations, elites a quarter of the candidates (1.32 s a
-#: decision with the study's 64 px U_theta, 2 evaluation workers on 2 CPU cores; docs/planning.md).
+#: Default search budget: 24 candidates x 2 steps x 2 iterations, elites a quarter of the candidates (sized for
+#: 2 evaluation workers on 2 CPU cores; docs/planning.md has the time a decision takes).
 WORLD_MODEL_BUDGET = CEMConfig(candidates=24, horizon=2, iterations=2, elites=6)
 #: Predicted IoU gain over holding still below which the planner holds (``RecedingHorizon.min_gain``): it
 #: stops a weak U_theta's small spurious gains; the study's U_theta predicts larger ones for contacts it gets

@@ -1,5 +1,5 @@
-# `lerobot-dough collect --preset=thesis`: 24 sessions of the 5 goals, 100 steps each: 120 episodes (thesis
-# 116), 6908 transitions at seed 0 (thesis 7250).
+# `lerobot-dough collect --preset=thesis`: 24 sessions of the 5 goals, 100 steps each: 120 episodes (the
+# thesis collected 116 episodes, 7250 transitions).
 # The fields of lerobot_dough.dataset.collect.CollectPreset; --num_sessions / --num_episodes, --max_steps and
 # --fidelity override them.
 sessions: 24

@@ -3,9 +3,8 @@
 The reward's mask (``reward.mask.dough_mask``, the colour thresholds of ``constants``) finds the dough in the
 image, and ``reward.goals.relief_from_mask`` turns it into the goal's format: per image column, the dough's
 height above the table. ``observation.relief`` is the dough's relief followed by the goal's, so the heads can
-compare the two column by column. A frozen contrastive encoder's features place the dough to a few hundredths
-of the image width at best (the study's BC missed its first Place-R action by 0.06-0.11 in x), about a gripper
-finger.
+compare the two column by column. A frozen contrastive encoder's features place the dough only coarsely, to
+about a gripper finger's width.
 
 Two frames (``IQLConfig.relief_frame``): ``"image"``, the image's columns as they are, or ``"gripper"``, both
 reliefs sampled in a window centred on the gripper's x (``RELIEF_WINDOW`` image widths, zero beyond the image),
