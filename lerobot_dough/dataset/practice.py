@@ -8,9 +8,9 @@ with the whole scene (dough, gripper and goal) shifted sideways by a random amou
 jittered, played by the same demonstrator. Every other round of the 8 tasks the player comes straight down
 when the gripper already hangs over the dough (``PlayerProfile.shortcuts``) instead of lifting it first: the
 tasks start that way, and a critic trained on both can tell which pays, where AWR can only re-weight actions the
-data holds (docs/results, "Where the policies fail at Place R"). Every other pair of rounds the player carries
-lifted dough over in two moves (``PlayerProfile.carry_hops``). The evaluation itself keeps the tasks' exact, unshifted start states
-and start-state seeds no collection uses.
+data holds (docs/results/log.md, "2026-12-22 07:45: where the policies fail at Place R"). Every other pair of
+rounds the player carries lifted dough over in two moves (``PlayerProfile.carry_hops``). The evaluation itself
+keeps the tasks' exact, unshifted start states and start-state seeds no collection uses.
 """
 
 from __future__ import annotations
