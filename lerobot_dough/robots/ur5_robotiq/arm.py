@@ -281,13 +281,13 @@ class URArm:
         start = self.tcp_pose()
         distance = float(np.linalg.norm(np.subtract(pose[:3], start[:3])))
         budget = distance / self.speed + 2 * self.speed / self.acceleration + self.motion_timeout_margin_s
-        accepted = self._call("moveL", self.backend.moveL, pose, self.speed, self.acceleration, True)
-        if not accepted:
-            self.check_safety()
-            raise RobotSafetyError(f"the UR controller rejected moveL to {np.round(pose, 4).tolist()}")
-        deadline = time.monotonic() + budget
-        target = pose_to_transform(pose)
-        try:
+        try:  # from the moveL on: an interrupt while it is being accepted stops the arm too
+            accepted = self._call("moveL", self.backend.moveL, pose, self.speed, self.acceleration, True)
+            if not accepted:
+                self.check_safety()
+                raise RobotSafetyError(f"the UR controller rejected moveL to {np.round(pose, 4).tolist()}")
+            deadline = time.monotonic() + budget
+            target = pose_to_transform(pose)
             while True:
                 if self._call("isProtectiveStopped", self.backend.isProtectiveStopped):
                     raise ProtectiveStopError(
