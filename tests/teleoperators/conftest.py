@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,21 @@ from lerobot_dough.teleoperators.dough_game.play import PlayConfig, build_game
 from lerobot_dough.teleoperators.dough_game.server import create_app
 
 REPO_ID = "test/dough_game"
+#: Debian's Chromium (``make browser``); Playwright drives it, nothing is downloaded.
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    """Headless Chromium driven by Playwright, shared by a module's browser tests."""
+    from playwright.sync_api import sync_playwright
+
+    from lerobot_dough.teleoperators.dough_game.browser import CHROMIUM_ARGS
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield browser
+        browser.close()
 
 
 class LoopbackClient(TestClient):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -80,3 +81,21 @@ class WsDriver:
 
 def session_of(state: dict[str, Any]) -> dict[str, Any] | None:
     return state.get("session")
+
+
+def page_gripper(page: Any) -> list[float]:
+    """The gripper state <x, y, gamma, d> that the game page shows in its status line."""
+    text = page.locator("#status").inner_text()
+    match = re.search(r"x=([\d.]+) y=([\d.]+) γ=(-?\d+) d=([\d.]+)", text)
+    assert match, text
+    return [float(v) for v in match.groups()]
+
+
+def canvas_pixels(page: Any) -> list[int]:
+    """A coarse fingerprint of what the page's canvas shows (sampled pixels of the drawn camera frame)."""
+    return page.evaluate(
+        """() => { const c = document.getElementById('view'); const d = c.getContext('2d')
+                   .getImageData(0, 0, c.width, c.height).data; const out = [];
+                   for (let i = 0; i < d.length; i += 4 * 997) out.push(d[i], d[i + 1], d[i + 2]);
+                   return out; }"""
+    )

@@ -2,33 +2,22 @@
 
 from __future__ import annotations
 
-import re
-import shutil
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend
-from lerobot_dough.teleoperators.dough_game.browser import CHROMIUM_ARGS
 from lerobot_dough.teleoperators.dough_game.play import build_game
 from lerobot_dough.teleoperators.dough_game.server import GameServer
 
+from .helpers import canvas_pixels as _canvas_pixels
+from .helpers import page_gripper as _gripper
+
 pytestmark = pytest.mark.browser
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 #: Generous: one simulated motion takes a second or two, more on a loaded CI machine.
 MOTION_TIMEOUT_MS = 90_000
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield browser
-        browser.close()
 
 
 @pytest.fixture
@@ -38,23 +27,6 @@ def served(play_config) -> Iterator[tuple[GameServer, Any]]:
     yield server, recorder
     server.stop()
     recorder.close()
-
-
-def _gripper(page: Any) -> list[float]:
-    text = page.locator("#status").inner_text()
-    match = re.search(r"x=([\d.]+) y=([\d.]+) γ=(-?\d+) d=([\d.]+)", text)
-    assert match, text
-    return [float(v) for v in match.groups()]
-
-
-def _canvas_pixels(page: Any) -> list[int]:
-    # A coarse fingerprint of what the canvas shows (sampled pixels of the drawn camera frame).
-    return page.evaluate(
-        """() => { const c = document.getElementById('view'); const d = c.getContext('2d')
-                   .getImageData(0, 0, c.width, c.height).data; const out = [];
-                   for (let i = 0; i < d.length; i += 4 * 997) out.push(d[i], d[i + 1], d[i + 2]);
-                   return out; }"""
-    )
 
 
 def test_click_moves_the_gripper_and_next_records_the_episode(browser, served, play_config) -> None:

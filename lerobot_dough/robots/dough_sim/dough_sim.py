@@ -33,6 +33,7 @@ from lerobot_dough.robots.features import (
     dough_action_features,
     dough_observation_features,
 )
+from lerobot_dough.robots.observation_hub import publish
 
 if TYPE_CHECKING:
     from lerobot_dough.envs.sim_cell import SimulatedCell
@@ -114,6 +115,7 @@ class DoughSim(Robot):
         seen = self._require().observe()
         obs: dict[str, Any] = action_to_dict(seen.state)
         obs[self.config.camera_key] = seen.display
+        publish(self, obs)  # the game teleoperator shows it (lerobot-record / lerobot-teleoperate)
         return obs
 
     def send_action(self, action: RobotAction) -> RobotAction:

@@ -58,6 +58,7 @@ from lerobot_dough.robots.geometry import (
     tool_rotation,
     transform_to_pose,
 )
+from lerobot_dough.robots.observation_hub import publish
 from lerobot_dough.robots.ur5_robotiq.arm import ArmBackend, RTDEArmBackend, URArm
 from lerobot_dough.robots.ur5_robotiq.config_ur5_robotiq import UR5RobotiqConfig
 from lerobot_dough.robots.ur5_robotiq.robotiq_modbus import GripperMode, Robotiq3FGripper
@@ -414,4 +415,5 @@ class UR5Robotiq(Robot):
             raise DeviceNotConnectedError(f"{self} is not connected; run connect() first")
         obs: dict[str, Any] = action_to_dict(self.measured_state())
         obs[self.config.camera_key] = self._camera_image()
+        publish(self, obs)  # the game teleoperator shows it (lerobot-record / lerobot-teleoperate)
         return obs

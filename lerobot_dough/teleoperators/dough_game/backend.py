@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import cv2
 import numpy as np
 
-from lerobot_dough.constants import ACTION_NAMES, DISPLAY_IMAGE_HW, STATE_NAMES
+from lerobot_dough.constants import DISPLAY_IMAGE_HW
+from lerobot_dough.robots.features import ACTION_KEYS, STATE_KEYS
 
 if TYPE_CHECKING:
     from lerobot_dough.envs.sim_cell import CellStep, SimulatedCell
@@ -41,7 +42,7 @@ class CellObservation:
     @staticmethod
     def make(image: np.ndarray, state: Any) -> CellObservation:
         return CellObservation(
-            to_display(image), np.asarray(state, dtype=np.float32).reshape(len(STATE_NAMES))
+            to_display(image), np.asarray(state, dtype=np.float32).reshape(len(STATE_KEYS))
         )
 
 
@@ -173,7 +174,7 @@ class RobotBackend:
         return observation_from_robot(obs, self.camera_key)
 
     def act(self, action: np.ndarray) -> CellObservation:
-        self.robot.send_action({name: float(v) for name, v in zip(ACTION_NAMES, action, strict=True)})
+        self.robot.send_action({name: float(v) for name, v in zip(ACTION_KEYS, action, strict=True)})
         return self.observe()
 
     def disconnect(self) -> None:
@@ -184,8 +185,8 @@ class RobotBackend:
 def observation_from_robot(obs: dict[str, Any], camera_key: str | None = None) -> CellObservation:
     """Pick the camera image and the state <x, y, gamma, d> out of a LeRobot observation dict.
 
-    State entries may be named ``x`` or ``x.pos`` (LeRobot's motor convention); the image is ``camera_key`` or
-    the only (H, W, 3) array present.
+    State entries are the robots' ``STATE_KEYS``, with or without LeRobot's ``.pos`` suffix (``x`` or ``x.pos``);
+    the image is ``camera_key`` or the only (H, W, 3) array present.
     """
     if camera_key is not None:
         if camera_key not in obs:
@@ -199,13 +200,14 @@ def observation_from_robot(obs: dict[str, Any], camera_key: str | None = None) -
             )
         image = obs[images[0]]
     state = []
-    for name in STATE_NAMES:
-        for key in (name, f"{name}.pos"):
+    for name in STATE_KEYS:
+        base = name.removesuffix(".pos")
+        for key in (name, base, f"{base}.pos"):
             if key in obs:
                 state.append(float(obs[key]))
                 break
         else:
-            raise KeyError(f"observation lacks the state entry {name!r} (or {name}.pos); keys: {sorted(obs)}")
+            raise KeyError(f"observation lacks the state entry {name!r} (or {base}.pos); keys: {sorted(obs)}")
     return CellObservation.make(image, state)
 
 
@@ -226,13 +228,15 @@ class BridgeBackend:
         self._pending: np.ndarray | None = None
         self._taken_at_seq: int | None = None
         self._last_action: np.ndarray | None = None
+        self._closed = False
 
     def connect(self) -> None:
-        pass
+        self._closed = False
 
     def disconnect(self) -> None:
         with self._cond:
             self._pending = None
+            self._closed = True  # a click waiting for its result frame ends now (the loop is gone)
             self._cond.notify_all()
 
     def feed(self, obs: CellObservation) -> None:
@@ -240,6 +244,11 @@ class BridgeBackend:
             self._obs = obs
             self._seq += 1
             self._cond.notify_all()
+
+    def wait_first_frame(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` seconds until an observation has been fed; True if there is one."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._obs is not None, timeout=timeout)
 
     def reset(self, seed: int | None = None) -> CellObservation:
         return self.observe()
@@ -250,7 +259,9 @@ class BridgeBackend:
             if self._obs is None and not self._cond.wait_for(
                 lambda: self._obs is not None, timeout=min(1.0, self.feedback_timeout_s)
             ):
-                raise CellOutage("no camera frame from the robot loop yet (is send_feedback() being called?)")
+                raise CellOutage(
+                    "no camera frame from the robot loop yet (it starts after the robot connects)"
+                )
             assert self._obs is not None
             return self._obs
 
@@ -261,9 +272,12 @@ class BridgeBackend:
             self._taken_at_seq = None
             self._cond.notify_all()
             ok = self._cond.wait_for(
-                lambda: self._taken_at_seq is not None and self._seq > self._taken_at_seq,
+                lambda: self._closed or (self._taken_at_seq is not None and self._seq > self._taken_at_seq),
                 timeout=max(0.0, deadline - time.monotonic()),
             )
+            if self._closed:
+                self._pending = None
+                raise CellOutage("the robot loop has ended (the recording or teleoperation is over)")
             if not ok:
                 self._pending = None
                 raise CellOutage(

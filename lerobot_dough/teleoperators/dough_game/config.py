@@ -12,6 +12,10 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 DEFAULT_DB_PATH = Path("outputs/dough_game/game.sqlite")
 #: Game modes: the 5-goal game, free practice (no goal, thesis 5.1) and DAgger-style correction (thesis 8.1).
 MODES: tuple[str, ...] = ("game", "free", "correction")
+#: Where the teleoperator's camera frames come from (``--teleop.frame_source``): ``robot`` = the dough robot
+#: (``dough_sim``, ``ur5_robotiq``) that the same process drives, as in ``lerobot-record`` and
+#: ``lerobot-teleoperate``, plus whatever a loop passes to ``send_feedback()``; ``feedback`` = only the latter.
+FRAME_SOURCES: tuple[str, ...] = ("robot", "feedback")
 
 
 def is_loopback(host: str) -> bool:
@@ -65,10 +69,12 @@ class ServerSettings:
 @TeleoperatorConfig.register_subclass("dough_game")
 @dataclass(kw_only=True)
 class DoughGameConfig(ServerSettings, TeleoperatorConfig):
-    """The web UI as a teleoperator: a LeRobot loop feeds it frames, the player's clicks become actions.
+    """The web UI as a teleoperator: the player sees the robot's camera image, the clicks become actions.
 
-    ``get_action()`` blocks until the player clicks (at most ``action_timeout_s``; then it returns the hold
-    action, so the robot stays put); ``send_feedback(observation)`` shows the robot's camera image.
+    The frames are every observation of the dough robot that the same process drives (``frame_source=robot``:
+    ``lerobot-record`` and ``lerobot-teleoperate`` as they are), and what a loop passes to
+    ``send_feedback(observation)``. ``get_action()`` blocks until the player clicks (at most
+    ``action_timeout_s``; then it returns the hold action, so the robot stays put).
 
     ``ServerSettings`` comes first among the bases because draccus looks up an inherited field's ``--help``
     text in the first base only; ``TeleoperatorConfig``'s two fields are re-declared here (same defaults) to
@@ -83,6 +89,9 @@ class DoughGameConfig(ServerSettings, TeleoperatorConfig):
     action_timeout_s: float | None = 60.0
     # A click that sees no new frame from the loop within this time is reported as a robot outage.
     feedback_timeout_s: float = 10.0
+    # Camera frames: robot (the dough robot this process drives, e.g. under lerobot-record, plus
+    # send_feedback()) | feedback (only what the loop passes to send_feedback()).
+    frame_source: str = "robot"
 
     def __post_init__(self) -> None:
         self.db_path = Path(self.db_path)
@@ -92,4 +101,6 @@ class DoughGameConfig(ServerSettings, TeleoperatorConfig):
             )
         if self.feedback_timeout_s <= 0:
             raise ValueError(f"feedback_timeout_s must be positive, got {self.feedback_timeout_s}")
+        if self.frame_source not in FRAME_SOURCES:
+            raise ValueError(f"frame_source must be one of {list(FRAME_SOURCES)}, got {self.frame_source!r}")
         self.validate()

@@ -162,10 +162,13 @@ class GameController:
             if self._busy:
                 return False
             try:
-                self._set_obs(self.backend.observe())
+                obs = self.backend.observe()
             except Exception as exc:
                 self._enter_outage(exc)
                 return False
+            if obs is self.obs:  # the teleoperator's bridge: no new frame from the loop since the last poll
+                return False
+            self._set_obs(obs)
         return True
 
     def _score(self, obs: CellObservation, goal: np.ndarray) -> float:
