@@ -4,6 +4,7 @@ subprocess, typed as docs/game.md tells a user to, and a person's clicks from he
 from __future__ import annotations
 
 import itertools
+import os
 import re
 import signal
 import subprocess
@@ -21,14 +22,15 @@ from lerobot_dough.robots.features import CAMERA_KEY
 
 from .helpers import canvas_pixels, page_gripper
 
-pytestmark = pytest.mark.browser
-
 BIN = Path(sys.executable).parent
+ROOT = Path(__file__).parents[2]
 #: Generous: the subprocess imports torch + LeRobot and compiles the simulator's kernels on a loaded machine.
 START_TIMEOUT_S = 240
 MOTION_TIMEOUT_S = 90
-#: The clicks a player makes in the recording test: (x, y) on the image, orientation button, opening slider.
-CLICKS = [(0.3, 0.55, 1, 80), (0.62, 0.5, -1, 30), (0.45, 0.6, 0, 100), (0.55, 0.52, 1, 50)] * 3
+#: The moves a player repeats in the recording test: (x, y) on the image, orientation button, opening slider.
+CLICKS = [(0.3, 0.55, 1, 80), (0.62, 0.5, -1, 30), (0.45, 0.6, 0, 100), (0.55, 0.52, 1, 50)]
+#: More clicks than fit into the episode even on a fast machine (about 1.5 s a click).
+MAX_CLICKS = 200
 
 #: docs/game.md's commands (its dataset root and the game's database are relative: the test runs in tmp_path).
 RECORD_ARGS = [
@@ -59,9 +61,13 @@ class Script:
     """A console script in a subprocess whose output is collected as it comes (for the game's address)."""
 
     def __init__(self, name: str, args: list[str], cwd: Path):
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+        env["HF_LEROBOT_HOME"] = str(cwd / "lerobot_home")  # LeRobot's calibration folders land here
+        env["HF_LEROBOT_CALIBRATION"] = str(cwd / "lerobot_home" / "calibration")
         self.proc = subprocess.Popen(
             [str(BIN / name), *args],
             cwd=cwd,
+            env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -154,6 +160,7 @@ def _wait_result_or_exit(page: Any, script: Script, turn: int) -> bool:
     raise AssertionError(f"no result of click {turn} within {MOTION_TIMEOUT_S} s:\n{script.output[-3000:]}")
 
 
+@pytest.mark.browser
 def test_lerobot_record_records_every_click_of_the_game(
     browser: Any, scripts: list[Script], tmp_path: Path
 ) -> None:
@@ -170,7 +177,7 @@ def test_lerobot_record_records_every_click_of_the_game(
     start_state = page_gripper(page)
     clicked: list[tuple[float, float, int, float]] = []
     shown: list[list[float]] = [start_state]
-    for turn, (x, y, gamma, opening) in enumerate(CLICKS, start=1):
+    for turn, (x, y, gamma, opening) in enumerate(itertools.islice(itertools.cycle(CLICKS), MAX_CLICKS), 1):
         assert _idle(page)
         _click(page, x, y, gamma, opening)
         clicked.append((x, y, gamma, opening / 100))
@@ -178,7 +185,7 @@ def test_lerobot_record_records_every_click_of_the_game(
             break
         shown.append(page_gripper(page))
     else:
-        raise AssertionError(f"the episode did not end after {len(CLICKS)} clicks")
+        raise AssertionError(f"the episode did not end after {MAX_CLICKS} clicks")
     page.close()
     assert script.wait(120) == 0, script.output[-4000:]
     assert "Record loop is running slower" not in script.output  # the wait for a click is not a slow loop
@@ -199,6 +206,7 @@ def test_lerobot_record_records_every_click_of_the_game(
     assert all(f["task"] == "block" for f in frames)
 
 
+@pytest.mark.browser
 def test_lerobot_teleoperate_shows_the_game_and_clicks_move_the_sim(
     browser: Any, scripts: list[Script], tmp_path: Path
 ) -> None:
@@ -214,3 +222,14 @@ def test_lerobot_teleoperate_shows_the_game_and_clicks_move_the_sim(
     page.close()
     script.proc.send_signal(signal.SIGINT)  # Ctrl-C, as a person stops lerobot-teleoperate
     assert script.wait(60) == 0, script.output[-4000:]
+
+
+def _one_line(path: Path) -> str:
+    return " ".join(path.read_text().replace("\\\n", " ").split())
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/game.md"])
+def test_the_docs_show_the_commands_these_tests_type(doc: str) -> None:
+    text = _one_line(ROOT / doc)
+    assert " ".join(["lerobot-record", *RECORD_ARGS]) in text
+    assert " ".join(["lerobot-teleoperate", *TELEOPERATE_ARGS]) in text
