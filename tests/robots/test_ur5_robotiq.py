@@ -311,3 +311,62 @@ def test_calibration_from_views_matches_robot_procedure_inputs(ur5_parts) -> Non
         )
     with pytest.raises(Exception, match="at least"):
         solve_base_camera([], robot.T_ee_tag, robot.intrinsics, 0.06, 5)
+
+
+def test_the_game_teleoperator_shows_the_ur5_camera_and_moves_the_arm(ur5_parts, tmp_path: Path) -> None:
+    """LeRobot's loop order (observation, get_action, send_action; no send_feedback): the game shows this camera."""
+    import json
+
+    from websockets.sync.client import connect as ws_connect
+
+    from lerobot_dough.robots.features import STATE_KEYS
+    from lerobot_dough.teleoperators.dough_game import DoughGameConfig, DoughGameTeleop
+
+    robot = ur5_parts["robot"]
+    teleop = DoughGameTeleop(
+        DoughGameConfig(
+            port=0,
+            db_path=tmp_path / "game.sqlite",
+            calibration_dir=tmp_path / "teleop",
+            action_timeout_s=0.3,
+        )
+    )
+    _true_calibration(robot)
+    teleop.connect()
+    robot.connect()
+    stop = threading.Event()
+    sent: list[dict] = []
+
+    def loop() -> None:
+        while not stop.is_set():
+            robot.get_observation()
+            sent.append(robot.send_action(teleop.get_action()))
+
+    def state(ws, pred) -> dict:
+        for _ in range(400):
+            msg = ws.recv(timeout=60)
+            if isinstance(msg, str) and (data := json.loads(msg))["type"] == "state" and pred(data):
+                return data
+        raise AssertionError("no matching state")
+
+    worker = threading.Thread(target=loop, daemon=True)
+    try:
+        first = robot.get_observation()
+        assert teleop.get_action() == pytest.approx({k: first[k] for k in STATE_KEYS}, abs=1e-6)  # hold
+        np.testing.assert_array_equal(teleop.bridge.observe().image, first["front"])  # the UR5's camera
+        worker.start()
+        with ws_connect(teleop.url.replace("http", "ws") + "ws", open_timeout=60) as ws:
+            state(ws, lambda s: s["gripper"] is not None and s["outage"] is None)
+            ws.send(json.dumps({"type": "start", "name": "Ann", "mode": "free"}))
+            state(ws, lambda s: s["session"] is not None)
+            ws.send(json.dumps({"type": "click", "x": 0.4, "y": 0.55, "gamma": 1, "d": 0.25}))
+            after = state(ws, lambda s: s["session"] and s["session"]["turn"] == 1 and not s["busy"])
+        assert teleop.paired_robot is robot
+        assert after["gripper"] == pytest.approx([0.4, 0.55, 1, 0.25], abs=5e-3)  # measured by the arm
+        assert any(a["x"] == pytest.approx(0.4) and a["gamma"] == 1 for a in sent)
+    finally:
+        stop.set()
+        if worker.is_alive():
+            worker.join(timeout=30)
+        teleop.disconnect()
+        robot.disconnect()

@@ -120,15 +120,17 @@ def scripts() -> Iterator[list[Script]]:
         script.kill()
 
 
-def _open_game(browser: Any, url: str) -> Any:
+def _open_game(browser: Any, script: Script) -> Any:
     """Load the page, wait for the robot's first camera frame, enter a name and press Start."""
     from playwright.sync_api import expect
 
     page = browser.new_page(viewport={"width": 1000, "height": 900})
-    page.goto(url)
-    page.wait_for_function(
-        "Number(document.getElementById('view').dataset.frames) > 0", timeout=START_TIMEOUT_S * 1000
-    )
+    page.goto(script.url())
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while not page.evaluate("Number(document.getElementById('view').dataset.frames) > 0"):
+        assert script.proc.poll() is None, f"the script ended before any frame:\n{script.output[-4000:]}"
+        assert time.monotonic() < deadline, f"no camera frame in the page:\n{script.output[-4000:]}"
+        page.wait_for_timeout(200)
     expect(page.locator("#banner")).to_be_hidden(timeout=30_000)  # the "no frame yet" outage is over
     page.fill("#player-name", "Ann")
     page.click("#start-button")
@@ -173,7 +175,7 @@ def test_lerobot_record_records_every_click_of_the_game(
 
     script = Script("lerobot-record", RECORD_ARGS, tmp_path)
     scripts.append(script)
-    page = _open_game(browser, script.url())
+    page = _open_game(browser, script)
     start_state = page_gripper(page)
     clicked: list[tuple[float, float, int, float]] = []
     shown: list[list[float]] = [start_state]
@@ -212,7 +214,7 @@ def test_lerobot_teleoperate_shows_the_game_and_clicks_move_the_sim(
 ) -> None:
     script = Script("lerobot-teleoperate", TELEOPERATE_ARGS, tmp_path)
     scripts.append(script)
-    page = _open_game(browser, script.url())
+    page = _open_game(browser, script)
     before, pixels_before = page_gripper(page), canvas_pixels(page)
     _click(page, 0.3, 0.55, 1, 80)
     assert _wait_result_or_exit(page, script, 1), script.output[-3000:]
