@@ -42,7 +42,7 @@ RECORD_ARGS = [
     "--dataset.root=outputs/dough_game_stock",
     "--dataset.single_task=block",
     "--dataset.num_episodes=1",
-    "--dataset.episode_time_s=20",
+    "--dataset.episode_time_s=10",
     "--dataset.reset_time_s=0",
     "--dataset.video=false",
     "--dataset.push_to_hub=false",
@@ -193,7 +193,7 @@ def test_lerobot_record_records_every_click_of_the_game(
     assert "Record loop is running slower" not in script.output  # the wait for a click is not a slow loop
 
     ds = LeRobotDataset("local/dough_game_stock", root=tmp_path / "outputs" / "dough_game_stock")
-    assert len(clicked) >= 2  # 20 s is enough for a few moves even on a loaded machine
+    assert len(clicked) >= 2  # 10 s hold several moves (about 1.5 s a click on a loaded 2-core machine)
     assert ds.num_episodes == 1 and len(ds) == len(clicked)
     frames = [ds[i] for i in range(len(ds))]
     actions = np.stack([f["action"].numpy() for f in frames])
