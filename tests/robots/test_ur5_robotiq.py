@@ -319,7 +319,7 @@ def test_the_game_teleoperator_shows_the_ur5_camera_and_moves_the_arm(ur5_parts,
 
     from websockets.sync.client import connect as ws_connect
 
-    from lerobot_dough.robots.features import STATE_KEYS
+    from lerobot_dough.robots.features import ACTION_KEYS, CAMERA_KEY, STATE_KEYS
     from lerobot_dough.teleoperators.dough_game import DoughGameConfig, DoughGameTeleop
 
     robot = ur5_parts["robot"]
@@ -353,7 +353,7 @@ def test_the_game_teleoperator_shows_the_ur5_camera_and_moves_the_arm(ur5_parts,
     try:
         first = robot.get_observation()
         assert teleop.get_action() == pytest.approx({k: first[k] for k in STATE_KEYS}, abs=1e-6)  # hold
-        np.testing.assert_array_equal(teleop.bridge.observe().image, first["front"])  # the UR5's camera
+        np.testing.assert_array_equal(teleop.bridge.observe().image, first[CAMERA_KEY])  # the UR5's camera
         worker.start()
         with ws_connect(teleop.url.replace("http", "ws") + "ws", open_timeout=60) as ws:
             state(ws, lambda s: s["gripper"] is not None and s["outage"] is None)
@@ -363,7 +363,8 @@ def test_the_game_teleoperator_shows_the_ur5_camera_and_moves_the_arm(ur5_parts,
             after = state(ws, lambda s: s["session"] and s["session"]["turn"] == 1 and not s["busy"])
         assert teleop.paired_robot is robot
         assert after["gripper"] == pytest.approx([0.4, 0.55, 1, 0.25], abs=5e-3)  # measured by the arm
-        assert any(a["x"] == pytest.approx(0.4) and a["gamma"] == 1 for a in sent)
+        x, gamma = ACTION_KEYS[0], ACTION_KEYS[2]
+        assert any(a[x] == pytest.approx(0.4) and a[gamma] == 1 for a in sent)
     finally:
         stop.set()
         if worker.is_alive():

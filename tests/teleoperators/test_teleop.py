@@ -13,8 +13,13 @@ from lerobot.teleoperators.utils import make_teleoperator_from_config
 from websockets.sync.client import connect as ws_connect
 
 from lerobot_dough.robots import DoughSim, DoughSimConfig
+from lerobot_dough.robots.features import ACTION_KEYS, CAMERA_KEY, STATE_KEYS
 from lerobot_dough.teleoperators.dough_game import DoughGameConfig, DoughGameTeleop
 from lerobot_dough.teleoperators.dough_game.teleop import NoCameraFrameError
+
+#: The robots' action and state keys by the vector's names (the keys may carry LeRobot's ".pos" suffix).
+A = dict(zip(("x", "y", "gamma", "d"), ACTION_KEYS, strict=True))
+S = dict(zip(("x", "y", "gamma", "d"), STATE_KEYS, strict=True))
 
 
 def _config(tmp_path, **kw) -> DoughGameConfig:
@@ -25,7 +30,7 @@ def test_registered_and_built_by_lerobot(tmp_path) -> None:
     assert TeleoperatorConfig.get_choice_class("dough_game") is DoughGameConfig
     teleop = make_teleoperator_from_config(_config(tmp_path))
     assert isinstance(teleop, DoughGameTeleop)
-    assert teleop.action_features == {"x": float, "y": float, "gamma": float, "d": float}
+    assert teleop.action_features == dict.fromkeys(ACTION_KEYS, float)
     assert not teleop.is_connected and teleop.is_calibrated
     with pytest.raises(ConnectionError):
         teleop.get_action()
@@ -74,12 +79,12 @@ def test_clicks_drive_a_lerobot_loop_with_the_sim_robot(tmp_path) -> None:
             state = _recv_state(ws, lambda s: s["session"] and s["session"]["turn"] == 1 and not s["busy"])
         assert state["gripper"][:2] == pytest.approx([0.35, 0.5], abs=0.02)
         assert state["gripper"][2] == -1
-        clicked = [a for a in sent if abs(a["x"] - 0.35) < 1e-6]
-        assert clicked and clicked[0]["gamma"] == -1 and clicked[0]["d"] == pytest.approx(0.6)
+        clicked = [a for a in sent if abs(a[A["x"]] - 0.35) < 1e-6]
+        assert clicked and clicked[0][A["gamma"]] == -1 and clicked[0][A["d"]] == pytest.approx(0.6)
         # Without clicks the loop gets the hold action: the robot stays where it is.
         held = sent[-1]
-        assert held["x"] == pytest.approx(0.35) and held["y"] == pytest.approx(0.5)
-        assert start_state["x"] != pytest.approx(0.35)
+        assert held[A["x"]] == pytest.approx(0.35) and held[A["y"]] == pytest.approx(0.5)
+        assert start_state[S["x"]] != pytest.approx(0.35)
         stop.set()
         worker.join(timeout=30)
         # The robot publishes each observation and the loop passes it on: each is shown once (+ start_state).
@@ -99,13 +104,15 @@ def test_get_action_times_out_to_the_hold_action(tmp_path) -> None:
         with pytest.raises(NoCameraFrameError, match=r"dough_sim or ur5_robotiq.*send_feedback"):
             teleop.get_action()
         image = np.zeros((480, 640, 3), np.uint8)
-        teleop.send_feedback({"x": 0.2, "y": 0.4, "gamma": 1.0, "d": 0.5, "front": image, "iou": 0.3})
+        teleop.send_feedback(
+            {**dict(zip(STATE_KEYS, (0.2, 0.4, 1.0, 0.5), strict=True)), CAMERA_KEY: image, "iou": 0.3}
+        )
         t0 = time.monotonic()
-        assert teleop.get_action() == pytest.approx({"x": 0.2, "y": 0.4, "gamma": 1.0, "d": 0.5})
+        assert teleop.get_action() == pytest.approx(dict(zip(ACTION_KEYS, (0.2, 0.4, 1.0, 0.5), strict=True)))
         assert time.monotonic() - t0 < 5
         assert teleop.feedback["iou"] == 0.3
         with pytest.raises(KeyError, match="gamma"):
-            teleop.send_feedback({"x": 0.2, "y": 0.4, "front": image})
+            teleop.send_feedback({S["x"]: 0.2, S["y"]: 0.4, CAMERA_KEY: image})
     finally:
         teleop.disconnect()
 
@@ -157,8 +164,8 @@ def test_robot_frames_reach_the_page_without_send_feedback(tmp_path) -> None:
             state = _recv_state(ws, lambda s: s["session"] and s["session"]["turn"] == 1 and not s["busy"])
         assert teleop.paired_robot is robot
         assert state["gripper"] == pytest.approx([0.6, 0.45, 1, 0.3], abs=0.02)
-        clicked = [a for a in sent if abs(a["x"] - 0.6) < 1e-6]
-        assert clicked and clicked[0]["gamma"] == 1 and clicked[0]["d"] == pytest.approx(0.3)
+        clicked = [a for a in sent if abs(a[A["x"]] - 0.6) < 1e-6]
+        assert clicked and clicked[0][A["gamma"]] == 1 and clicked[0][A["d"]] == pytest.approx(0.3)
     finally:
         stop.set()
         worker.join(timeout=30)
