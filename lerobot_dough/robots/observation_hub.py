@@ -44,8 +44,3 @@ def publish(robot: Any, observation: Mapping[str, Any]) -> None:
             callback(robot, observation)
         except Exception:
             logger.exception("observation subscriber %r failed", callback)
-
-
-def has_subscribers() -> bool:
-    with _lock:
-        return bool(_subscribers)
