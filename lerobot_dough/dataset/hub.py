@@ -7,13 +7,21 @@ the LeRobot badge/visualiser link and the ``meta/info.json`` block. Every comman
 inside the dataset folder, which ``push_to_hub`` uploads with the data.
 
 A push is checked first (:func:`check_hub_push`: repo id, offline mode, token, the token's namespaces), so that a
-command asked to push fails before it records anything, not after.
+command asked to push fails before it records anything, not after. A push that still fails after the work
+(:class:`HubPushFailedError`) keeps the local result and names the command that pushes it later:
+``lerobot-dough push`` for a dataset, ``hf upload`` for a policy checkpoint (:func:`push_policy_folder`).
+:func:`check_training_push` is the same check for ``lerobot-train --policy.push_to_hub=true``, run from the
+IQL config's hooks that ``lerobot-train`` calls before its first step.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import shlex
+import shutil
+import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -157,18 +165,31 @@ class HubPushError(DoughUserError):
     """A push to the Hub cannot work: the message names the setting to fix (checked before any work)."""
 
 
+class HubPushFailedError(DoughUserError):
+    """The work is done and kept locally, but its push failed; the message says how to push it later."""
+
+    #: Not a bad flag (2): the command did its work, only the upload failed.
+    exit_code = 1
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
 def _offline() -> bool:
     # huggingface_hub reads HF_HUB_OFFLINE once, at import; a later change of the variable counts too.
     value = os.environ.get("HF_HUB_OFFLINE", "").strip().upper()
     return bool(constants.HF_HUB_OFFLINE) or value in {"1", "ON", "YES", "TRUE"}
 
 
-def check_hub_push(repo_id: str, flag: str = "--repo_id") -> str:
+def check_hub_push(repo_id: str, flag: str = "--repo_id", no_push: str = "leave out --push_to_hub") -> str:
     """Check that ``repo_id`` can be pushed to now; returns the token's user name, or raises :class:`HubPushError`.
 
     In this order: the repo id's form, offline mode (``HF_HUB_OFFLINE``), a token (``HF_TOKEN`` or the one
     ``hf auth login`` saved), then the Hub itself (``whoami``): the token is valid and ``repo_id``'s namespace is
-    its user or one of its organisations. Only the last step uses the network.
+    its user or one of its organisations. Only the last step uses the network. ``flag`` names the repo id's
+    option in the messages, ``no_push`` the way to run without pushing.
     """
     lead = f"cannot push {repo_id!r} to the Hub"
     try:
@@ -178,13 +199,11 @@ def check_hub_push(repo_id: str, flag: str = "--repo_id") -> str:
     if "/" not in repo_id:
         raise HubPushError(f"{lead}: {flag} must be <user or organisation>/<name>")
     if _offline():
-        raise HubPushError(
-            f"{lead}: offline mode is on (HF_HUB_OFFLINE); unset it or leave out --push_to_hub"
-        )
+        raise HubPushError(f"{lead}: offline mode is on (HF_HUB_OFFLINE); unset it or {no_push}")
     token = get_token()
     if not token:
         raise HubPushError(
-            f"{lead}: no Hugging Face token (set HF_TOKEN or run 'hf auth login'), or leave out --push_to_hub"
+            f"{lead}: no Hugging Face token (set HF_TOKEN or run 'hf auth login'), or {no_push}"
         )
     try:
         who = HfApi(token=token).whoami(cache=True)  # once per process: the endpoint is rate-limited
@@ -192,8 +211,9 @@ def check_hub_push(repo_id: str, flag: str = "--repo_id") -> str:
         status = getattr(getattr(err, "response", None), "status_code", None)
         if status == 401:
             raise HubPushError(f"{lead}: the Hub rejects the token (HF_TOKEN or the saved login)") from None
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise HubPushError(f"{lead}: the Hub cannot be reached to check the token ({first})") from None
+        raise HubPushError(
+            f"{lead}: the Hub cannot be reached to check the token ({_first_line(err)})"
+        ) from None
     user = str(who.get("name", ""))
     namespaces = {user, *(str(org.get("name", "")) for org in who.get("orgs", []) or [])}
     namespace = repo_id.split("/", 1)[0]
@@ -222,11 +242,87 @@ def push_dough_dataset(
         ds = LeRobotDataset(repo_id, root=ds.root)  # push_to_hub uploads to the dataset's own repo id
     write_dataset_card(ds, ds.repo_id, license, tags)
     logger.info("pushing %s (%s) to the Hub", ds.root, "private" if private else "public")
-    ds.push_to_hub(
-        tags=["dough", "deformable-objects", "offline-rl", *(tags or [])],
-        license=license,
-        private=private,
-        push_videos=push_videos,
-        allow_patterns=UPLOAD_PATTERNS,
-        dataset_description=card_description(ds),
-    )
+    try:
+        ds.push_to_hub(
+            tags=["dough", "deformable-objects", "offline-rl", *(tags or [])],
+            license=license,
+            private=private,
+            push_videos=push_videos,
+            allow_patterns=UPLOAD_PATTERNS,
+            dataset_description=card_description(ds),
+        )
+    except Exception as err:  # the dataset is complete on disk: say how to push it, not a traceback
+        root = Path(ds.root).resolve()  # the line works from any folder
+        later = ["lerobot-dough", "push", f"--repo_id={ds.repo_id}", f"--root={root}"]
+        if private:
+            later.append("--private=true")
+        raise HubPushFailedError(
+            f"pushing {ds.repo_id!r} to the Hub failed ({_first_line(err)}); the dataset is kept in {root}: "
+            f"push it later with `{shlex.join(later)}`"
+        ) from err
+
+
+def push_policy_folder(repo_id: str, folder: str | Path, private: bool = False, card: Any = None) -> str:
+    """Upload a saved policy (``.../pretrained_model``: config, weights, processors, model card) to ``repo_id``.
+
+    ``card`` (a ``ModelCard`` or its text) replaces the folder's ``README.md`` on the Hub (the local one is
+    kept). Returns the Hub URL of the commit. A failure raises :class:`HubPushFailedError` naming the
+    ``hf upload`` line that pushes the same folder later (the checkpoint stays where it is).
+    """
+    folder = Path(folder)
+    try:
+        api = HfApi()
+        api.create_repo(repo_id, repo_type="model", private=private, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix="dough-push-") as tmp:
+            upload = folder
+            if card is not None:
+                upload = Path(tmp) / folder.name
+                shutil.copytree(folder, upload)
+                (upload / CARD_FILE).write_text(str(card), encoding="utf-8")
+            info = api.upload_folder(
+                repo_id=repo_id, folder_path=upload, repo_type="model", commit_message="Upload IQL policy"
+            )
+    except Exception as err:
+        folder = folder.resolve()  # the line works from any folder
+        later = [
+            "hf",
+            "upload",
+            repo_id,
+            str(folder),
+            "--repo-type=model",
+            *(["--private"] if private else []),
+        ]
+        raise HubPushFailedError(
+            f"pushing the policy to {repo_id!r} failed ({_first_line(err)}); the checkpoint is kept in "
+            f"{folder}: push it later with `{shlex.join(later)}`"
+        ) from err
+    return str(getattr(info, "commit_url", info))
+
+
+#: How a trainer runs without pushing the policy.
+POLICY_NO_PUSH = "pass --policy.push_to_hub=false"
+#: ``sys.argv[0]``'s stem when the process is LeRobot's training script (console script or module file).
+_LEROBOT_TRAIN = {"lerobot-train", "lerobot_train"}
+
+
+def check_training_push(config: Any) -> None:
+    """``lerobot-train``'s policy push (``--policy.push_to_hub``), checked before training instead of after it.
+
+    LeRobot's trainer pushes after its last step whenever ``push_to_hub`` is set; the IQL config calls this
+    from the hooks the trainer runs first (the optimiser preset, the feature check). It acts only in the
+    ``lerobot-train`` process: ``lerobot-dough train`` checks its own push, and loading a checkpoint to run it
+    pushes nothing. ``lerobot-train`` prints any exception as a traceback, so a refusal is printed here as the
+    one ``error:`` line our commands print, and exits 2.
+    """
+    if not getattr(config, "push_to_hub", False) or Path(sys.argv[0]).stem not in _LEROBOT_TRAIN:
+        return
+    try:
+        if not config.repo_id:
+            raise HubPushError(
+                f"--policy.push_to_hub=true needs --policy.repo_id=<user or organisation>/<name>, or "
+                f"{POLICY_NO_PUSH}"
+            )
+        check_hub_push(config.repo_id, "--policy.repo_id", POLICY_NO_PUSH)
+    except HubPushError as err:
+        print(f"lerobot-train: error: {err}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None

@@ -91,6 +91,11 @@ COMMANDS: dict[str, Command] = {
     "record": Command(
         "lerobot_dough.scripts.record", "Record dough-schema episodes from a robot.", config="RecordConfig"
     ),
+    "push": Command(
+        "lerobot_dough.scripts.push",
+        "Push a local dough dataset to the Hugging Face Hub.",
+        config="PushConfig",
+    ),
     "calibrate": Command(
         "lerobot_dough.scripts.calibrate", "AprilTag camera-to-base calibration.", config="CalibrateConfig"
     ),

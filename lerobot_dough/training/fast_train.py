@@ -51,6 +51,7 @@ from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK, PRETR
 from lerobot.utils.random_utils import set_seed
 from tqdm import tqdm
 
+from lerobot_dough.dataset.hub import POLICY_NO_PUSH, check_hub_push, push_policy_folder
 from lerobot_dough.dataset.splits import choose_test_episodes
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
@@ -459,8 +460,41 @@ def _check_schedule_length(policy_cfg: IQLConfig, pretrained: Path, steps: int) 
         )
 
 
+def _push_repo(cfg: FastTrainConfig) -> str | None:
+    """The Hub repo the trained policy goes to (``--policy.push_to_hub`` with ``--policy.repo_id``), or None.
+
+    Checked here, before any work; without a repo id nothing is pushed (``push_to_hub`` is LeRobot's field,
+    true by default, and ``lerobot-dough train`` needs no repo to train).
+    """
+    if not (cfg.policy.push_to_hub and cfg.policy.repo_id):
+        return None
+    check_hub_push(cfg.policy.repo_id, "--policy.repo_id", POLICY_NO_PUSH)
+    return cfg.policy.repo_id
+
+
+def _push(policy: IQLPolicy, cfg: FastTrainConfig, dataset: LeRobotDataset, ckpt: Path, repo_id: str) -> None:
+    """Push the last checkpoint's policy, its card naming the Hub repo (the local card names the folder)."""
+    try:  # LeRobot's card check asks the Hub; if it cannot, the upload below says so
+        card = policy.generate_model_card(
+            cfg.dataset.repo_id,
+            policy.config.type,
+            policy.config.license,
+            policy.config.tags,
+            cfg=cfg,
+            dataset_meta=dataset.meta,
+        )
+    except Exception as err:
+        logger.warning("model card for the Hub not built (%s); pushing the checkpoint's own card", err)
+        card = None
+    url = push_policy_folder(
+        repo_id, ckpt / PRETRAINED_MODEL_DIR, private=bool(policy.config.private), card=card
+    )
+    logger.info("Pushed the policy to %s", url)
+
+
 def train(cfg: FastTrainConfig) -> Path:
-    """Train IQL on ``cfg.dataset`` and return the last checkpoint folder."""
+    """Train IQL on ``cfg.dataset`` and return the last checkpoint folder (pushed when asked: ``_push_repo``)."""
+    push_repo = _push_repo(cfg)
     output_dir = Path(cfg.output_dir)
     last = output_dir / CHECKPOINTS_DIR / LAST_CHECKPOINT_LINK
     if cfg.resume and not last.exists():
@@ -476,6 +510,9 @@ def train(cfg: FastTrainConfig) -> Path:
         policy_cfg = IQLConfig.from_pretrained(last / PRETRAINED_MODEL_DIR)
         policy_cfg.pretrained_path = last / PRETRAINED_MODEL_DIR
         policy_cfg.device = cfg.policy.device
+        # This run's command line decides the push, not the run being resumed.
+        policy_cfg.push_to_hub, policy_cfg.repo_id = cfg.policy.push_to_hub, cfg.policy.repo_id
+        policy_cfg.private = cfg.policy.private
         _check_schedule_length(policy_cfg, last / PRETRAINED_MODEL_DIR, cfg.steps)
     else:
         policy_cfg = cfg.policy
@@ -557,4 +594,6 @@ def train(cfg: FastTrainConfig) -> Path:
                 ckpt = _save(policy, preprocessor, postprocessor, optimizer, scheduler, cfg, step)
     if env is not None:
         env.close()
+    if push_repo is not None:
+        _push(policy, cfg, dataset, ckpt, push_repo)
     return ckpt

@@ -146,7 +146,8 @@ def run_command[T](
     ``rewrite_args`` maps the arguments first (e.g. from another script's conventions); what it returns beside
     them (say, a temporary folder) is kept alive until the command ends.
     A bad flag or file (see :func:`_user_error`) ends the command with its message and exit code 2, the way
-    argparse reports a bad option; anything else keeps its traceback.
+    argparse reports a bad option (an error's ``exit_code`` attribute may choose another code: a push that
+    failed after the work exits 1); anything else keeps its traceback.
     """
     init_logging()
     quiet_libraries()
@@ -162,4 +163,4 @@ def run_command[T](
             raise
         prog = sys.argv[0] if sys.argv[0].startswith("lerobot-dough") else Path(sys.argv[0]).name
         print(f"{prog}: error: {cause}", file=sys.stderr)
-        raise SystemExit(2) from None
+        raise SystemExit(getattr(cause, "exit_code", 2)) from None

@@ -78,7 +78,8 @@ class IQLConfig(PreTrainedConfig):
     input_features: dict[str, PolicyFeature] | None = field(default_factory=dict)
     # Policy outputs (the action feature); filled from the dataset when empty.
     output_features: dict[str, PolicyFeature] | None = field(default_factory=dict)
-    # Push the trained policy to the Hub at the end of lerobot-train (needs --policy.repo_id).
+    # Push the trained policy to the Hub after training (checked before it starts): lerobot-train needs
+    # --policy.repo_id with it, lerobot-dough train pushes when --policy.repo_id is given.
     push_to_hub: bool = True
     # Hub repo id (user/name) the policy is pushed to.
     repo_id: str | None = None
@@ -312,6 +313,7 @@ class IQLConfig(PreTrainedConfig):
             self.input_features[OBS_RELIEF] = relief_feature()
 
     def validate_features(self) -> None:
+        _check_training_push(self)  # lerobot-train --resume: before the first step (see get_optimizer_preset)
         if not self.input_features:
             raise ValueError("IQL needs input features (an image and/or state vectors); none were given.")
         if self.action_feature is None:
@@ -370,12 +372,22 @@ class IQLConfig(PreTrainedConfig):
         return None
 
     def get_optimizer_preset(self) -> AdamConfig:
+        _check_training_push(
+            self
+        )  # lerobot-train calls this first: check its push now, not after the last step
         return AdamConfig(lr=self.optimizer_lr, grad_clip_norm=self.optimizer_grad_clip_norm)
 
     def get_scheduler_preset(self) -> LRSchedulerConfig | None:
         if self.optimizer_lr_schedule == "cosine":
             return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=0)
         return None
+
+
+def _check_training_push(config: IQLConfig) -> None:
+    if config.push_to_hub:  # the Hub client is imported only when a push is asked for
+        from lerobot_dough.dataset.hub import check_training_push
+
+        check_training_push(config)
 
 
 def relief_feature() -> PolicyFeature:
