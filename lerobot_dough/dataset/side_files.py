@@ -137,5 +137,10 @@ def restore_side_files(ds: LeRobotDataset) -> list[str]:
         reward_histogram(ds)
         written.append(HISTOGRAM_FILE)
     if written:
-        logger.info("%s: rebuilt %s from the dataset's columns", root, ", ".join(written))
+        logger.info(
+            "%s: rebuilt the dough side files that a tool which does not know them left out "
+            "(lerobot-edit-dataset, aggregate_datasets): %s",
+            root,
+            ", ".join(written),
+        )
     return written

@@ -7,6 +7,11 @@
 Besides LeRobot's reward metrics, the envs it builds report the dough metrics (IoU of s_0, the last and the best
 state, ``lerobot_dough.envs.eval_metrics``): logged when the evaluation ends and written to
 ``dough_metrics.json`` in ``--output_dir``; their videos show the goal line (``--env.goal_outline``).
+
+The env's goal is its ``environment_state``: LeRobot's ``preprocess_observation`` makes it
+``observation.environment_state``, and the env processors (``make_env_pre_post_processors``, i.e.
+:meth:`DoughEnvConfig.get_env_processors`) rename it to the policies' ``observation.goal``; a gymnasium loop in
+Python needs both (docs/tasks.md, "A policy in the gymnasium env from Python").
 """
 
 from __future__ import annotations

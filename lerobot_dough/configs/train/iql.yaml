@@ -22,6 +22,9 @@ policy:
 output_dir: outputs/train/iql
 steps: 20000
 batch_size: 64
+# DataLoader worker processes (lerobot-train's default is 4): one decodes the next batches on the second core
+# of a 2-core CPU while the training step uses the first; raise it on a GPU machine (e.g. --num_workers=8)
+num_workers: 1
 save_freq: 5000
 log_freq: 200
 wandb:

@@ -63,7 +63,8 @@ def is_dough_policy(config: IQLConfig) -> bool:
 
 # --- what goes into the card ------------------------------------------------------------------------------------
 def dataset_summary(meta: Any, episodes: Sequence[int] | None = None) -> dict[str, Any]:
-    """The card's view of a ``LeRobotDatasetMetadata``: repo id, size, frame rate, goals (task strings)."""
+    """The card's view of a ``LeRobotDatasetMetadata``: repo id, size, frame rate, goals (task strings), and the
+    simulator fidelity it was collected at (None: not a ``collect`` dataset)."""
     tasks = meta.tasks
     return {
         "repo_id": str(meta.repo_id),
@@ -72,7 +73,26 @@ def dataset_summary(meta: Any, episodes: Sequence[int] | None = None) -> dict[st
         "fps": int(meta.fps),
         "tasks": [str(t) for t in tasks.index] if tasks is not None else [],
         "selected": len(episodes) if episodes is not None else None,
+        "fidelity": _collected_fidelity(Path(meta.root)) if getattr(meta, "root", None) else None,
     }
+
+
+def _collected_fidelity(root: Path) -> str | None:
+    from lerobot_dough.dataset.collect import MERGED_MARKER
+
+    try:
+        return json.loads((root / MERGED_MARKER).read_text()).get("fidelity")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def card_fidelity(datasets: Sequence[dict[str, Any]], evaluation: dict[str, Any] | None) -> str | None:
+    """The simulator fidelity the card's commands run at: its evaluation table's, else the training data's
+    (when all of it was collected at one), else None (the env's default)."""
+    if evaluation and evaluation.get("tasks") and evaluation.get("fidelity"):
+        return str(evaluation["fidelity"])
+    found = {d.get("fidelity") for d in datasets}
+    return str(found.pop()) if len(found) == 1 and None not in found else None
 
 
 def _saved_training(directory: Path) -> dict[str, Any] | None:
@@ -166,16 +186,19 @@ def _features(config: IQLConfig) -> tuple[list[dict], list[dict], list[str], lis
     return inputs, derived, ignored, outputs
 
 
-def run_commands(config: IQLConfig, policy_path: str) -> dict[str, str]:
-    """The card's ``lerobot-eval``, ``lerobot-dough evaluate`` and Python lines for ``policy_path``."""
+def run_commands(config: IQLConfig, policy_path: str, fidelity: str | None = None) -> dict[str, str]:
+    """The card's ``lerobot-eval``, ``lerobot-dough evaluate`` and Python lines for ``policy_path``, at the
+    simulator ``fidelity`` of the card's table (:func:`card_fidelity`; None: the env's default)."""
     path = shlex.quote(policy_path)
     env_mode = " --env.action_mode=absolute" if config.output_to == OUTPUT_ABSOLUTE else ""
+    env_fidelity = f" --env.fidelity={fidelity}" if fidelity else ""
     lerobot_eval = (
-        f"lerobot-eval --policy.path={path} --env.type=dough --env.task=dent{env_mode} \\\n"
+        f"lerobot-eval --policy.path={path} --env.type=dough --env.task=dent{env_fidelity}{env_mode} \\\n"
         "  --eval.n_episodes=3 --eval.batch_size=1 --output_dir=outputs/eval/dent"
     )
     dough_evaluate = (
-        f"lerobot-dough evaluate {shlex.quote(f'--policies=[iql={policy_path}]')} --n_attempts=3 \\\n"
+        f"lerobot-dough evaluate {shlex.quote(f'--policies=[iql={policy_path}]')} --n_attempts=3"
+        f"{f' --fidelity={fidelity}' if fidelity else ''} \\\n"
         "  --output_dir=outputs/evaluate/iql"
     )
     python = "\n".join(
@@ -323,7 +346,7 @@ def build_model_card(
         evaluation=_evaluation_context(evaluation),
         eval_tasks=list(EVAL_TASKS),
         output_absolute=config.output_to == OUTPUT_ABSOLUTE,
-        **run_commands(config, policy_path),
+        **run_commands(config, policy_path, card_fidelity(datasets, evaluation)),
     )
     return card  # not ``card.validate()``: that asks the Hub (the push does it)
 
