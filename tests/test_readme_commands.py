@@ -22,6 +22,8 @@ import pytest
 REPO = Path(__file__).parents[1]
 BIN = Path(sys.executable).parent
 README = REPO / "README.md"
+#: One xdist worker runs them all: they share the module's collected dataset and trained checkpoint.
+pytestmark = pytest.mark.xdist_group("readme_cpu_route")
 #: What LeRobot prints when torchcodec cannot load FFmpeg (its ~100-line traceback and the pyav fallback).
 DECODER_FAILURE = ("Traceback", "Could not load libtorchcodec", "Falling back to 'pyav'")
 
