@@ -31,25 +31,26 @@ def _attempt(job: tuple[str, str, str, int, str]) -> tuple[str, str, list[float]
     import torch
 
     from lerobot_dough.envs.dough_env import DoughEnv
-    from lerobot_dough.experiment.policies import PolicySpec, load_policy
+    from lerobot_dough.envs.episode import EnvWorld
+    from lerobot_dough.sources.factory import SourceSpec, make_source
 
     torch.set_num_threads(1)
     name, path, task, seed, fidelity = job
-    policy = load_policy(PolicySpec(name, path), None, seed=seed)
+    policy = make_source(SourceSpec(name, path), None, seed=seed)
     env = DoughEnv(task=task, action_mode="absolute", render_mode=None, fidelity=fidelity)
-    obs, info = env.reset(seed=seed)
-    if getattr(policy, "needs_simulator", False):
-        policy.attach(env.cell.cfg, env.cell.snapshot)  # type: ignore[attr-defined]
+    world = EnvWorld(env)
+    obs = world.reset(seed=seed)
     policy.reset()
-    ious, times, cpu = [float(info["iou"])], [], []
-    truncated = False
-    while not truncated:
+    ious, times, cpu = [obs.iou], [], []
+    done = False
+    while not done:
         t0, c0 = time.perf_counter(), time.process_time()
-        action = policy.act(obs, task)
+        action = policy.act(obs)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-        obs, _, _, truncated, info = env.step(action)
-        ious.append(float(info["iou"]))
+        step = world.step(action)
+        obs, done = step.observation, step.done
+        ious.append(obs.iou)
     env.close()
     return name, task, ious, times, cpu
 

@@ -52,19 +52,11 @@ class InvalidActionError(ValueError):
     """An action or state vector that is not <x, y, gamma, d>; the message names the problem."""
 
 
-def as_action(
-    value: Mapping[str, float] | np.ndarray | list[float] | tuple[float, ...],
-    *,
-    name: str = "action",
-    in_range: bool = False,
+def as_vector(
+    value: Mapping[str, float] | np.ndarray | list[float] | tuple[float, ...], *, name: str = "action"
 ) -> np.ndarray:
-    """Validate an absolute action or state into a float64 (4,) array with ``gamma`` in {-1, 0, 1}.
-
-    ``value`` is a (4,)-shaped sequence or a mapping with the keys ``x, y, gamma, d`` (a robot's action dict).
-    Raises :class:`InvalidActionError` (a ``ValueError``) for missing or unknown keys, non-numbers, a wrong
-    shape, NaN or infinite values, a ``gamma`` that does not round to -1, 0 or 1, and, with ``in_range``,
-    ``x, y, d`` outside the absolute range by more than :data:`RANGE_TOLERANCE` (within it they are clipped).
-    """
+    """The first half of :func:`as_action`, for any <x, y, gamma, d>-shaped vector (a relative action too): a
+    float64 (4,) array of finite numbers, or :class:`InvalidActionError` naming the problem."""
     if isinstance(value, Mapping):
         missing = [k for k in ACTION_NAMES if k not in value]
         unknown = [k for k in value if k not in ACTION_NAMES]
@@ -84,6 +76,24 @@ def as_action(
     bad = [ACTION_NAMES[i] for i in range(ACTION_DIM) if not math.isfinite(arr[i])]
     if bad:
         raise InvalidActionError(f"{name}: {bad} NaN or infinite in {arr.tolist()}")
+    return arr
+
+
+def as_action(
+    value: Mapping[str, float] | np.ndarray | list[float] | tuple[float, ...],
+    *,
+    name: str = "action",
+    in_range: bool = False,
+) -> np.ndarray:
+    """Validate an absolute action or state into a float64 (4,) array with ``gamma`` in {-1, 0, 1}.
+
+    ``value`` is a (4,)-shaped sequence or a mapping with the keys ``x, y, gamma, d`` (a robot's action dict).
+    Raises :class:`InvalidActionError` (a ``ValueError``) for missing or unknown keys, non-numbers, a wrong
+    shape, NaN or infinite values (:func:`as_vector`), a ``gamma`` that does not round to -1, 0 or 1, and, with
+    ``in_range``, ``x, y, d`` outside the absolute range by more than :data:`RANGE_TOLERANCE` (within it they
+    are clipped).
+    """
+    arr = as_vector(value, name=name)
     gamma = round(float(arr[GAMMA_INDEX]))
     if gamma not in GAMMA_VALUES:
         raise InvalidActionError(

@@ -64,6 +64,13 @@ MIN_REGION_AREA_FRACTION: float = 20 / (128 * 128)
 #: thesis's pipeline, which recorded datasets' rewards were computed with (docs/tasks.md, "Thin dough parts").
 MASK_RECONSTRUCT: bool = False
 
+# --- Env observation keys (gymnasium, as LeRobot's ``preprocess_observation`` reads them) ---------------------
+#: The policy image (HWC uint8), the absolute state and the goal relief of a ``DoughEnv`` observation; LeRobot
+#: forwards only these three keys (``envs.episode.Observation`` converts them to and from the dataset keys).
+ENV_PIXELS: str = "pixels"
+ENV_STATE: str = "agent_pos"
+ENV_GOAL: str = "environment_state"
+
 # --- Dataset schema keys (LeRobotDataset v3) -------------------------------------------------------------------
 OBS_IMAGE: str = "observation.image"
 OBS_STATE: str = "observation.state"

@@ -25,6 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("augment",),
     ("training",),
     ("planning",),
+    ("sources",),
     ("robots",),
     ("teleoperators",),
     ("experiment",),

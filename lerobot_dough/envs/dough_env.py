@@ -13,7 +13,8 @@ Actions (``action_mode``):
                     the cyclic orientation step (``lerobot_dough.actions``).
     gamma / dgamma is continuous in the Box and rounded to {-1, 0, 1}. Components outside the Box are clipped
     to it, and a target outside the workspace (e.g. fingertips below the table) is clamped by the cell; both
-    are reported as ``info["clamped"] = True``. NaN / inf or a wrong shape raise ``ValueError``.
+    are reported as ``info["clamped"] = True``. NaN / inf or a wrong shape raise ``InvalidActionError`` (a
+    ``ValueError``, from ``actions.as_vector``).
 
 Reward: ``reward_mode="absolute"`` gives IoU(s_{t+1}) (what datasets store as ``next.reward``),
 ``"relative"`` the IoU change. Episodes never terminate (the thesis's policies have no stopping condition);
@@ -39,12 +40,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lerobot_dough.actions import to_absolute_action
+from lerobot_dough.actions import as_vector, to_absolute_action
 from lerobot_dough.constants import (
     ABS_ACTION_HIGH,
     ABS_ACTION_LOW,
-    ACTION_DIM,
     DATASET_FPS,
+    ENV_GOAL,
+    ENV_PIXELS,
+    ENV_STATE,
     FREE_MODE_TASK,
     GOAL_NAMES,
     GOAL_WIDTH,
@@ -148,9 +151,9 @@ class DoughEnv(gym.Env):
         size = POLICY_IMAGE_SIZE
         self.observation_space = spaces.Dict(
             {
-                "pixels": spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8),
-                "agent_pos": spaces.Box(ABS_ACTION_LOW, ABS_ACTION_HIGH, dtype=np.float32),
-                "environment_state": spaces.Box(0.0, 1.0, shape=(GOAL_WIDTH,), dtype=np.float32),
+                ENV_PIXELS: spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8),
+                ENV_STATE: spaces.Box(ABS_ACTION_LOW, ABS_ACTION_HIGH, dtype=np.float32),
+                ENV_GOAL: spaces.Box(0.0, 1.0, shape=(GOAL_WIDTH,), dtype=np.float32),
             }
         )
         low, high = (
@@ -207,11 +210,8 @@ class DoughEnv(gym.Env):
     def step(self, action: np.ndarray):
         if self._seen is None:
             raise RuntimeError("call reset() before step()")
-        arr = np.asarray(action, dtype=np.float64)
-        if arr.shape != (ACTION_DIM,):
-            raise ValueError(f"action must have shape ({ACTION_DIM},) <x, y, gamma, d>, got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"action contains NaN or inf: {arr.tolist()}")
+        # Shape and finiteness before the Box clip (which would hide an inf); the cell checks the absolute action.
+        arr = as_vector(action, name=f"{self.action_mode} action")
         low, high = self.action_space.low.astype(np.float64), self.action_space.high.astype(np.float64)
         clipped = np.clip(arr, low, high)
         box_clamped = bool(np.any(clipped != arr))
@@ -258,9 +258,9 @@ class DoughEnv(gym.Env):
     def _obs(self) -> dict[str, np.ndarray]:
         assert self._seen is not None and self._seen.image is not None
         return {
-            "pixels": self._seen.image.copy(),
-            "agent_pos": np.clip(self._seen.state, ABS_ACTION_LOW, ABS_ACTION_HIGH).astype(np.float32),
-            "environment_state": self._goal.copy(),
+            ENV_PIXELS: self._seen.image.copy(),
+            ENV_STATE: np.clip(self._seen.state, ABS_ACTION_LOW, ABS_ACTION_HIGH).astype(np.float32),
+            ENV_GOAL: self._goal.copy(),
         }
 
     def _info(self, clamped: bool, extra: dict[str, Any]) -> dict[str, Any]:
@@ -278,16 +278,17 @@ class DoughEnv(gym.Env):
 
 
 def scripted_rollout(task_id: str, seed: int = 0, **env_kwargs: object) -> np.ndarray:
-    """IoU of the start state and after each action of a task's reference script (absolute-action env)."""
+    """IoU of the start state and after each action of a task's reference script (absolute-action env), run by
+    the one episode loop (``envs.episode``)."""
+    from lerobot_dough.envs.episode import EnvWorld, ReferenceScript, run_episode
+
     if task_id not in EVAL_TASKS:
         raise ValueError(f"unknown evaluation task {task_id!r}; choose one of {tuple(EVAL_TASKS)}")
     env = DoughEnv(task=task_id, action_mode="absolute", render_mode=None, **env_kwargs)  # type: ignore[arg-type]
     try:
-        _, info = env.reset(seed=seed)
-        ious = [info["iou"]]
-        for action in EVAL_TASKS[task_id].script:
-            _, _, _, _, info = env.step(np.asarray(action, dtype=np.float32))
-            ious.append(info["iou"])
+        world = EnvWorld(env)
+        start = world.reset(seed=seed)
+        episode = run_episode(world, ReferenceScript(), start, max_steps=len(EVAL_TASKS[task_id].script))
     finally:
         env.close()
-    return np.asarray(ious, dtype=np.float64)
+    return np.asarray(episode.ious, dtype=np.float64)

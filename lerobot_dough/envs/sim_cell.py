@@ -18,16 +18,23 @@ computed on first use only, so a caller that needs neither (the game's frames) p
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
-from lerobot_dough.actions import as_action
 from lerobot_dough.constants import POLICY_IMAGE_SIZE
 from lerobot_dough.reward.goals import validate_goal
 from lerobot_dough.reward.iou import RewardResult, compute_reward, resize_for_reward
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout, MotionReport
+
+
+def render_policy_camera(cell: Any) -> np.ndarray:
+    """The policy camera's image of a ``DoughCell`` (128, 128, 3) or of every env of a ``BatchedDoughCell``
+    (n, 128, 128, 3): the one render path of observations, shared by the env and the oracle's planning cell."""
+    return cell.render(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)
 
 
 @dataclass(frozen=True)
@@ -133,10 +140,11 @@ class SimulatedCell:
         self._report = None
         return self.observe() if observe else self._unobserved()
 
-    def step(self, action: np.ndarray, *, observe: bool = True) -> CellStep:
-        """Execute the absolute action <x, y, gamma, d> (motion and settling); the cell clamps it to its
-        workspace and says so in ``report.clamped``. Raises ``InvalidActionError`` for a malformed action."""
-        self._report = self._cell.step(as_action(action))
+    def step(self, action: np.ndarray | Mapping[str, float], *, observe: bool = True) -> CellStep:
+        """Execute the absolute action <x, y, gamma, d> (or a robot's ``{x, y, gamma, d}`` dict: motion and
+        settling); the cell clamps it to its workspace and says so in ``report.clamped``. ``DoughCell.step``
+        validates it (``InvalidActionError`` for a malformed action), the one check on this path."""
+        self._report = self._cell.step(action)
         return self.observe() if observe else self._unobserved()
 
     def observe(self, goal: np.ndarray | None = None) -> CellStep:
@@ -145,8 +153,7 @@ class SimulatedCell:
         goal = self._goal if goal is None else validate_goal(goal)
         if self._display:
             return CellStep(state, self._report, display=self._cell.render_display(), goal=goal)
-        image = self._cell.render(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)
-        return CellStep(state, self._report, rendered=image, goal=goal)
+        return CellStep(state, self._report, rendered=render_policy_camera(self._cell), goal=goal)
 
     def _unobserved(self) -> CellStep:
         return CellStep(self._cell.gripper_state, self._report, goal=self._goal)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -18,10 +17,11 @@ import numpy as np
 from lerobot.robots.config import RobotConfig
 from tqdm import tqdm
 
-from lerobot_dough.experiment.policies import PolicySpec, load_policy
+from lerobot_dough.envs.episode import ActionSource
 from lerobot_dough.experiment.report import write_report_files
 from lerobot_dough.planning.spec import ORACLE, PlannerSpec
 from lerobot_dough.reward.metrics import AttemptResult
+from lerobot_dough.sources.factory import RANDOM, SourceSpec, make_source
 from lerobot_dough.utils.errors import DoughUserError
 
 log = logging.getLogger(__name__)
@@ -63,7 +63,7 @@ class EvaluateConfig:
 
 @dataclass(frozen=True)
 class _Job:
-    spec: PolicySpec
+    spec: SourceSpec
     task: str
     attempt: int
     seed: int
@@ -72,21 +72,27 @@ class _Job:
     fidelity: str = "default"
 
 
-_POLICY_CACHE: dict[tuple[str, str, int], object] = {}
+_SOURCE_CACHE: dict[tuple[str, str, int], ActionSource] = {}
+
+
+def _source(job: _Job) -> ActionSource:
+    """The job's action source, cached per worker process (pi_random per seed: its stream is the attempt's)."""
+    key = (job.spec.name, job.spec.path, job.seed if job.spec.path == RANDOM else 0)
+    source = _SOURCE_CACHE.get(key)
+    if source is None:
+        source = _SOURCE_CACHE[key] = make_source(job.spec, job.random_source, seed=job.seed)
+    return source
 
 
 def _run_attempt(job: _Job) -> AttemptResult:
-    """One attempt in a fresh env; policies are cached per worker process."""
+    """One attempt in a fresh env, run by the one episode loop."""
     import torch
 
     from lerobot_dough.envs.dough_env import DoughEnv
+    from lerobot_dough.envs.episode import EnvWorld, run_episode
 
     torch.set_num_threads(1)
-    key = (job.spec.name, job.spec.path, job.seed if job.spec.path == "random" else 0)
-    policy = _POLICY_CACHE.get(key)
-    if policy is None:
-        policy = load_policy(job.spec, job.random_source, seed=job.seed)
-        _POLICY_CACHE[key] = policy
+    source = _source(job)
     env = DoughEnv(
         task=job.task,
         action_mode="absolute",
@@ -94,23 +100,16 @@ def _run_attempt(job: _Job) -> AttemptResult:
         fidelity=job.fidelity,
     )
     try:
-        obs, info = env.reset(seed=job.seed)
-        if getattr(policy, "needs_simulator", False):
-            # The oracle reads copies of the cell's state and plans on its own cell; it never steps this one.
-            policy.attach(env.cell.cfg, env.cell.snapshot)  # type: ignore[attr-defined]
-        policy.reset()
-        ious = [float(info["iou"])]
-        seconds: list[float] = []
+        world = EnvWorld(env)
+        start = world.reset(seed=job.seed)
         frames = [env.render()] if job.gif_path else []
-        terminated = truncated = False
-        while not (terminated or truncated):
-            start = time.perf_counter()
-            action = policy.act(obs, job.task)
-            seconds.append(time.perf_counter() - start)
-            obs, _reward, terminated, truncated, info = env.step(action)
-            ious.append(float(info["iou"]))
-            if job.gif_path:
-                frames.append(env.render())
+        episode = run_episode(
+            world,
+            source,
+            start,
+            max_steps=env.episode_length,
+            on_step=(lambda _t: frames.append(env.render())) if job.gif_path else None,
+        )
     finally:
         env.close()
     if job.gif_path:
@@ -119,8 +118,8 @@ def _run_attempt(job: _Job) -> AttemptResult:
         policy=job.spec.name,
         task=job.task,
         attempt=job.attempt,
-        ious=tuple(ious),
-        decision_seconds=tuple(seconds),
+        ious=tuple(episode.ious),
+        decision_seconds=tuple(episode.decision_seconds),
     )
 
 
@@ -148,13 +147,13 @@ def _evaluate_on_robot(cfg: EvaluateConfig, jobs: list[_Job]) -> list[AttemptRes
             Path(cfg.output_dir),
             confirm=(lambda msg: input(msg + " [Enter]")) if cfg.confirm_start else None,
         )
-        policies: dict[str, object] = {}
+        sources: dict[str, ActionSource] = {}
         results = []
         for job in tqdm(jobs, desc="evaluate (robot)"):
-            policy = policies.get(job.spec.name)
-            if policy is None:
-                policy = policies[job.spec.name] = load_policy(job.spec, job.random_source, seed=job.seed)
-            results.append(runner.run(policy, job.task, job.attempt, job.seed))
+            source = sources.get(job.spec.name)
+            if source is None:
+                source = sources[job.spec.name] = make_source(job.spec, job.random_source, seed=job.seed)
+            results.append(runner.run(source, job.task, job.attempt, job.seed))
         runner.write_start_state_report()
         return results
     finally:
@@ -167,7 +166,7 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
 
     if cfg.n_attempts < 1:
         raise DoughUserError(f"n_attempts must be >= 1, got {cfg.n_attempts}")
-    specs = [PolicySpec.parse(p) for p in cfg.policies]
+    specs = [SourceSpec.parse(p) for p in cfg.policies]
     if len({s.name for s in specs}) != len(specs):
         raise DoughUserError(f"policy names must be unique: {[s.name for s in specs]}")
     planners = {s.name: PlannerSpec.parse(s.path) for s in specs if PlannerSpec.is_planner(s.path)}
@@ -211,11 +210,11 @@ def evaluate(cfg: EvaluateConfig) -> list[AttemptResult]:
     return results
 
 
-def _update_model_cards(cfg: EvaluateConfig, specs: list[PolicySpec], results: list[AttemptResult]) -> None:
+def _update_model_cards(cfg: EvaluateConfig, specs: list[SourceSpec], results: list[AttemptResult]) -> None:
     """Each IQL checkpoint's evaluation into its folder and model card (others are left as they are)."""
     from lerobot_dough.policies.iql.model_card import evaluation_record, record_evaluation
 
-    randoms = [s.name for s in specs if s.path == "random"]
+    randoms = [s.name for s in specs if s.path == RANDOM]
     settings = {
         "n_attempts": cfg.n_attempts,
         "fidelity": cfg.fidelity,

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import logging
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from lerobot_dough.experiment.policies import EvalPolicy
+from lerobot_dough.envs.episode import ActionSource
 from lerobot_dough.reward.metrics import AttemptResult
 
 log = logging.getLogger(__name__)
@@ -38,7 +37,8 @@ def overlay(reference: np.ndarray, current: np.ndarray) -> np.ndarray:
 
 
 class RobotEvaluation:
-    """Runs attempts on one connected robot whose features are the dough robots' (see lerobot_dough.robots)."""
+    """Runs attempts on one connected robot whose features are the dough robots' (see lerobot_dough.robots), with
+    the one episode loop (``envs.episode.run_episode``) on a ``robots.episodes.RobotWorld``."""
 
     def __init__(
         self,
@@ -46,28 +46,16 @@ class RobotEvaluation:
         output_dir: Path,
         confirm: Callable[[str], None] | None = None,
     ) -> None:
-        from lerobot_dough.robots.features import CAMERA_KEY
+        from lerobot_dough.robots.episodes import RobotWorld
 
         self.robot = robot
-        self.camera_key = getattr(getattr(robot, "config", None), "camera_key", CAMERA_KEY)
+        self.world = RobotWorld(robot)
         self.out = Path(output_dir)
         (self.out / "references").mkdir(parents=True, exist_ok=True)
         (self.out / "overlays").mkdir(parents=True, exist_ok=True)
         #: Called with a message once the overlay is written; blocks until the operator is ready.
         self.confirm = confirm
         self.start_errors: dict[str, list[float]] = {}
-
-    def _observe(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        from lerobot_dough.robots.features import policy_image, state_from_observation
-
-        obs = self.robot.get_observation()
-        display = np.asarray(obs[self.camera_key])
-        env_obs = {
-            "pixels": policy_image(display),
-            "agent_pos": state_from_observation(obs).astype(np.float32),
-            "environment_state": goal.astype(np.float32),
-        }
-        return env_obs, display
 
     def _prepare(self, task_id: str, attempt: int, seed: int) -> None:
         from lerobot_dough.envs.tasks import EVAL_TASKS
@@ -76,44 +64,36 @@ class RobotEvaluation:
         if hasattr(self.robot, "reset"):  # the simulated cell sets itself up; a real cell needs the operator
             self.robot.reset(task.layout, np.asarray(task.gripper, dtype=np.float32), seed)
 
-    def run(self, policy: EvalPolicy, task_id: str, attempt: int, seed: int) -> AttemptResult:
-        from lerobot_dough.actions import action_to_dict
+    def run(self, source: ActionSource, task_id: str, attempt: int, seed: int) -> AttemptResult:
+        from lerobot_dough.envs.episode import run_episode
         from lerobot_dough.envs.tasks import EVAL_TASKS
-        from lerobot_dough.reward import compute_reward
 
         task = EVAL_TASKS[task_id]
-        goal = task.goal()
+        world = self.world
+        world.goal, world.task = task.goal().astype(np.float32), task_id
         self._prepare(task_id, attempt, seed)
-        obs, display = self._observe(goal)
+        start = world.observe()
         ref_path = self.out / "references" / f"{task_id}.png"
         if ref_path.is_file():
             reference = cv2.cvtColor(cv2.imread(str(ref_path)), cv2.COLOR_BGR2RGB)
+            assert world.display is not None
             cv2.imwrite(
-                str(self.out / "overlays" / f"{task_id}__{policy.name}__{attempt}.png"),
-                cv2.cvtColor(overlay(reference, display), cv2.COLOR_RGB2BGR),
+                str(self.out / "overlays" / f"{task_id}__{source.name}__{attempt}.png"),
+                cv2.cvtColor(overlay(reference, world.display), cv2.COLOR_RGB2BGR),
             )
             if self.confirm is not None:
                 self.confirm(f"set up '{task_id}' to match the overlay, then confirm")
-                obs, display = self._observe(goal)
-            self.start_errors.setdefault(task_id, []).append(start_state_error(reference, display))
+                start = world.observe()
+            self.start_errors.setdefault(task_id, []).append(start_state_error(reference, world.display))
         else:  # this attempt's start state becomes the task's reference
-            cv2.imwrite(str(ref_path), cv2.cvtColor(display, cv2.COLOR_RGB2BGR))
-        policy.reset()
-        ious = [compute_reward(obs["pixels"], goal).iou]
-        seconds: list[float] = []
-        for _ in range(task.horizon):
-            start = time.perf_counter()
-            action = policy.act(obs, task_id)
-            seconds.append(time.perf_counter() - start)
-            self.robot.send_action(action_to_dict(np.asarray(action, dtype=np.float32)))
-            obs, display = self._observe(goal)
-            ious.append(compute_reward(obs["pixels"], goal).iou)
+            cv2.imwrite(str(ref_path), cv2.cvtColor(world.display, cv2.COLOR_RGB2BGR))
+        episode = run_episode(world, source, start, max_steps=task.horizon)
         return AttemptResult(
-            policy=policy.name,
+            policy=source.name,
             task=task_id,
             attempt=attempt,
-            ious=tuple(ious),
-            decision_seconds=tuple(seconds),
+            ious=tuple(episode.ious),
+            decision_seconds=tuple(episode.decision_seconds),
         )
 
     def write_start_state_report(self) -> Path:

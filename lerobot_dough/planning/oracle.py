@@ -16,12 +16,12 @@ simulator), so its rows are a ceiling, like the reference script's, not a compet
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
-from lerobot_dough.constants import POLICY_IMAGE_SIZE
+from lerobot_dough.envs.episode import Observation
+from lerobot_dough.envs.sim_cell import render_policy_camera
 from lerobot_dough.planning.cem import CEMConfig
 from lerobot_dough.planning.receding import RecedingHorizon
 from lerobot_dough.sim import BatchedDoughCell, CellConfig
@@ -33,14 +33,12 @@ ORACLE_BUDGET = CEMConfig(candidates=24, horizon=3, iterations=2, elites=6)
 
 
 class SimulatorOracle:
-    """An evaluation policy (``EvalPolicy``) that plans on copies of the simulator's state.
+    """An action source that plans on copies of the simulator's state.
 
-    ``attach(config, snapshot)`` must be called once the evaluated env exists: ``config`` is its cell's
-    ``CellConfig`` and ``snapshot`` a callable returning a copy of its current ``CellState``.
+    It peeks: the observation must carry the simulator (``Observation.simulator``: the evaluated cell's
+    ``CellConfig`` and a callable returning a copy of its current ``CellState``), which only the simulated env
+    hands out. Its planning cell is built on first use and kept while the physics stay the same.
     """
-
-    #: ``lerobot-dough evaluate`` attaches the simulator to policies that say so.
-    needs_simulator = True
 
     def __init__(
         self, name: str = "oracle", config: CEMConfig | None = None, seed: int = 0, min_gain: float = 0.0
@@ -48,46 +46,55 @@ class SimulatorOracle:
         self.name = name
         self.config = (config or ORACLE_BUDGET).validate()
         self._seed = seed
-        self._snapshot: Callable[[], CellState] | None = None
         self._cell_config: CellConfig | None = None
         self._cell: BatchedDoughCell | None = None
         self._receding = RecedingHorizon(self.config, min_gain)
         self._rng = np.random.default_rng(seed)
 
-    def attach(self, config: CellConfig, snapshot: Callable[[], CellState]) -> None:
-        """Plan on ``config``'s physics from the states ``snapshot()`` returns (the evaluated cell's)."""
+    def _planning_cell(self, config: CellConfig) -> BatchedDoughCell:
+        """One planning env per candidate, on ``config``'s physics."""
         if self._cell is None or self._cell_config != config:
             self._cell = BatchedDoughCell(self.config.candidates, replace(config))
             self._cell_config = config
-        self._snapshot = snapshot
+        return self._cell
 
     def reset(self) -> None:
         self._receding.reset()
         self._rng = np.random.default_rng(self._seed)
 
-    def act(self, observation: dict[str, np.ndarray], task: str) -> np.ndarray:
-        if self._snapshot is None or self._cell is None:
+    def act(self, observation: Observation) -> np.ndarray:
+        view = observation.simulator
+        if view is None:
             raise RuntimeError(
-                "the oracle plans on the simulator's state: attach() it to the evaluated env first "
-                "(it runs in the simulator only, not on a robot)"
+                "the oracle plans on the simulator's state, which only the simulated env hands out "
+                "(it runs in the simulator only, not on a robot or in the game)"
             )
-        state = self._snapshot()
-        goal = np.asarray(observation["environment_state"], dtype=np.float32)
+        cell = self._planning_cell(view.config)
+        state = view.snapshot()
+        goal = np.asarray(observation.goal, dtype=np.float32)
         current = np.asarray(state.gripper, dtype=np.float64)
-        return self._receding.decide(task, current, goal, lambda seqs: self.simulate(state, seqs), self._rng)
+        return self._receding.decide(
+            observation.task, current, goal, lambda seqs: self.simulate(state, seqs, cell), self._rng
+        )
+
+    def close(self) -> None:
+        pass
 
     @property
     def last_outcome(self) -> np.ndarray | None:
         """The simulated camera image at the end of the last decision's chosen sequence."""
         return self._receding.last_outcome
 
-    def simulate(self, state: CellState, sequences: np.ndarray) -> np.ndarray:
+    def simulate(
+        self, state: CellState, sequences: np.ndarray, cell: BatchedDoughCell | None = None
+    ) -> np.ndarray:
         """Each (horizon, 4) sequence played from ``state`` in its own planning env: the camera images of the
-        outcomes, (n, 128, 128, 3) uint8, rendered as the env renders its observations."""
-        cell = self._cell
-        assert cell is not None
+        outcomes, (n, 128, 128, 3) uint8, through the env's own render path (``render_policy_camera``)."""
+        cell = cell if cell is not None else self._cell
+        if cell is None:
+            raise RuntimeError("no planning cell yet: the oracle builds it at its first act()")
         for env in range(len(sequences)):
             cell.restore(state, env)
         for t in range(sequences.shape[1]):
             cell.step(sequences[:, t])
-        return cell.render(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)
+        return render_policy_camera(cell)

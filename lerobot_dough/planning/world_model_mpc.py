@@ -26,6 +26,7 @@ from lerobot_dough.augment.imaging import to_model, to_uint8
 from lerobot_dough.augment.model_aug import REPROJECT_CODES, ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.constants import POLICY_IMAGE_SIZE
+from lerobot_dough.envs.episode import Observation
 from lerobot_dough.planning.cem import CEMConfig
 from lerobot_dough.planning.receding import RecedingHorizon
 
@@ -51,7 +52,7 @@ def load_models(
 
 
 class WorldModelPlanner:
-    """An evaluation policy (``EvalPolicy``) planning on U_theta's predictions (see the module docstring)."""
+    """An action source (``envs.episode.ActionSource``) planning on U_theta's predictions (see the module docstring)."""
 
     def __init__(
         self,
@@ -85,13 +86,21 @@ class WorldModelPlanner:
         self._rng = np.random.default_rng(self._seed)
         self._generator = torch.Generator().manual_seed(self._seed)
 
-    def act(self, observation: dict[str, np.ndarray], task: str) -> np.ndarray:
-        image = np.asarray(observation["pixels"], dtype=np.uint8)
-        state = np.asarray(observation["agent_pos"], dtype=np.float32)
-        goal = np.asarray(observation["environment_state"], dtype=np.float32)
+    def act(self, observation: Observation) -> np.ndarray:
+        image = np.asarray(observation.image, dtype=np.uint8)
+        state = np.asarray(observation.state, dtype=np.float32)
+        goal = np.asarray(observation.goal, dtype=np.float32)
+        # Outside an evaluation task (the game) the search uses its full horizon.
         return self._receding.decide(
-            task, state.astype(np.float64), goal, lambda seqs: self.predict(image, state, seqs), self._rng
+            observation.task,
+            state.astype(np.float64),
+            goal,
+            lambda seqs: self.predict(image, state, seqs),
+            self._rng,
         )
+
+    def close(self) -> None:
+        pass
 
     @property
     def last_outcome(self) -> np.ndarray | None:

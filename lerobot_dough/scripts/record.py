@@ -16,27 +16,16 @@ absolute). Episodes follow the game: the goals of ``--goals`` in order, one epis
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
 
 import numpy as np
 from lerobot.robots.config import RobotConfig
 from lerobot.teleoperators.config import TeleoperatorConfig
-from tqdm import tqdm
 
-from lerobot_dough.actions import action_to_dict, as_action
-from lerobot_dough.constants import (
-    DATASET_FPS,
-    GOAL_NAMES,
-    OBS_GOAL,
-    OBS_IMAGE,
-    OBS_STATE,
-    POLICY_IMAGE_SIZE,
-    TABLE_ROW_FRACTION,
-)
-from lerobot_dough.robots.features import policy_image, state_from_observation
+from lerobot_dough.constants import DATASET_FPS, GOAL_NAMES
+from lerobot_dough.envs.episode import ActionSource
+from lerobot_dough.robots.episodes import RecordPlan, record_episodes
 
 logger = logging.getLogger(__name__)
 
@@ -103,177 +92,40 @@ class RecordConfig:
         if self.num_episodes < 1 or self.max_steps < 1:
             raise ValueError("num_episodes and max_steps must be >= 1")
 
-
-# --- action sources ---------------------------------------------------------------------------------------------
-class ActionSource(Protocol):
-    """Absolute actions for a robot observation, the episode's goal and the observation's IoU with it (the loop
-    computes it once for the dataset; the scripted player reads it as its score)."""
-
-    def reset(self) -> None: ...  # a new episode (goal) starts
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray: ...
-    def close(self) -> None: ...
-
-
-class RandomSource:
-    """Uniform random absolute actions over the reachable image area (above the table line)."""
-
-    def __init__(self, rng: np.random.Generator) -> None:
-        self.rng = rng
-
-    def reset(self) -> None:
-        pass
-
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
-        r = self.rng
-        return np.array(
-            [r.uniform(0.1, 0.9), r.uniform(0.25, TABLE_ROW_FRACTION), r.choice([-1, 0, 1]), r.uniform(0, 1)]
+    def plan(self) -> RecordPlan:
+        """The recording this config asks for."""
+        return RecordPlan(
+            goals=tuple(self.goals),
+            num_episodes=self.num_episodes,
+            max_steps=self.max_steps,
+            iou_target=self.iou_target,
+            reset_each_episode=self.reset_each_episode,
+            seed=self.seed,
+            source_code=SOURCE_OF[self.source],
+            source_kind=self.source,
+            player_id=self.player_id,
         )
-
-    def close(self) -> None:
-        pass
-
-
-class ScriptedSource:
-    """The dataset's scripted player (``ScriptedDemonstrator``, one sampled ``PlayerProfile``) on a robot.
-
-    It reads only what a player sees: the policy image, the goal and the gripper state, plus the running score
-    (the IoU of the image with the goal) after each of its actions. Episode ends stay the command's
-    (``--iou_target``, ``--max_steps``), not the player's "Next goal".
-    """
-
-    def __init__(self, rng: np.random.Generator, max_steps: int | None = None) -> None:
-        from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
-
-        self.demonstrator = ScriptedDemonstrator(PlayerProfile.sample(rng, max_steps), rng)
-        self._acted = False
-
-    def reset(self) -> None:
-        self.demonstrator.reset()
-        self._acted = False
-
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
-        image = policy_image(_camera_image(observation))
-        goal = np.asarray(goal, dtype=np.float32)
-        if self._acted:  # the score its last action reached: the player's progress bookkeeping
-            self.demonstrator.wants_next_goal(iou)
-        self._acted = True
-        planned = self.demonstrator.next_action(image, goal, state_from_observation(observation))
-        return as_action(planned.action)
-
-    def close(self) -> None:
-        pass
-
-
-class TeleopSource:
-    """A LeRobot teleoperator: shows it the observation (send_feedback), then takes its action."""
-
-    def __init__(self, config: TeleoperatorConfig) -> None:
-        from lerobot.teleoperators.utils import make_teleoperator_from_config
-
-        self.teleop = make_teleoperator_from_config(config)
-        self.teleop.connect()
-
-    def reset(self) -> None:
-        pass
-
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
-        if self.teleop.feedback_features:
-            self.teleop.send_feedback(dict(observation))
-        return as_action(self.teleop.get_action())
-
-    def close(self) -> None:
-        if self.teleop.is_connected:
-            self.teleop.disconnect()
-
-
-class PolicySource:
-    """A LeRobot policy checkpoint (``PolicyRunner``) fed the robot's observation under the dough keys."""
-
-    def __init__(self, path: Path, device: str | None = None) -> None:
-        from lerobot_dough.policies.runner import PolicyRunner
-
-        self.runner = PolicyRunner.from_checkpoint(path, device=device)
-
-    def reset(self) -> None:
-        self.runner.reset()
-
-    def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
-        inputs = {
-            OBS_IMAGE: policy_image(_camera_image(observation)),
-            OBS_STATE: state_from_observation(observation),
-            OBS_GOAL: np.asarray(goal, dtype=np.float32),
-        }
-        return self.runner.act(inputs)
-
-    def close(self) -> None:
-        pass
-
-
-def _camera_image(observation: Mapping[str, Any]) -> np.ndarray:
-    images = [v for v in observation.values() if isinstance(v, np.ndarray) and v.ndim == 3]
-    if len(images) != 1:
-        raise ValueError(f"expected exactly one camera image in the observation, found {len(images)}")
-    return images[0]
 
 
 def make_source(cfg: RecordConfig, rng: np.random.Generator) -> ActionSource:
+    """The ``--source`` of ``cfg`` (``lerobot_dough.sources``)."""
     if cfg.source == "random":
-        return RandomSource(rng)
+        from lerobot_dough.sources.random import UniformRandom
+
+        return UniformRandom(rng)
     if cfg.source == "scripted":
-        return ScriptedSource(rng, max_steps=cfg.max_steps)
+        from lerobot_dough.sources.player import ScriptedPlayer
+
+        return ScriptedPlayer(rng, max_steps=cfg.max_steps)
     if cfg.source == "teleop":
+        from lerobot_dough.sources.teleop import Teleoperator
+
         assert cfg.teleop is not None
-        return TeleopSource(cfg.teleop)
+        return Teleoperator(cfg.teleop)
+    from lerobot_dough.sources.checkpoint import Checkpoint
+
     assert cfg.policy_path is not None
-    return PolicySource(cfg.policy_path)
-
-
-# --- the loop ---------------------------------------------------------------------------------------------------
-def record_episodes(robot: Any, source: ActionSource, cfg: RecordConfig, recorder: Any) -> list[int]:
-    """Record ``cfg.num_episodes`` goal episodes with a connected ``robot``; returns the episode indices."""
-    from lerobot_dough.reward import compute_reward, random_goal
-
-    rng = np.random.default_rng(cfg.seed)
-    indices: list[int] = []
-    for e in tqdm(range(cfg.num_episodes), desc="episodes", unit="ep"):
-        name = cfg.goals[e % len(cfg.goals)]
-        goal, x_offset = random_goal(name, rng)
-        if cfg.reset_each_episode and hasattr(robot, "reset"):
-            robot.reset(seed=cfg.seed + e)
-        if hasattr(robot, "set_goal"):
-            robot.set_goal(goal)
-        source.reset()
-        obs = robot.get_observation()
-        image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
-        iou = float(compute_reward(image, goal).iou)
-        recorder.start_episode(
-            name,
-            goal,
-            source=SOURCE_OF[cfg.source],
-            player_id=cfg.player_id,
-            meta={"robot": robot.name, "source": cfg.source, "goal_x_offset": float(x_offset)},
-            initial_iou=iou,
-        )
-        try:
-            for _ in range(cfg.max_steps):
-                state = state_from_observation(obs)
-                action = source(obs, goal, iou)
-                sent = as_action(robot.send_action(action_to_dict(action)))
-                obs = robot.get_observation()
-                next_image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
-                next_iou = float(compute_reward(next_image, goal).iou)
-                recorder.add_transition(
-                    image, state, sent.astype(np.float32), reward=next_iou, iou_before=iou
-                )
-                image, iou = next_image, next_iou
-                if iou >= cfg.iou_target:
-                    break
-        except BaseException:
-            recorder.discard_episode()
-            raise
-        indices.append(recorder.end_episode(image, state_from_observation(obs), iou))
-        logger.info("episode %d (%s): final IoU %.3f", indices[-1], name, iou)
-    return indices
+    return Checkpoint(cfg.policy_path, device=None)
 
 
 def record(cfg: RecordConfig) -> Path:
@@ -294,7 +146,7 @@ def record(cfg: RecordConfig) -> Path:
         with DoughRecorder.create(
             cfg.repo_id, root, fps=cfg.fps, use_videos=cfg.use_videos, robot_type=robot.name
         ) as recorder:
-            record_episodes(robot, source, cfg, recorder)
+            record_episodes(robot, source, cfg.plan(), recorder)
             logger.info("dataset at %s: %d episodes", root, recorder.num_episodes)
         from lerobot.datasets import LeRobotDataset
 

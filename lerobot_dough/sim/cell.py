@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -435,16 +435,24 @@ class BatchedDoughCell:
 
     def step(self, actions: np.ndarray) -> list[MotionReport]:
         """Execute one absolute action <x, y, gamma, d> per env (shape (n_envs, 4)): straight-line motion at
-        bounded speed (simulated only where the tool is within contact range of the dough), then settling."""
+        bounded speed (simulated only where the tool is within contact range of the dough), then settling.
+
+        The simulator's one action check: each row goes through ``actions.as_action`` here (or in
+        :meth:`DoughCell.step`), nowhere above it."""
         self._require_reset()
         actions = np.asarray(actions, dtype=np.float64)
         if actions.ndim != 2 or actions.shape[0] != self.n_envs:
             raise ValueError(f"actions must have shape ({self.n_envs}, 4), got {actions.shape}")
+        return self._execute([as_action(a) for a in actions])
+
+    def _execute(self, actions: list[np.ndarray]) -> list[MotionReport]:
+        """:meth:`step` for actions ``as_action`` has already validated, one (4,) float64 array per env."""
+        self._require_reset()
         cfg = self.cfg
         commanded, executed, clamped, frames = [], [], [], []
         n_motion = np.zeros(self.n_envs, dtype=np.int64)
         for i in range(self.n_envs):
-            cmd = as_action(actions[i])
+            cmd = actions[i]
             exe, was_clamped = clamp_action(cfg, cmd)
             start = ToolPose(*self._pose[i])
             poses = plan_motion(cfg, start, ToolPose.from_action(cfg, exe))
@@ -612,9 +620,10 @@ class DoughCell:
         grippers = None if gripper is None else np.asarray(gripper, dtype=np.float64)[None]
         self._batch.reset(layout, grippers, None if seed is None else [seed])
 
-    def step(self, action: np.ndarray) -> MotionReport:
-        """Execute one absolute action <x, y, gamma, d> (see :meth:`BatchedDoughCell.step`)."""
-        return self._batch.step(as_action(action)[None])[0]
+    def step(self, action: np.ndarray | Mapping[str, float]) -> MotionReport:
+        """Execute one absolute action <x, y, gamma, d> or ``{x, y, gamma, d}`` dict (see
+        :meth:`BatchedDoughCell.step`); validated once, here."""
+        return self._batch._execute([as_action(action)])[0]
 
     @property
     def gripper_state(self) -> np.ndarray:

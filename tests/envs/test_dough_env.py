@@ -138,7 +138,7 @@ def test_out_of_workspace_commands_are_clamped_and_reported() -> None:
     [
         (np.array([np.nan, 0.0, 0.0, 0.0]), "NaN"),
         (np.array([0.0, np.inf, 0.0, 0.0]), "NaN or inf"),
-        (np.zeros(3), r"shape \(4,\)"),
+        (np.zeros(3), r"expected 4 values .* shape \(3,\)"),
     ],
 )
 def test_bad_actions_raise(action: np.ndarray, match: str) -> None:

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from lerobot_dough.experiment import pipeline
-from lerobot_dough.experiment.policies import RandomDatasetPolicy
 
 TINY = pipeline.Preset(
     collect_preset="quick",
@@ -161,12 +160,20 @@ def test_rerun_with_other_settings_is_refused(
 
 
 def test_random_policy_replays_dataset_relative_actions() -> None:
+    from lerobot_dough.envs.episode import Observation
+    from lerobot_dough.sources.random import DatasetRandom
+
     rel = np.array([[0.1, 0.0, 1.0, -0.5]], dtype=np.float32)
-    policy = RandomDatasetPolicy(rel, seed=0)
-    obs = {"agent_pos": np.array([0.2, 0.3, 1.0, 0.9], dtype=np.float32)}
-    np.testing.assert_allclose(policy.act(obs, "dent"), [0.3, 0.3, -1.0, 0.4], atol=1e-6)
+    policy = DatasetRandom(rel, seed=0)
+    obs = Observation(
+        image=np.zeros((128, 128, 3), np.uint8),
+        state=np.array([0.2, 0.3, 1.0, 0.9], dtype=np.float32),
+        goal=np.zeros(128, np.float32),
+        task="dent",
+    )
+    np.testing.assert_allclose(policy.act(obs), [0.3, 0.3, -1.0, 0.4], atol=1e-6)
     with pytest.raises(ValueError):
-        RandomDatasetPolicy(np.zeros((0, 4), dtype=np.float32))
+        DatasetRandom(np.zeros((0, 4), dtype=np.float32))
 
 
 def test_unknown_preset_and_task_are_rejected(tmp_path: Path) -> None:

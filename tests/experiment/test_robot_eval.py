@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from lerobot_dough.experiment.evaluate import EvaluateConfig
-from lerobot_dough.experiment.policies import RandomDatasetPolicy
 from lerobot_dough.experiment.robot_eval import RobotEvaluation, start_state_error
+from lerobot_dough.sources.random import DatasetRandom
 
 
 def test_start_state_error_on_hand_made_images() -> None:
@@ -39,7 +39,7 @@ def test_attempts_on_the_simulated_robot(tmp_path: Path) -> None:
     asked: list[str] = []
     try:
         runner = RobotEvaluation(robot, tmp_path, confirm=asked.append)
-        policy = RandomDatasetPolicy(np.array([[0.0, 0.05, 0.0, -0.1]], dtype=np.float32), seed=0)
+        policy = DatasetRandom(np.array([[0.0, 0.05, 0.0, -0.1]], dtype=np.float32), seed=0)
         results = [runner.run(policy, "dent", attempt, seed=0) for attempt in range(2)]
         fig = runner.write_start_state_report()
     finally:

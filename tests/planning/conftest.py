@@ -10,8 +10,9 @@ from lerobot_dough.actions import to_relative_action
 from lerobot_dough.augment.checkpoints import WORLD_MODEL_FILE, save_model
 from lerobot_dough.augment.world_model import WorldModel
 from lerobot_dough.envs.dough_env import DoughEnv
+from lerobot_dough.envs.episode import EnvWorld, run_episode
 from lerobot_dough.envs.tasks import EVAL_TASKS
-from lerobot_dough.experiment.policies import RandomDatasetPolicy
+from lerobot_dough.sources.random import DatasetRandom
 
 #: Evaluation fidelity of the experiment presets (and of these tests).
 FIDELITY = "fast"
@@ -26,7 +27,7 @@ def save_world_model(world: WorldModel, folder: Path) -> Path:
     return folder
 
 
-def random_policy(seed: int = 0) -> RandomDatasetPolicy:
+def random_policy(seed: int = 0) -> DatasetRandom:
     """pi_random over the relative actions of the eight reference scripts (scripted demonstrations, as D_src).
 
     A fresh one per call, so that its draws do not depend on which tests ran before in the same process.
@@ -36,7 +37,7 @@ def random_policy(seed: int = 0) -> RandomDatasetPolicy:
         actions = np.asarray(task.script, dtype=np.float32)
         states = np.vstack([np.asarray(task.gripper, dtype=np.float32)[None], actions[:-1]])
         relative.append(to_relative_action(actions, states))
-    return RandomDatasetPolicy(np.concatenate(relative), seed=seed)
+    return DatasetRandom(np.concatenate(relative), seed=seed)
 
 
 def random_mean(task: str, seeds: tuple[int, ...], steps: int, draws: int = 3) -> float:
@@ -51,12 +52,8 @@ def run_attempts(policy, task: str, seeds: tuple[int, ...], steps: int) -> list[
         env = DoughEnv(
             task=task, action_mode="absolute", render_mode=None, fidelity=FIDELITY, episode_length=steps
         )
-        obs, info = env.reset(seed=seed)
-        if getattr(policy, "needs_simulator", False):
-            policy.attach(env.cell.cfg, env.cell.snapshot)
-        policy.reset()
-        start = info["iou"]
-        for _ in range(steps):
-            obs, _, _, _, info = env.step(policy.act(obs, task))
-        out.append(info["iou"] - start)
+        world = EnvWorld(env)
+        start = world.reset(seed=seed)
+        episode = run_episode(world, policy, start, max_steps=steps)
+        out.append(episode.ious[-1] - episode.ious[0])
     return out

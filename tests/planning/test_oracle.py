@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_dough.envs.dough_env import DoughEnv
+from lerobot_dough.envs.episode import EnvWorld
 from lerobot_dough.planning import CEMConfig
 from lerobot_dough.planning.oracle import SimulatorOracle
 
@@ -19,7 +20,8 @@ def _same_state(a, b) -> bool:
 
 def test_the_oracle_touches_the_evaluated_cell_only_through_its_actions(monkeypatch) -> None:
     env = DoughEnv(task="cut", action_mode="absolute", render_mode=None, fidelity=FIDELITY)
-    obs, _ = env.reset(seed=3)
+    world = EnvWorld(env)
+    obs = world.reset(seed=3)
     calls: list[str] = []
     for method in ("step", "restore", "reset", "render"):
         real = getattr(env.cell, method)
@@ -30,19 +32,18 @@ def test_the_oracle_touches_the_evaluated_cell_only_through_its_actions(monkeypa
 
         monkeypatch.setattr(env.cell, method, spy)
     oracle = SimulatorOracle(config=CEMConfig(candidates=4, horizon=1, iterations=2, elites=2))
-    oracle.attach(env.cell.cfg, env.cell.snapshot)
     oracle.reset()
     for _ in range(2):
         before = env.cell.snapshot()
-        action = oracle.act(obs, "cut")
+        action = oracle.act(obs)
         assert calls == []  # planning ran on the oracle's own cell, from copies
         assert _same_state(before, env.cell.snapshot())
         # The copy is exact: the state the planner scored for its choice is the one the env reaches.
         predicted = oracle.last_outcome
-        obs, _, _, _, _ = env.step(action)
+        obs = world.step(action).observation
         assert calls == ["step", "render"]  # the env's own step and observation, nothing else
         calls.clear()
-        np.testing.assert_array_equal(obs["pixels"], predicted)
+        np.testing.assert_array_equal(obs.image, predicted)
 
 
 def test_the_oracle_beats_pi_random() -> None:

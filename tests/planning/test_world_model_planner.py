@@ -12,6 +12,7 @@ from lerobot_dough.augment.imaging import to_model
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 from lerobot_dough.constants import GAMMA_INDEX
 from lerobot_dough.envs.dough_env import DoughEnv
+from lerobot_dough.envs.episode import Observation
 from lerobot_dough.planning import outcome_score, planning_bounds
 from lerobot_dough.planning.spec import make_planner
 from lerobot_dough.planning.world_model_mpc import WorldModelPlanner
@@ -66,10 +67,10 @@ def test_the_planner_runs_from_a_saved_checkpoint_on_images_alone(tmp_path: Path
     env = DoughEnv(task="dent", action_mode="absolute", render_mode=None, fidelity=FIDELITY)
     obs, _ = env.reset(seed=0)
     # Only what a camera, the arm's joint readings and the task give; no simulator anywhere near.
-    observation = {k: obs[k].copy() for k in ("pixels", "agent_pos", "environment_state")}
+    observation = Observation.from_env({k: v.copy() for k, v in obs.items()}, task="dent")
     del env
     planner.reset()
-    action = planner.act(observation, "dent")
+    action = planner.act(observation)
     low, high = planning_bounds()
     assert action.shape == (4,) and np.all(action >= low) and np.all(action <= high)
     assert action[GAMMA_INDEX] in (-1.0, 0.0, 1.0)
@@ -77,12 +78,10 @@ def test_the_planner_runs_from_a_saved_checkpoint_on_images_alone(tmp_path: Path
     plan = planner._receding.plan
     assert plan is not None and plan.shape == (2, 4)
     np.testing.assert_array_equal(plan[0], action)
-    predicted = planner.predict(observation["pixels"], observation["agent_pos"], plan[None])[0]
+    predicted = planner.predict(observation.image, observation.state, plan[None])[0]
     np.testing.assert_array_equal(predicted, planner.last_outcome)
-    assert outcome_score(predicted, observation["environment_state"]) == pytest.approx(planner.last_score)
-    other = planner.predict(
-        observation["pixels"], observation["agent_pos"], (plan + 0.2).clip(low, high)[None]
-    )
+    assert outcome_score(predicted, observation.goal) == pytest.approx(planner.last_score)
+    other = planner.predict(observation.image, observation.state, (plan + 0.2).clip(low, high)[None])
     assert not np.array_equal(other[0], predicted)  # another plan, another predicted outcome
 
 

@@ -35,9 +35,10 @@ def _check(action: np.ndarray) -> None:
 
 
 def test_correction_mode_proposes_absolute_actions(checkpoint: Path) -> None:
-    from lerobot_dough.teleoperators.dough_game.correction import PolicyProposer
+    from lerobot_dough.envs.episode import Observation
+    from lerobot_dough.sources.factory import make_proposer
 
-    proposer = PolicyProposer(checkpoint)
+    proposer = make_proposer(checkpoint)
     rng = np.random.default_rng(0)
     for gamma in (-1.0, 0.0, 1.0):  # states the tiny dataset never had must still give valid actions
         inputs = {
@@ -45,21 +46,23 @@ def test_correction_mode_proposes_absolute_actions(checkpoint: Path) -> None:
             OBS_STATE: np.array([0.3, 0.4, gamma, 0.7], dtype=np.float32),
             OBS_GOAL: rng.uniform(0, 0.3, GOAL_WIDTH).astype(np.float32),
         }
-        _check(proposer(inputs))
+        proposer.reset()
+        _check(proposer.act(Observation.from_inputs(inputs)))
 
 
 def test_evaluation_wrapper_runs_the_checkpoint_in_the_cell(checkpoint: Path) -> None:
     from lerobot_dough.envs.dough_env import DoughEnv
-    from lerobot_dough.experiment.policies import PolicySpec, load_policy
+    from lerobot_dough.envs.episode import EnvWorld
+    from lerobot_dough.sources.factory import SourceSpec, make_source
 
-    policy = load_policy(PolicySpec.parse(f"iql={checkpoint}"), None, seed=0)
+    policy = make_source(SourceSpec.parse(f"iql={checkpoint}"), None, seed=0)
     env = DoughEnv(task="dent", action_mode="absolute", fidelity="fast")
-    obs, _ = env.reset(seed=0)
+    world = EnvWorld(env)
+    obs = world.reset(seed=0)
     policy.reset()
-    action = policy.act(obs, "dent")
+    action = policy.act(obs)
     _check(action)
-    _, _, _, _, info = env.step(action)
-    assert 0.0 <= info["iou"] <= 1.0
+    assert 0.0 <= world.step(action).observation.iou <= 1.0
     env.close()
 
 

@@ -89,28 +89,42 @@ def _run_dough_keys(path: Path) -> np.ndarray:
 
 
 def _run_evaluation(path: Path) -> np.ndarray:
-    from lerobot_dough.experiment.policies import LeRobotCheckpointPolicy, PolicySpec, load_policy
+    from lerobot_dough.envs.episode import Observation
+    from lerobot_dough.sources.checkpoint import Checkpoint
+    from lerobot_dough.sources.factory import SourceSpec, make_source
 
-    policy = load_policy(PolicySpec(name="p", path=str(path)), None, seed=0)
-    assert isinstance(policy, LeRobotCheckpointPolicy)
+    policy = make_source(SourceSpec(name="p", path=str(path)), None, seed=0)
+    assert isinstance(policy, Checkpoint)
     policy.reset()
-    return policy.act(_env_obs(), "dent")
+    return policy.act(Observation.from_env(_env_obs(), task="dent"))
 
 
 def _run_correction(path: Path) -> np.ndarray:
-    from lerobot_dough.teleoperators.dough_game.correction import PolicyProposer
+    from lerobot_dough.envs.episode import Observation
+    from lerobot_dough.sources.factory import make_proposer
 
-    return PolicyProposer(path)(_dough_inputs())
+    proposer = make_proposer(path)
+    proposer.reset()
+    return proposer.act(Observation.from_inputs(_dough_inputs()))
 
 
 def _run_record(path: Path) -> np.ndarray:
-    from lerobot_dough.scripts.record import PolicySource
+    from lerobot_dough.envs.episode import Observation
+    from lerobot_dough.robots.episodes import camera_image
+    from lerobot_dough.robots.features import policy_image, state_from_observation
+    from lerobot_dough.sources.checkpoint import Checkpoint
 
     observation: dict[str, object] = dict(zip(("x", "y", "gamma", "d"), STATE.tolist(), strict=True))
     observation["front"] = np.zeros((*DISPLAY_IMAGE_HW, 3), dtype=np.uint8)
-    source = PolicySource(path, device="cpu")
+    source = Checkpoint(path, device="cpu")
     source.reset()
-    return source(observation, _goal(), 0.0)
+    seen = Observation(
+        image=policy_image(camera_image(observation, "front")),
+        state=state_from_observation(observation),
+        goal=_goal(),
+        iou=0.0,
+    )
+    return source.act(seen)
 
 
 FRONT_ENDS: dict[str, Callable[[Path], np.ndarray]] = {

@@ -17,7 +17,8 @@ from lerobot.utils.errors import DeviceNotConnectedError
 from lerobot_dough.constants import ACTION, DISPLAY_IMAGE_HW, DONE, OBS_GOAL, OBS_IMAGE, OBS_STATE, REWARD
 from lerobot_dough.reward import make_goal
 from lerobot_dough.robots import DoughSim, DoughSimConfig
-from lerobot_dough.scripts.record import RecordConfig, ScriptedSource, main, record
+from lerobot_dough.scripts.record import RecordConfig, main, record
+from lerobot_dough.sources.player import ScriptedPlayer
 
 HERE = Path(__file__).parent
 
@@ -119,31 +120,35 @@ def test_record_config_errors() -> None:  # configs only: no robot is built, not
 
 def test_scripted_source_plays_the_dataset_demonstrator(sim: DoughSim) -> None:
     """``--source=scripted`` is the dataset's scripted player, fed the robot's policy image, goal and state."""
-    from lerobot_dough.actions import action_to_dict
     from lerobot_dough.dataset.demonstrator import PlayerProfile, ScriptedDemonstrator
     from lerobot_dough.reward import compute_reward
+    from lerobot_dough.robots.episodes import RobotWorld
     from lerobot_dough.robots.features import policy_image, state_from_observation
 
     sim.reset(seed=1)
     goal = make_goal("dent")
-    source = ScriptedSource(np.random.default_rng(0), max_steps=20)
+    world = RobotWorld(sim, goal)
+    source = ScriptedPlayer(np.random.default_rng(0), max_steps=20)
     rng = np.random.default_rng(0)
     expert = ScriptedDemonstrator(PlayerProfile.sample(rng, 20), rng)
     for episode in range(2):
         source.reset()
         expert.reset()
+        seen = world.observe()
         for step in range(4):
             obs = sim.get_observation()
             image, state = policy_image(obs["front"]), state_from_observation(obs)
             iou = float(compute_reward(image, goal).iou)
+            np.testing.assert_array_equal(seen.image, image)  # the world shows what the robot shows
+            assert seen.iou == iou and np.array_equal(seen.state, state)
             if step:
                 expert.wants_next_goal(iou)
-            action = source(obs, goal, iou)
+            action = np.asarray(source.act(seen))
             expected = expert.next_action(image, goal, state).action
-            assert action.shape == (4,) and action.dtype == np.float64, (episode, step)
+            assert action.shape == (4,), (episode, step)
             np.testing.assert_allclose(action, expected, atol=1e-6)
             assert np.all(action >= 0.0) and np.all(action[[0, 1, 3]] <= 1.0)
-            sim.send_action(action_to_dict(action))
+            seen = world.step(action).observation
 
 
 def test_calibrate_command_parses_and_sim_needs_no_calibration(
@@ -213,16 +218,18 @@ def test_teleop_and_policy_sources_drive_the_same_loop(sim: DoughSim, tmp_path: 
     from lerobot_dough.constants import SOURCE, SOURCE_CODES
     from lerobot_dough.dataset.recorder import DoughRecorder
     from lerobot_dough.policies.iql import IQLConfig
-    from lerobot_dough.scripts.record import PolicySource, TeleopSource, record_episodes
+    from lerobot_dough.robots.episodes import record_episodes
+    from lerobot_dough.sources.checkpoint import Checkpoint
+    from lerobot_dough.sources.teleop import Teleoperator
 
     root = tmp_path / "ds"
     base = dict(
         robot=DoughSimConfig(fidelity="fast"), repo_id="local/src", root=root, num_episodes=1, max_steps=2
     )
     teleop_cfg = RecordConfig(**base, source="teleop", teleop=stock_record_run.ScriptedTestConfig())
-    source = TeleopSource(teleop_cfg.teleop)
+    source = Teleoperator(teleop_cfg.teleop)
     with DoughRecorder.create("local/src", root, robot_type=sim.name) as rec:
-        record_episodes(sim, source, teleop_cfg, rec)
+        record_episodes(sim, source, teleop_cfg.plan(), rec)
     source.close()
     ds = LeRobotDataset("local/src", root=root)
     np.testing.assert_allclose(ds[0][ACTION].numpy(), stock_record_run.ACTIONS[0], atol=1e-6)
@@ -237,10 +244,10 @@ def test_teleop_and_policy_sources_drive_the_same_loop(sim: DoughSim, tmp_path: 
     pre.save_pretrained(ckpt)
     post.save_pretrained(ckpt)
     policy_cfg = RecordConfig(**base, source="policy", policy_path=ckpt)
-    source = PolicySource(ckpt)
+    source = Checkpoint(ckpt)
     assert source.runner.relative_output  # IQL hands on relative actions: the runner adds the state back
     with DoughRecorder.create("local/src", root, robot_type=sim.name) as rec:
-        record_episodes(sim, source, policy_cfg, rec)
+        record_episodes(sim, source, policy_cfg.plan(), rec)
     ds = LeRobotDataset("local/src", root=root)
     assert ds.num_episodes == 2
     last = ds[len(ds) - 1]

@@ -76,21 +76,43 @@ def test_free_practice_records_without_score(play_config) -> None:
     assert game.store.leaderboard() == []
 
 
-def test_correction_mode_records_accepted_and_corrected_actions(play_config) -> None:
-    seen: list[dict] = []
+class _Proposer:
+    """A hand-written action source as correction mode's proposer; counts its resets."""
 
-    def expert(inputs: dict) -> np.ndarray:
-        seen.append(inputs)
+    name = "expert"
+
+    def __init__(self, fn) -> None:
+        self.fn = fn
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def act(self, observation):
+        return self.fn(observation)
+
+    def close(self) -> None:
+        pass
+
+
+def test_correction_mode_records_accepted_and_corrected_actions(play_config) -> None:
+    seen: list = []
+
+    def expert(observation) -> np.ndarray:
+        seen.append(observation)
         return np.array([0.4, 0.62, 0.2, 0.3])  # gamma 0.2 rounds to 0
 
-    game, recorder = _game(play_config, proposer=expert)
+    proposer = _Proposer(expert)
+    game, recorder = _game(play_config, proposer=proposer)
     game.start("Ann", "correction")
     assert game.proposal == pytest.approx([0.4, 0.62, 0, 0.3])
-    assert seen[0][OBS_IMAGE].shape == (POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)
-    assert seen[0][OBS_GOAL].shape == (GOAL_WIDTH,)
+    assert seen[0].inputs()[OBS_IMAGE].shape == (POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)
+    assert seen[0].inputs()[OBS_GOAL].shape == (GOAL_WIDTH,)
+    assert seen[0].task == "" and 0.0 <= seen[0].iou <= 1.0  # what a player sees: no task, the score
     game.accept()  # the policy's action, unchanged
     game.click([0.6, 0.6, 1, 0.9])  # the player's correction
     assert game.snapshot()["proposal"] == pytest.approx([0.4, 0.62, 0, 0.3])
+    assert proposer.resets == len(seen) == 3  # a fresh decision for every state
     game.next_goal()
     recorder.close()
     from lerobot.datasets import LeRobotDataset
@@ -145,7 +167,7 @@ def test_to_display_crops_wide_camera_images_to_4_3() -> None:
 
 def test_correction_proposals_are_clamped_to_the_workspace(play_config) -> None:
     """A policy's raw output may leave the workspace: the game clamps it before proposing it."""
-    game, _ = _game(play_config, proposer=lambda inputs: np.array([1.3, -0.2, 0.9, 1.5]))
+    game, _ = _game(play_config, proposer=_Proposer(lambda observation: np.array([1.3, -0.2, 0.9, 1.5])))
     game.start("Ann", "correction")
     assert game.proposal == pytest.approx([1.0, 0.0, 1.0, 1.0])
     assert game.proposal.dtype == np.float32

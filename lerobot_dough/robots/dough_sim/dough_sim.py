@@ -27,7 +27,7 @@ from lerobot.lerobot_types import RobotAction, RobotObservation
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
-from lerobot_dough.actions import action_to_dict, as_action
+from lerobot_dough.actions import action_to_dict
 from lerobot_dough.robots.dough_sim.config_dough_sim import DoughSimConfig
 from lerobot_dough.robots.features import (
     dough_action_features,
@@ -118,14 +118,13 @@ class DoughSim(Robot):
 
     def send_action(self, action: RobotAction) -> RobotAction:
         sim = self._require()
-        arr = as_action(action)
         t0 = time.monotonic()
-        report = sim.step(arr, observe=False).report
+        report = sim.step(action, observe=False).report  # the cell validates the action, once
         self.last_report = report
         if report.clamped:
             logger.warning(
                 "action clamped to the workspace: %s -> %s",
-                arr.tolist(),
+                report.commanded.tolist(),
                 np.round(report.executed, 4).tolist(),
             )
         if self.config.realtime:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,11 +19,8 @@ import numpy as np
 
 from lerobot_dough.actions import InvalidActionError, as_action
 from lerobot_dough.constants import (
-    ABS_ACTION_HIGH,
-    ABS_ACTION_LOW,
     DISPLAY_IMAGE_HW,
     FREE_MODE_TASK,
-    GAMMA_INDEX,
     GOAL_LINE_COLORS,
     GOAL_LINE_DASH,
     GOAL_LINE_WIDTH,
@@ -35,13 +31,13 @@ from lerobot_dough.constants import (
     OBS_STATE,
     POLICY_IMAGE_SIZE,
 )
+from lerobot_dough.envs.episode import ActionSource, Observation
+from lerobot_dough.sources.correction import shown_proposal
 from lerobot_dough.teleoperators.dough_game.backend import CellBackend, CellObservation
 from lerobot_dough.teleoperators.dough_game.store import GameStore
 
 logger = logging.getLogger(__name__)
 
-#: A correction-mode proposer: policy inputs (dough dataset keys) -> absolute action <x, y, gamma, d>.
-Proposer = Callable[[dict[str, np.ndarray]], np.ndarray]
 #: Points of the goal line sent to the browser (it is drawn over the full image width).
 GOAL_LINE_POINTS = 160
 #: How the browser draws the goal line: the constants DoughEnv.render() draws it with, so the game and
@@ -87,7 +83,7 @@ class GameController:
         backend: CellBackend,
         store: GameStore,
         recorder: Any = None,
-        proposer: Proposer | None = None,
+        proposer: ActionSource | None = None,
         seed: int = 0,
         goal_names: tuple[str, ...] = GOAL_NAMES,
         reset_on_start: bool = True,
@@ -397,10 +393,10 @@ class GameController:
         if s is None or s.mode != "correction" or self.proposer is None or self.obs is None:
             return
         try:
-            raw = np.asarray(self.proposer(self.policy_inputs()), dtype=np.float32).reshape(-1)
-            proposal = np.clip(raw, ABS_ACTION_LOW, ABS_ACTION_HIGH)
-            proposal[GAMMA_INDEX] = float(np.clip(np.round(proposal[GAMMA_INDEX]), -1, 1))
-            self.proposal = as_action(proposal, name="policy proposal", in_range=True).astype(np.float32)
+            observation = Observation.from_inputs(self.policy_inputs(), iou=self._score(self.obs, s.goal))
+            # A fresh decision per state: the player may have corrected the last proposal.
+            self.proposer.reset()
+            self.proposal = shown_proposal(self.proposer.act(observation), name="policy proposal")
         except Exception as exc:  # a broken policy must not end the session: the player just corrects
             logger.warning("policy proposal failed: %s", exc)
             self.proposal = None

@@ -64,16 +64,9 @@ def build_game(cfg: PlayConfig, backend: Any = None, proposer: Any = None) -> tu
 
         recorder = DoughRecorder.create(cfg.repo_id, cfg.root)
     if proposer is None and cfg.policy_path is not None:
-        from lerobot_dough.planning.spec import PlannerSpec
+        from lerobot_dough.sources.factory import make_proposer
 
-        if PlannerSpec.is_planner(str(cfg.policy_path)):
-            from lerobot_dough.planning.proposer import PlannerProposer
-
-            proposer = PlannerProposer(str(cfg.policy_path))
-        else:
-            from lerobot_dough.teleoperators.dough_game.correction import PolicyProposer
-
-            proposer = PolicyProposer(cfg.policy_path)
+        proposer = make_proposer(cfg.policy_path)
     game = GameController(
         backend if backend is not None else build_backend(cfg),
         GameStore(cfg.db_path),
