@@ -27,6 +27,9 @@ from lerobot_dough.constants import (
     ACTION,
     ACTION_DIM,
     DATASET_FPS,
+    ENV_GOAL,
+    ENV_PIXELS,
+    ENV_STATE,
     GOAL_WIDTH,
     OBS_GOAL,
     OBS_IMAGE,
@@ -84,18 +87,20 @@ class DoughEnvConfig(EnvConfig):
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
-            "pixels": PolicyFeature(type=FeatureType.VISUAL, shape=(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(ACTION_DIM,)),
-            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(GOAL_WIDTH,)),
+            ENV_PIXELS: PolicyFeature(
+                type=FeatureType.VISUAL, shape=(POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)
+            ),
+            ENV_STATE: PolicyFeature(type=FeatureType.STATE, shape=(ACTION_DIM,)),
+            ENV_GOAL: PolicyFeature(type=FeatureType.ENV, shape=(GOAL_WIDTH,)),
         }
     )
     # Env observation key -> policy feature key (the goal becomes observation.goal, as in the datasets).
     features_map: dict[str, str] = field(
         default_factory=lambda: {
             ACTION: ACTION,
-            "pixels": OBS_IMAGE,
-            "agent_pos": OBS_STATE,
-            "environment_state": OBS_GOAL,
+            ENV_PIXELS: OBS_IMAGE,
+            ENV_STATE: OBS_STATE,
+            ENV_GOAL: OBS_GOAL,
         }
     )
     # lerobot-eval: environments of different tasks evaluated in parallel threads.

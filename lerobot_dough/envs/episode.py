@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -244,8 +244,3 @@ class ReferenceScript:
 
     def close(self) -> None:
         pass
-
-
-def with_iou(observation: Observation, iou: float | None) -> Observation:
-    """``observation`` with another running score (the game scores its frames itself)."""
-    return replace(observation, iou=iou)
