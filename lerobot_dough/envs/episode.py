@@ -190,6 +190,23 @@ def run_episode(
     return Episode(ious=ious, decision_seconds=seconds, interventions=interventions, last=obs)
 
 
+def recording(recorder: Any) -> Callable[[Transition], None]:
+    """An ``on_step`` hook that writes each transition to a ``dataset.DoughRecorder`` episode: s_t's image and
+    state, the action as executed, IoU(s_{t+1}) as the reward, and whether it was a correction."""
+
+    def add(t: Transition) -> None:
+        recorder.add_transition(
+            t.before.image,
+            t.before.state,
+            t.after.executed.astype(np.float32),
+            reward=t.after.observation.iou,
+            iou_before=t.before.iou,
+            correction=t.decision.intervention,
+        )
+
+    return add
+
+
 class EnvWorld:
     """A ``DoughEnv`` (absolute actions) as a world: its observations with their task, IoU and simulator."""
 

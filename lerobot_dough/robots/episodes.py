@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from lerobot_dough.actions import action_to_dict, as_action
 from lerobot_dough.constants import POLICY_IMAGE_SIZE
-from lerobot_dough.envs.episode import ActionSource, Observation, Transition, WorldStep, run_episode
+from lerobot_dough.envs.episode import ActionSource, Observation, WorldStep, recording, run_episode
 from lerobot_dough.reward import compute_reward
 from lerobot_dough.robots.features import policy_image, state_from_observation
 
@@ -119,20 +119,14 @@ def record_episodes(robot: Any, source: ActionSource, plan: RecordPlan, recorder
             meta={"robot": robot.name, "source": plan.source_kind, "goal_x_offset": float(x_offset)},
             initial_iou=start.iou,
         )
-
-        def keep(t: Transition) -> None:
-            recorder.add_transition(
-                t.before.image,
-                t.before.state,
-                t.after.executed.astype(np.float32),
-                reward=t.after.observation.iou,
-                iou_before=t.before.iou,
-                correction=t.decision.intervention,
-            )
-
         try:
             episode = run_episode(
-                world, source, start, max_steps=plan.max_steps, until_iou=plan.iou_target, on_step=keep
+                world,
+                source,
+                start,
+                max_steps=plan.max_steps,
+                until_iou=plan.iou_target,
+                on_step=recording(recorder),
             )
         except BaseException:
             recorder.discard_episode()
