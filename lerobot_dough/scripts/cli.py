@@ -38,6 +38,11 @@ COMMANDS: dict[str, Command] = {
         "A LeRobot dataset from offline-RL arrays (.npz: observations, actions, rewards, terminals).",
         config="ImportArraysConfig",
     ),
+    "label": Command(
+        "lerobot_dough.scripts.label",
+        "A dough dataset (goal, reward, done, policy image) from a LeRobot dataset of the cell.",
+        config="LabelConfig",
+    ),
     "augment": Command(
         "lerobot_dough.scripts.augment",
         "Turn a dough dataset into an augmented one (crop/model).",
