@@ -39,6 +39,7 @@ from lerobot_dough.constants import (
     OBS_IOU,
     OBS_RELIEF,
 )
+from lerobot_dough.utils.errors import DoughUserError
 
 #: Dataset bookkeeping columns that look like observations but are no policy input (envs do not provide them).
 NON_INPUT_KEYS: tuple[str, ...] = (OBS_IOU,)
@@ -321,8 +322,12 @@ class IQLConfig(PreTrainedConfig):
         if self.image_key is not None:
             shape = self.image_features[self.image_key].shape
             if len(shape) != 3 or shape[1] != shape[2]:
-                raise ValueError(
-                    f"IQL's encoder takes square (C, H, W) images, got {shape} for {self.image_key}."
+                # A display-size camera column is what LeRobot's own recorders write: name the way in.
+                raise DoughUserError(
+                    f"IQL's encoder takes square (C, H, W) images, got {tuple(shape)} for {self.image_key}: "
+                    "make a dough dataset (square policy image, goal, reward) from this one with `lerobot-dough "
+                    "label --repo_id=<dataset> --root=<its folder> --new_root=<new folder> --goal=<goal>` and "
+                    "train on the new folder (docs/dataset.md)"
                 )
         if self.relief_input and (self.image_key is None or self.goal_key is None):
             raise ValueError(

@@ -7,7 +7,7 @@ different goal shapes. A linear layer + LayerNorm + tanh (DrQ-v2's trunk) gives 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -92,6 +92,72 @@ class GoalConditionedEncoder(nn.Module):
         if image.shape[1:] != self.image_shape:
             raise ValueError(f"expected images of shape (B, {self.image_shape}), got {tuple(image.shape)}.")
         return self.trunk(self._conv_trunk(image, goal))
+
+
+def _conv_side(side: int, blocks: int) -> int:
+    for _ in range(blocks):
+        side = (side + 1) // 2  # 3x3, stride 2, padding 1
+    return side
+
+
+def encoder_sizes(state: Mapping[str, Tensor]) -> dict[str, object]:
+    """The sizes a :class:`GoalConditionedEncoder` state dict was built with, read from its tensor shapes.
+
+    ``encoder_channels``, ``encoder_feature_dim``, ``goal_hidden_dim`` and ``goal_dim`` (0: unconditioned) as
+    ``IQLConfig`` names them, plus ``trunk_inputs`` (channels x side x side of the last conv block, which the image
+    size and the downsampling set).
+    """
+    convs = sorted(
+        (int(k.split(".")[1]), v)
+        for k, v in state.items()
+        if k.startswith("convs.") and k.endswith(".weight")
+    )
+    sizes: dict[str, object] = {"encoder_channels": tuple(int(v.shape[0]) for _, v in convs)}
+    if "trunk.0.weight" in state:
+        sizes["encoder_feature_dim"] = int(state["trunk.0.weight"].shape[0])
+        sizes["trunk_inputs"] = int(state["trunk.0.weight"].shape[1])
+    film = state.get("film.0.weight")
+    sizes["goal_dim"] = int(film.shape[1]) if film is not None else 0
+    if film is not None:
+        sizes["goal_hidden_dim"] = int(film.shape[0])
+    return sizes
+
+
+def _flag_value(value: object) -> str:
+    return f"[{','.join(map(str, value))}]" if isinstance(value, tuple) else str(value)
+
+
+def size_mismatch(encoder: GoalConditionedEncoder, state: Mapping[str, Tensor]) -> str | None:
+    """One line naming how pre-trained weights ``state`` differ from ``encoder`` and the flags that fit them.
+
+    None when every tensor's shape matches (what is left then is for ``load_state_dict`` to say).
+    """
+    ours = encoder.state_dict()
+    if set(ours) == set(state) and all(ours[k].shape == state[k].shape for k in ours):
+        return None
+    theirs, mine = encoder_sizes(state), encoder_sizes(ours)
+    # The trunk's inputs follow from the channels and the image side: named only when nothing else differs.
+    differ = [k for k in theirs if k != "trunk_inputs" and k in mine and theirs[k] != mine[k]]
+    said = [f"{k}={_flag_value(theirs[k])} (this policy: {_flag_value(mine[k])})" for k in differ]
+    fixes = [f"--policy.{k}={_flag_value(theirs[k])}" for k in differ if k != "goal_dim"]
+    if not differ and theirs.get("trunk_inputs") != mine.get("trunk_inputs"):
+        # The same layers on another image side: the downsampling that gives the weights' trunk size.
+        side, blocks = encoder.image_shape[1], len(encoder.channels)
+        fits = [
+            d
+            for d in range(1, side + 1)
+            if side % d == 0
+            and encoder.channels[-1] * _conv_side(side // d, blocks) ** 2 == theirs["trunk_inputs"]
+        ]
+        said.append(f"another image side at the trunk (this policy: encoder_downsample={encoder.downsample})")
+        fixes.append(
+            f"--policy.encoder_downsample={fits[0]}" if fits else "the image size it was pre-trained on"
+        )
+    if not said:
+        return f"its tensors differ from this policy's encoder's in {sorted(set(state) ^ set(ours))}"
+    again = "pre-train it again with this policy's sizes on a dataset with this goal width"
+    fix = f"pass {' '.join(fixes)}, or {again}" if fixes else again
+    return f"it was pre-trained with {', '.join(said)}: {fix}"
 
 
 def mlp(in_dim: int, hidden_dims: Sequence[int], out_dim: int, layer_norm: bool = False) -> nn.Sequential:

@@ -34,7 +34,8 @@ from torch import Tensor, nn
 from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, REWARD
 from lerobot_dough.policies.iql import model_card
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, random_shift
+from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, random_shift, size_mismatch
+from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
@@ -388,6 +389,12 @@ class IQLPolicy(PreTrainedPolicy):
         if self.actor.encoder.image_encoder is None:
             raise ValueError("pretrained_encoder_path is set, but this policy has no image input to encode.")
         state = load_file(str(path))
+        # Sizes first, in one line: load_state_dict would list every mismatched tensor of every network.
+        mismatch = size_mismatch(self.actor.encoder.image_encoder, state)
+        if mismatch is not None:
+            raise DoughUserError(
+                f"--policy.pretrained_encoder_path={path} does not fit this policy's image encoder: {mismatch}"
+            )
         for net in self._networks():
             try:
                 net.encoder.image_encoder.load_state_dict(state, strict=True)
