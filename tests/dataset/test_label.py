@@ -41,8 +41,8 @@ from lerobot_dough.scripts.cli import main as cli
 
 BIN = Path(sys.executable).parent
 ROBOTS = Path(__file__).parents[1] / "robots"
-STOCK_REPO = "local/stock_dough"
-LABELLED_REPO = "local/stock_dough_labelled"
+STOCK_REPO = "local/dough_stock"
+LABELLED_REPO = "local/dough_stock_labelled"
 #: What lerobot-record names our robots' camera column.
 STOCK_IMAGE = f"observation.images.{CAMERA_KEY}"
 #: A task string as people type it for --dataset.single_task: it names no goal.
@@ -77,7 +77,7 @@ def _error_lines(stderr: str) -> list[str]:
 def stock(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two short episodes from LeRobot's stock record loop on dough_sim, stored as video (its default)."""
     tmp = tmp_path_factory.mktemp("stock")
-    root = tmp / "stock"
+    root = tmp / "dough_stock"
     _run(
         [
             sys.executable,
@@ -112,7 +112,7 @@ def labelled(
     """The stock dataset labelled with the command the README shows."""
     tmp = tmp_path_factory.mktemp("labelled")
     before = _digest(stock)
-    new_root = tmp / "labelled"
+    new_root = tmp / "dough_stock_labelled"
     proc = _run(
         [
             BIN / "lerobot-dough",
