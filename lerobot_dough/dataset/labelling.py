@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -249,7 +250,6 @@ class LabelSummary:
 def label_dataset(cfg: LabelConfig, progress: bool = True) -> LabelSummary:
     """Write ``cfg.new_root``: the dough dataset of ``cfg.root``'s episodes with their goals (module docstring)."""
     from lerobot.datasets import LeRobotDataset
-    from tqdm import tqdm
 
     if not cfg.repo_id or not cfg.new_root:
         raise DoughUserError(
@@ -285,6 +285,29 @@ def label_dataset(cfg: LabelConfig, progress: bool = True) -> LabelSummary:
     tasks = {int(ep["episode_index"]): " | ".join(map(str, ep["tasks"])) for ep in source.meta.episodes}
     goals = _episode_goals(cfg, tasks)
 
+    try:
+        return _write(cfg, source, bounds, goals, image_key, state_idx, action_idx, new_repo_id, progress)
+    except BaseException:
+        # The folder did not exist before this run: a half-labelled copy goes, so that the same command can
+        # run again (the source is untouched either way).
+        shutil.rmtree(new_root, ignore_errors=True)
+        raise
+
+
+def _write(
+    cfg: LabelConfig,
+    source,
+    bounds: dict[int, tuple[int, int]],
+    goals: dict[int, Goal],
+    image_key: str,
+    state_idx: list[int],
+    action_idx: list[int],
+    new_repo_id: str,
+    progress: bool,
+) -> LabelSummary:
+    from tqdm import tqdm
+
+    new_root = Path(cfg.new_root)
     summary = LabelSummary(root=new_root, repo_id=new_repo_id)
     total = sum(b - a for a, b in bounds.values())
     with (

@@ -22,6 +22,7 @@ from lerobot.datasets import LeRobotDataset
 
 from lerobot_dough.constants import (
     ACTION,
+    ACTION_NAMES,
     DONE,
     GOAL_WIDTH,
     OBS_GOAL,
@@ -32,11 +33,12 @@ from lerobot_dough.constants import (
     REWARD,
     SOURCE,
     SOURCE_CODES,
+    STATE_NAMES,
 )
 from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.envs.tasks import EVAL_TASKS
 from lerobot_dough.reward import compute_reward, make_goal
-from lerobot_dough.robots.features import ACTION_KEYS, CAMERA_KEY, STATE_KEYS, policy_image
+from lerobot_dough.robots.features import CAMERA_KEY, policy_image
 from lerobot_dough.scripts.cli import main as cli
 
 BIN = Path(sys.executable).parent
@@ -136,7 +138,7 @@ def test_stock_recording_labelled_trains_and_evaluates(
     ds = load_dough_dataset(LABELLED_REPO, root=new_root)  # the schema check of every dough consumer
     assert ds.num_episodes == source.num_episodes == 2
     assert ds.features[OBS_IMAGE]["shape"] == (POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE, 3)
-    assert ds.features[OBS_STATE]["names"] == list(STATE_KEYS)
+    assert ds.features[OBS_STATE]["names"] == list(STATE_NAMES)  # the dough schema's, whatever the source's
     assert ds.meta.robot_type == "dough_sim" and ds.fps == source.fps
     goal = make_goal("block")
     for episode in range(2):
@@ -267,7 +269,9 @@ def test_a_missing_or_unknown_goal_is_one_error_line(
     assert not (tmp_path / "out").exists()
 
 
-def _stock_like(root: Path, names: list[str], tasks: list[str], frames: int = 3) -> list[list[np.ndarray]]:
+def _stock_like(
+    root: Path, names: list[str], tasks: list[str], frames: int = 3, bad: tuple[int, int] | None = None
+) -> list[list[np.ndarray]]:
     """A dataset as lerobot-rollout writes one after the robot keys gained LeRobot's ``.pos`` suffix (small camera
     images stored as images): state, action, camera. Returns the camera frames per episode."""
     features = {
@@ -287,6 +291,8 @@ def _stock_like(root: Path, names: list[str], tasks: list[str], frames: int = 3)
             img[22 + t : 36, x0 : x0 + 20] = (40, 200, 60)  # green dough standing on the table row
             state = np.array([0.3 + 0.1 * t, 0.5, 0.0, 1.0], dtype=np.float32)
             action = np.array([0.4 + 0.1 * t, 0.6, 1.0, 0.5], dtype=np.float32)
+            if (e, t) == bad:
+                action[0] = 1.5  # outside the normalised image
             ds.add_frame({OBS_STATE: state, ACTION: action, STOCK_IMAGE: img, "task": task})
             episode.append(img)
         ds.save_episode()
@@ -295,9 +301,11 @@ def _stock_like(root: Path, names: list[str], tasks: list[str], frames: int = 3)
     return images
 
 
-def test_pos_names_task_strings_and_per_episode_goals(tmp_path: Path) -> None:
+def test_pos_names_task_strings_and_per_episode_goals(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """``x.pos`` vector names are read by name; goals come from --episode_goals, else the episode's task."""
-    names = [f"{k}.pos" for k in ACTION_KEYS]
+    names = [f"{k}.pos" for k in ACTION_NAMES]  # LeRobot's robot key convention
     images = _stock_like(tmp_path / "src", names, ["dent", FREE_TEXT_TASK])
     cli(
         [
@@ -322,6 +330,20 @@ def test_pos_names_task_strings_and_per_episode_goals(tmp_path: Path) -> None:
             np.testing.assert_allclose(frame[OBS_GOAL].numpy(), goal)
             np.testing.assert_allclose(frame[REWARD].item(), ious[min(t + 1, 2)], atol=1e-6)
             np.testing.assert_allclose(frame[OBS_STATE].numpy(), [0.3 + 0.1 * t, 0.5, 0.0, 1.0], atol=1e-6)
+    # A value outside the cell's range is named with its episode and frame; no half-labelled copy stays.
+    _stock_like(tmp_path / "bad", names, ["dent", "dent"], bad=(1, 2))
+    with pytest.raises(SystemExit) as exit_:
+        cli(
+            [
+                "label",
+                "--repo_id=local/rollout_like",
+                f"--root={tmp_path / 'bad'}",
+                f"--new_root={tmp_path / 'y'}",
+            ]
+        )
+    errors = _error_lines(capsys.readouterr().err)
+    assert exit_.value.code == 2 and len(errors) == 1 and "episode 1, frame 2: action:" in errors[0], errors
+    assert not (tmp_path / "y").exists()
     # Vector names that are not the cell's are refused by name.
     _stock_like(tmp_path / "other", ["a", "b", "c", "d"], ["dent"], frames=1)
     with pytest.raises(SystemExit) as exit_:
