@@ -91,7 +91,8 @@ def test_processor_steps_round_trip_and_registry() -> None:
     torch.testing.assert_close(tr[TransitionKey.REWARD], torch.tensor([0.2, -0.05]))
     out = post(create_transition(action=tr[TransitionKey.ACTION]))
     torch.testing.assert_close(out[TransitionKey.ACTION], action)
-    assert pre.get_config() == {"enabled": True}
+    assert pre.get_config() == {"enabled": True, "image_size": None}
+    assert post.get_config() == {"enabled": True}  # the pair's one rule: the state is added back
 
 
 @pytest.mark.parametrize(

@@ -60,8 +60,9 @@ class DoughEnvConfig(EnvConfig):
     fps: int = DATASET_FPS
     # Steps per episode; None = the task's horizon (10 or 50 for the evaluation tasks, 50 otherwise).
     episode_length: int | None = None
-    # Action mode: relative | absolute (relative: thesis 5.1.3, what the IQL policies output).
-    action_mode: str = "relative"
+    # Action mode: absolute | relative (absolute: what every policy's post-processor hands out; relative: the
+    # thesis's relative action space, 5.1.3, for other gymnasium agents).
+    action_mode: str = "absolute"
     # Reward mode: absolute (reward IoU(s_{t+1})) | relative (the IoU change).
     reward_mode: str = "absolute"
     # Simulator fidelity preset: fast | default | high.

@@ -8,9 +8,11 @@ Observation (a ``Dict``):
                            ``observation.goal``.
 
 Actions (``action_mode``):
-    ``"absolute"``  <x, y, gamma, d> in [0, 1] x [0, 1] x [-1, 1] x [0, 1] (thesis 4.1.1);
-    ``"relative"``  <dx, dy, dgamma, dd> in [-1, 1]^4 (thesis 5.1.3): translation and opening deltas, ``dgamma``
-                    the cyclic orientation step (``lerobot_dough.actions``).
+    ``"absolute"``  (the default, what every policy's post-processor hands out, docs/design.md) <x, y, gamma, d>
+                    in [0, 1] x [0, 1] x [-1, 1] x [0, 1] (thesis 4.1.1);
+    ``"relative"``  (opt-in, for gymnasium users who want the thesis's relative action space, 5.1.3)
+                    <dx, dy, dgamma, dd> in [-1, 1]^4: translation and opening deltas, ``dgamma`` the cyclic
+                    orientation step (``lerobot_dough.actions``).
     gamma / dgamma is continuous in the Box and rounded to {-1, 0, 1}. Components outside the Box are clipped
     to it, and a target outside the workspace (e.g. fingertips below the table) is clamped by the cell; both
     are reported as ``info["clamped"] = True``. NaN / inf or a wrong shape raise ``ValueError``.
@@ -54,7 +56,7 @@ from lerobot_dough.constants import (
 )
 from lerobot_dough.envs.sim_cell import CellStep, SimulatedCell
 from lerobot_dough.envs.tasks import EVAL_TASKS, EvalTask
-from lerobot_dough.reward.goals import draw_goal_line, random_goal
+from lerobot_dough.reward.goals import draw_goal_line, make_goal, random_goal
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
 
 logger = logging.getLogger(__name__)
@@ -88,6 +90,21 @@ def task_goal_name(task: str) -> str:
     return task.removeprefix(GOAL_TASK_PREFIX)
 
 
+def task_goal(task: str) -> np.ndarray:
+    """The fixed goal relief (GOAL_WIDTH,) of ``task``: an evaluation task's own, a goal name's at offset 0.
+
+    What a deployed policy is conditioned on when it is given a task name (``lerobot-rollout --task=dent``).
+    """
+    _check_task(task)
+    if task == FREE_MODE_TASK:
+        raise ValueError(
+            f"task {task!r} has no goal; name an evaluation task or a goal ({known_tasks()[:-1]})"
+        )
+    if task in EVAL_TASKS:
+        return EVAL_TASKS[task].goal(GOAL_WIDTH)
+    return make_goal(task_goal_name(task), GOAL_WIDTH, 0.0)
+
+
 def task_horizon(task: str) -> int:
     """Default episode length of ``task``."""
     _check_task(task)
@@ -111,7 +128,7 @@ class DoughEnv(gym.Env):
     def __init__(
         self,
         task: str = "place_r",
-        action_mode: str = "relative",
+        action_mode: str = "absolute",
         reward_mode: str = "absolute",
         episode_length: int | None = None,
         render_mode: str | None = "rgb_array",

@@ -2,8 +2,10 @@
 
 The evaluation (``lerobot_dough.experiment.policies``), ``lerobot-dough record --source=policy`` and the game's
 correction mode all run checkpoints through :class:`PolicyRunner`, so that loading (config, weights, the saved
-pre/post-processors on one device), the ``select_action`` call and the relative/absolute rule
-(:func:`outputs_relative`) exist once. Two front-ends build the policy's input batch:
+pre/post-processors on one device) and the ``select_action`` call exist once. A policy's post-processor hands out
+absolute actions (for IQL: ``processor_iql.AbsoluteActionProcessorStep``, the one place that adds the state
+back, also for checkpoints saved with the former ``output_to="relative"``); the runner validates them. Two
+front-ends build the policy's input batch:
 
 - :meth:`PolicyRunner.act_env`: a raw dough env observation (``pixels``, ``agent_pos``,
   ``environment_state``), prepared exactly as ``lerobot-eval`` does (LeRobot's ``preprocess_observation``, then
@@ -23,25 +25,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from lerobot_dough.actions import as_action, to_absolute_action
-from lerobot_dough.constants import ACTION_DIM, OBS_IMAGE, OBS_STATE
-from lerobot_dough.policies.iql.configuration_iql import OUTPUT_ABSOLUTE, OUTPUT_RELATIVE
+from lerobot_dough.actions import as_action
+from lerobot_dough.constants import ACTION_DIM, OBS_IMAGE
 
 logger = logging.getLogger(__name__)
 
 #: Prefix of LeRobot's multi-camera image keys (``observation.images.<camera>``).
 OBS_IMAGES_PREFIX = "observation.images."
-
-
-def outputs_relative(config: Any) -> bool:
-    """Whether a policy's post-processor hands on *relative* dough actions (the state still to be added).
-
-    The one place this is decided. IQL learns relative actions when ``uses_relative_actions`` (dough actions with
-    ``relative_actions`` on); its saved post-processor adds the state back only with ``output_to="absolute"``.
-    A policy trained with relative actions off, or any other policy type, outputs absolute actions.
-    """
-    relative_policy = bool(getattr(config, "uses_relative_actions", False))
-    return relative_policy and getattr(config, "output_to", OUTPUT_ABSOLUTE) == OUTPUT_RELATIVE
 
 
 def dough_batch(inputs: Mapping[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -70,14 +60,11 @@ class PolicyRunner:
         preprocessor: Any,
         postprocessor: Any,
         *,
-        relative_output: bool,
         name: str = "policy",
     ) -> None:
         self.policy = policy
         self.preprocessor = preprocessor
         self.postprocessor = postprocessor
-        #: The post-processor's actions are relative: the runner adds the observed state (``outputs_relative``).
-        self.relative_output = relative_output
         self.name = name
         self._env_processors: dict[str, Any] = {}
 
@@ -105,11 +92,8 @@ class PolicyRunner:
             pretrained_path=str(path),
             preprocessor_overrides={"device_processor": {"device": config.device}},
         )
-        relative = outputs_relative(config)
-        logger.info(
-            "%s policy from %s on %s (relative output: %s)", config.type, path, config.device, relative
-        )
-        return cls(policy, preprocessor, postprocessor, relative_output=relative, name=str(path))
+        logger.info("%s policy from %s on %s", config.type, path, config.device)
+        return cls(policy, preprocessor, postprocessor, name=str(path))
 
     def reset(self) -> None:
         """Clear the policy's internal state (action queues, observation history): a new episode."""
@@ -121,7 +105,7 @@ class PolicyRunner:
         batch: dict[str, Any] = dough_batch(inputs)
         if task is not None:
             batch["task"] = [task]
-        return self._select(batch, inputs.get(OBS_STATE))
+        return self._select(batch)
 
     def act_env(self, observation: Mapping[str, np.ndarray], task: str) -> np.ndarray:
         """The absolute action for a raw dough env observation, prepared as ``lerobot-eval`` prepares it."""
@@ -129,7 +113,7 @@ class PolicyRunner:
 
         batch = preprocess_observation({k: v[None] for k, v in observation.items()})  # a vector env of one
         batch["task"] = [task]
-        return self._select(self._env_preprocessor(task)(batch), observation.get("agent_pos"))
+        return self._select(self._env_preprocessor(task)(batch))
 
     def _env_preprocessor(self, task: str) -> Any:
         if task not in self._env_processors:
@@ -138,7 +122,7 @@ class PolicyRunner:
             self._env_processors[task] = DoughEnvConfig(task=task).get_env_processors()[0]
         return self._env_processors[task]
 
-    def _select(self, batch: dict[str, Any], state: np.ndarray | None) -> np.ndarray:
+    def _select(self, batch: dict[str, Any]) -> np.ndarray:
         with torch.inference_mode():
             action = self.postprocessor(self.policy.select_action(self.preprocessor(batch)))
         values = np.asarray(torch.as_tensor(action).detach().cpu().numpy(), dtype=np.float32).reshape(-1)
@@ -146,11 +130,4 @@ class PolicyRunner:
             raise ValueError(
                 f"policy {self.name} returned {values.size} values; a dough cell takes one <x, y, gamma, d>"
             )
-        if self.relative_output:
-            if state is None:
-                raise KeyError(
-                    f"policy {self.name} hands on relative actions: the observation needs the state "
-                    f"({OBS_STATE} / agent_pos) to make them absolute"
-                )
-            values = to_absolute_action(values, np.asarray(state, dtype=np.float32).reshape(ACTION_DIM))
         return as_action(values, name=f"action of policy {self.name}")

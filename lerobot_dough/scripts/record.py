@@ -36,7 +36,7 @@ from lerobot_dough.constants import (
     POLICY_IMAGE_SIZE,
     TABLE_ROW_FRACTION,
 )
-from lerobot_dough.robots.features import policy_image, state_from_observation
+from lerobot_dough.robots.features import policy_image, state_from_observation, vector_from_robot_dict
 
 logger = logging.getLogger(__name__)
 
@@ -179,7 +179,7 @@ class TeleopSource:
     def __call__(self, observation: Mapping[str, Any], goal: np.ndarray, iou: float) -> np.ndarray:
         if self.teleop.feedback_features:
             self.teleop.send_feedback(dict(observation))
-        return as_action(self.teleop.get_action())
+        return vector_from_robot_dict(self.teleop.get_action())
 
     def close(self) -> None:
         if self.teleop.is_connected:
@@ -258,7 +258,7 @@ def record_episodes(robot: Any, source: ActionSource, cfg: RecordConfig, recorde
             for _ in range(cfg.max_steps):
                 state = state_from_observation(obs)
                 action = source(obs, goal, iou)
-                sent = as_action(robot.send_action(action_to_dict(action)))
+                sent = vector_from_robot_dict(robot.send_action(action_to_dict(action)))
                 obs = robot.get_observation()
                 next_image = policy_image(_camera_image(obs), POLICY_IMAGE_SIZE)
                 next_iou = float(compute_reward(next_image, goal).iou)

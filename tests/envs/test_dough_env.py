@@ -209,7 +209,7 @@ def test_env_config() -> None:
     assert cfg.gym_id == "gym_dough/Cut-v0" and cfg.type == "dough"
     assert cfg.gym_kwargs["max_episode_steps"] == 10 and cfg.gym_kwargs["action_mode"] == "absolute"
     assert DoughEnvConfig(task="merge").gym_kwargs["episode_length"] == 50
-    assert DoughEnvConfig().action_mode == "relative"
+    assert DoughEnvConfig().action_mode == "absolute"  # what every policy's post-processor hands out
     features = env_to_policy_features(cfg)
     assert features[OBS_IMAGE].shape == (3, POLICY_IMAGE_SIZE, POLICY_IMAGE_SIZE)
     assert features[OBS_STATE].shape == (4,) and features[OBS_GOAL].shape == (GOAL_WIDTH,)

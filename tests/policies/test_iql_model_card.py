@@ -68,7 +68,7 @@ def test_every_checkpoint_carries_the_dough_card(dough_like_root: Path, tmp_path
     assert "| Trainer | `lerobot-dough train` |" in card.text and "| Training steps | 3 |" in card.text
     (lerobot_eval, dough_evaluate) = _blocks(card.text, "bash")
     assert f"--policy.path={model} --env.type=dough --env.task=dent" in lerobot_eval
-    assert "--env.action_mode" not in lerobot_eval  # relative actions: the env's default
+    assert "--env.action_mode" not in lerobot_eval  # absolute actions: the env's default
     assert f"'--policies=[iql={model}]'" in dough_evaluate
     # The last checkpoint (the symlink's target) has it too.
     assert (model.parents[1] / "last" / "pretrained_model" / CARD_FILE).read_text() == card.content
@@ -107,12 +107,12 @@ def test_an_evaluation_belongs_to_the_weights_it_measured(dough_like_root: Path,
     ).read_text()
 
 
-def test_absolute_output_checkpoints_name_the_env_action_mode() -> None:
-    config = IQLConfig(output_to="absolute")
-    assert (
-        "--env.type=dough --env.task=dent --env.action_mode=absolute"
-        in run_commands(config, "m")["lerobot_eval"]
-    )
+@pytest.mark.parametrize("output_to", ["relative", "absolute"])
+def test_no_checkpoint_needs_an_env_action_mode(output_to: str) -> None:
+    """Checkpoints of the older format said ``output_to``; every post-processor now hands out absolute actions,
+    the env's default."""
+    lerobot_eval = run_commands(IQLConfig(output_to=output_to), "m")["lerobot_eval"]
+    assert "--env.type=dough --env.task=dent \\" in lerobot_eval and "action_mode" not in lerobot_eval
 
 
 def test_the_hub_push_uploads_the_dough_card(dough_like_root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -156,8 +156,8 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
 @pytest.mark.slow
 def test_the_cards_commands_run_as_documented(dough_like_root: Path, tmp_path: Path) -> None:
     """The card's lerobot-eval, lerobot-dough evaluate and Python lines, run as a user copies them (sizes made
-    small: the last of a repeated flag wins), on a checkpoint with absolute actions (the env flag it adds)."""
-    model = tiny_checkpoint(dough_like_root, tmp_path / "run", output_to="absolute")
+    small: the last of a repeated flag wins)."""
+    model = tiny_checkpoint(dough_like_root, tmp_path / "run")
     text = (model / CARD_FILE).read_text()
     lerobot_eval, dough_evaluate = (shlex.split(b.replace("\\\n", " ")) for b in _blocks(text, "bash"))
     assert lerobot_eval[0] == "lerobot-eval" and dough_evaluate[:2] == ["lerobot-dough", "evaluate"]

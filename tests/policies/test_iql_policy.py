@@ -81,9 +81,8 @@ def test_lerobot_batch_forward_backward_with_relative_actions(dough_like_root):
     assert all(p.grad is None for p in policy.q1_target.parameters())
 
 
-@pytest.mark.parametrize("output_to", ["relative", "absolute"])
-def test_select_action_postprocessed_for_env(dough_like_root, output_to):
-    policy, pre, post, _ = _dough_setup(dough_like_root, output_to=output_to)
+def test_select_action_postprocessed_to_absolute(dough_like_root):
+    policy, pre, post, _ = _dough_setup(dough_like_root)
     frame = LeRobotDataset(repo_id="test/dough_like", root=dough_like_root)[3]
     obs = {k: frame[k] for k in (OBS_IMAGE, OBS_STATE, OBS_GOAL)}
     processed = pre(obs)
@@ -91,10 +90,7 @@ def test_select_action_postprocessed_for_env(dough_like_root, output_to):
     action = post(relative)
     assert action.shape == (1, 4)
     assert action[0, GAMMA_INDEX].item() in (-1.0, 0.0, 1.0)
-    if output_to == "absolute":
-        torch.testing.assert_close(action, to_absolute_action(relative, frame[OBS_STATE][None]))
-    else:
-        torch.testing.assert_close(action, relative)
+    torch.testing.assert_close(action, to_absolute_action(relative, frame[OBS_STATE][None]))
 
 
 def test_state_only_policy_on_generic_actions(point_mass_root):

@@ -1,11 +1,12 @@
-"""``PolicyRunner``: one loader and one relative/absolute rule for the evaluation, the record command and the
-game's correction mode, through both front-ends (env observations and dough dataset keys)."""
+"""``PolicyRunner``: one loader for the evaluation, the record command and the game's correction mode, through
+both front-ends (env observations and dough dataset keys); every checkpoint's post-processor hands out absolute
+actions, also those saved in the older format with ``output_to="relative"``."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,16 +16,16 @@ from iql_data import SMALL
 from lerobot_dough.actions import to_absolute_action
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, GOAL_WIDTH, OBS_GOAL, OBS_IMAGE, OBS_STATE
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
-from lerobot_dough.policies.runner import PolicyRunner, outputs_relative
+from lerobot_dough.policies.runner import PolicyRunner
+from lerobot_dough.robots.features import robot_action_dict
 
-#: (output_to, relative_actions) of the three kinds of checkpoint.
-KINDS: dict[str, tuple[str, bool]] = {
-    "relative_output": ("relative", True),  # the IQL default: the post-processor hands on relative actions
-    "absolute_output": ("absolute", True),  # the post-processor adds the state back itself
-    "absolute_policy": (
-        "relative",
-        False,
-    ),  # learned absolute actions: nothing to add, whatever output_to says
+#: relative_actions of each kind of checkpoint, and the post-processor's saved ``enabled`` of the older format
+#: (None: the format written now).
+KINDS: dict[str, tuple[bool, bool | None]] = {
+    "relative_policy": (True, None),  # learned relative actions: the post-processor adds the state back
+    "legacy_relative_output": (True, False),  # saved with output_to="relative": the caller used to add it
+    "legacy_absolute_output": (True, True),  # saved with output_to="absolute"
+    "absolute_policy": (False, None),  # learned absolute actions: nothing to add
 }
 STATE = np.array([0.3, 0.4, 1.0, 0.2], dtype=np.float32)
 #: What the stubbed network outputs (a relative action for the relative policies, an absolute one otherwise).
@@ -32,10 +33,28 @@ NET_OUT = np.array([0.25, 0.125, 1.0, 0.5], dtype=np.float32)
 #: NET_OUT made absolute with STATE: x, y, d add up; gamma takes the cyclic step +1 from +90 deg to -90 deg.
 NET_OUT_FROM_STATE = np.array([0.55, 0.525, -1.0, 0.7])
 EXPECTED = {
-    "relative_output": NET_OUT_FROM_STATE,
-    "absolute_output": NET_OUT_FROM_STATE,
+    "relative_policy": NET_OUT_FROM_STATE,
+    "legacy_relative_output": NET_OUT_FROM_STATE,
+    "legacy_absolute_output": NET_OUT_FROM_STATE,
     "absolute_policy": NET_OUT,
 }
+
+
+def as_legacy_format(path: Path, post_enabled: bool) -> None:
+    """Rewrite a checkpoint's processor files as the older format saved them (the files are all that differs)."""
+    post_file, pre_file = path / "policy_postprocessor.json", path / "policy_preprocessor.json"
+    post, pre = json.loads(post_file.read_text()), json.loads(pre_file.read_text())
+    for step in post["steps"]:
+        if step["registry_name"] == "dough_absolute_action":
+            step["config"] = {"enabled": post_enabled}
+    for step in pre["steps"]:
+        if step["registry_name"] == "dough_relative_action":
+            step["config"] = {"enabled": step["config"]["enabled"]}
+    post_file.write_text(json.dumps(post, indent=2))
+    pre_file.write_text(json.dumps(pre, indent=2))
+    config = json.loads((path / "config.json").read_text())
+    config["output_to"] = "absolute" if post_enabled else "relative"
+    (path / "config.json").write_text(json.dumps(config, indent=2))
 
 
 @pytest.fixture(scope="module")
@@ -46,14 +65,16 @@ def checkpoints(dough_like_root: Path, tmp_path_factory: pytest.TempPathFactory)
 
     meta = LeRobotDatasetMetadata("test/dough_like", root=dough_like_root)
     out = {}
-    for kind, (output_to, relative) in KINDS.items():
-        cfg = IQLConfig(device="cpu", output_to=output_to, relative_actions=relative, **SMALL)
+    for kind, (relative, legacy_post) in KINDS.items():
+        cfg = IQLConfig(device="cpu", relative_actions=relative, **SMALL)
         torch.manual_seed(0)
         policy = make_policy(cfg, ds_meta=meta)
         pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
         path = tmp_path_factory.mktemp(kind) / "pretrained_model"
         for part in (policy, pre, post):
             part.save_pretrained(path)
+        if legacy_post is not None:
+            as_legacy_format(path, legacy_post)
         out[kind] = path
     return out
 
@@ -106,7 +127,7 @@ def _run_correction(path: Path) -> np.ndarray:
 def _run_record(path: Path) -> np.ndarray:
     from lerobot_dough.scripts.record import PolicySource
 
-    observation: dict[str, object] = dict(zip(("x", "y", "gamma", "d"), STATE.tolist(), strict=True))
+    observation: dict[str, object] = robot_action_dict(STATE)
     observation["front"] = np.zeros((*DISPLAY_IMAGE_HW, 3), dtype=np.uint8)
     source = PolicySource(path, device="cpu")
     source.reset()
@@ -151,7 +172,7 @@ def test_every_front_end_returns_the_absolute_action(
 def test_both_front_ends_feed_the_policy_the_same_batch(
     checkpoints: dict[str, Path], policy_sees: list
 ) -> None:
-    runner = PolicyRunner.from_checkpoint(checkpoints["relative_output"])
+    runner = PolicyRunner.from_checkpoint(checkpoints["legacy_relative_output"])
     runner.act_env(_env_obs(), "dent")
     runner.act(_dough_inputs())
     from_env, from_keys = policy_sees
@@ -169,22 +190,30 @@ def test_real_networks_agree_on_the_absolute_action(checkpoints: dict[str, Path]
     raw = _run_env(checkpoints["absolute_policy"])
     assert raw[2] in (-1.0, 0.0, 1.0)
     expected = to_absolute_action(raw.astype(np.float32), STATE)
-    for kind in ("relative_output", "absolute_output"):
+    for kind in ("relative_policy", "legacy_relative_output", "legacy_absolute_output"):
         for front_end in ("env", "dough_keys"):
             action = FRONT_ENDS[front_end](checkpoints[kind])
             np.testing.assert_allclose(action, expected, atol=1e-6, err_msg=f"{kind} via {front_end}")
     np.testing.assert_allclose(_run_dough_keys(checkpoints["absolute_policy"]), raw, atol=1e-6)
 
 
-def test_outputs_relative_is_the_one_rule() -> None:
-    def iql(**kwargs: object) -> IQLConfig:
-        return IQLConfig(device="cpu", dough_actions=True, **kwargs)
+def test_lerobot_loader_links_the_pair_and_adds_the_state(checkpoints: dict[str, Path]) -> None:
+    """LeRobot's own loader (as lerobot-eval and lerobot-rollout use it): the post-processor it loads adds the
+    state its pre-processor saw, also for the older format whose saved step said not to."""
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import make_pre_post_processors
 
-    assert outputs_relative(iql(output_to="relative", relative_actions=True))
-    assert not outputs_relative(iql(output_to="absolute", relative_actions=True))
-    assert not outputs_relative(iql(output_to="relative", relative_actions=False))
-    assert not outputs_relative(IQLConfig(device="cpu", dough_actions=False, output_to="relative"))
-    assert not outputs_relative(SimpleNamespace(type="act"))  # other policy types: absolute actions
+    path = checkpoints["legacy_relative_output"]
+    pre, post = make_pre_post_processors(PreTrainedConfig.from_pretrained(path), pretrained_path=str(path))
+    pre(
+        {
+            OBS_IMAGE: torch.zeros(3, 128, 128),
+            OBS_STATE: torch.from_numpy(STATE),
+            OBS_GOAL: torch.zeros(GOAL_WIDTH),
+        }
+    )
+    out = post(torch.from_numpy(NET_OUT)[None])
+    torch.testing.assert_close(out, torch.from_numpy(NET_OUT_FROM_STATE).float()[None])
 
 
 def test_runner_errors_name_the_problem(
@@ -192,11 +221,10 @@ def test_runner_errors_name_the_problem(
 ) -> None:
     with pytest.raises(FileNotFoundError, match=r"no config\.json"):
         PolicyRunner.from_checkpoint(tmp_path)
-    runner = PolicyRunner.from_checkpoint(checkpoints["relative_output"])
-    assert runner.relative_output
+    runner = PolicyRunner.from_checkpoint(checkpoints["legacy_relative_output"])
     inputs = _dough_inputs()
     with pytest.raises(ValueError, match="uint8 image"):
         runner.act({**inputs, OBS_IMAGE: inputs[OBS_IMAGE].astype(np.float32)})
-    runner.preprocessor = lambda batch: batch  # no state in the batch: the conversion has none to add
-    with pytest.raises(KeyError, match="needs the state"):
+    runner.preprocessor = lambda batch: batch  # no state cached: the conversion has none to add
+    with pytest.raises(RuntimeError, match=r"no observation\.state cached"):
         runner.act({k: v for k, v in inputs.items() if k != OBS_STATE})

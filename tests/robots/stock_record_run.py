@@ -13,6 +13,8 @@ from typing import Any
 from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.teleoperators.teleoperator import Teleoperator
 
+from lerobot_dough.robots.features import ACTION_KEYS, robot_action_dict
+
 ACTIONS = [(0.45, 0.6, 0, 0.0), (0.55, 0.68, 1, 0.5), (0.5, 0.5, -1, 1.0)]
 
 
@@ -33,7 +35,7 @@ class ScriptedTest(Teleoperator):
 
     @property
     def action_features(self) -> dict[str, type]:
-        return dict.fromkeys(("x", "y", "gamma", "d"), float)
+        return dict.fromkeys(ACTION_KEYS, float)
 
     @property
     def feedback_features(self) -> dict[str, Any]:
@@ -59,7 +61,7 @@ class ScriptedTest(Teleoperator):
     def get_action(self) -> dict[str, float]:
         a = ACTIONS[self._i % len(ACTIONS)]
         self._i += 1
-        return dict(zip(("x", "y", "gamma", "d"), map(float, a), strict=True))
+        return robot_action_dict(a)  # the robot's keys: lerobot-record records the teleoperator's dict
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
         pass

@@ -43,12 +43,23 @@ def test_observation_and_action_follow_the_features(sim: DoughSim) -> None:
     obs = sim.get_observation()
     assert set(obs) == set(sim.observation_features)
     assert obs["front"].shape == (*DISPLAY_IMAGE_HW, 3) and obs["front"].dtype == np.uint8
-    sent = sim.send_action({"x": 0.5, "y": 0.9, "gamma": 1, "d": 0.0})  # y below the table line: clamped
-    assert sim.last_report.clamped and sent["y"] < 0.9
+    assert list(sim.action_features) == [
+        "x.pos",
+        "y.pos",
+        "gamma.pos",
+        "d.pos",
+    ]  # LeRobot's rollout keeps .pos
+    sent = sim.send_action(
+        {"x.pos": 0.5, "y.pos": 0.9, "gamma.pos": 1, "d.pos": 0.0}
+    )  # below the table: clamped
+    assert sim.last_report.clamped and sent["y.pos"] < 0.9 and set(sent) == set(sim.action_features)
     obs = sim.get_observation()
-    assert [obs[k] for k in ("x", "y", "gamma", "d")] == pytest.approx(
-        [sent[k] for k in ("x", "y", "gamma", "d")], abs=1e-5
+    assert [obs[k] for k in sim.action_features] == pytest.approx(
+        [sent[k] for k in sim.action_features], abs=1e-5
     )
+    # Dicts with the older plain keys (x, y, gamma, d) are still taken.
+    again = sim.send_action({"x": 0.5, "y": 0.9, "gamma": 1, "d": 0.0})
+    assert again == pytest.approx(sent, abs=1e-5)
     with pytest.raises(ValueError, match="NaN"):
         sim.send_action({"x": float("nan"), "y": 0.5, "gamma": 0, "d": 1})
 
@@ -196,8 +207,8 @@ def test_stock_lerobot_record_runs_with_dough_sim(tmp_path: Path) -> None:
     info = json.loads((root / "meta" / "info.json").read_text())
     assert info["robot_type"] == "dough_sim"
     features = info["features"]
-    assert features["action"]["names"] == ["x", "y", "gamma", "d"]
-    assert features["observation.state"]["names"] == ["x", "y", "gamma", "d"]
+    assert features["action"]["names"] == ["x.pos", "y.pos", "gamma.pos", "d.pos"]
+    assert features["observation.state"]["names"] == ["x.pos", "y.pos", "gamma.pos", "d.pos"]
     assert features["observation.images.front"]["shape"] == [*DISPLAY_IMAGE_HW, 3]
     assert REWARD not in features and OBS_GOAL not in features  # why lerobot-dough record exists
     ds = LeRobotDataset("local/stock_dough", root=root)
@@ -238,7 +249,6 @@ def test_teleop_and_policy_sources_drive_the_same_loop(sim: DoughSim, tmp_path: 
     post.save_pretrained(ckpt)
     policy_cfg = RecordConfig(**base, source="policy", policy_path=ckpt)
     source = PolicySource(ckpt)
-    assert source.runner.relative_output  # IQL hands on relative actions: the runner adds the state back
     with DoughRecorder.create("local/src", root, robot_type=sim.name) as rec:
         record_episodes(sim, source, policy_cfg, rec)
     ds = LeRobotDataset("local/src", root=root)

@@ -105,7 +105,7 @@ def test_connect_runs_tag_calibration_then_clicks_land_on_the_pixel(ur5_parts) -
         assert CameraCalibration.load(robot.calibration_fpath).num_views == 8
 
         sent = robot.send_action({"x": 0.4, "y": 0.55, "gamma": 1, "d": 0.25})
-        assert sent == pytest.approx({"x": 0.4, "y": 0.55, "gamma": 1.0, "d": 0.25})
+        assert sent == pytest.approx({"x.pos": 0.4, "y.pos": 0.55, "gamma.pos": 1.0, "d.pos": 0.25})
         pose = arm.getActualTCPPose()
         assert pose[0] == pytest.approx(cfg.plane_x_m, abs=1e-3)
         err_px = np.abs((_true_image_xy(pose) - [0.4, 0.55]) * [960, 720])
@@ -118,7 +118,9 @@ def test_connect_runs_tag_calibration_then_clicks_land_on_the_pixel(ur5_parts) -
         obs = robot.get_observation()
         assert set(obs) == set(robot.observation_features)
         assert obs["front"].shape == (*DISPLAY_IMAGE_HW, 3) and obs["front"].dtype == np.uint8
-        assert [obs["x"], obs["y"], obs["gamma"], obs["d"]] == pytest.approx([0.4, 0.55, 1.0, 0.25], abs=5e-3)
+        assert [obs["x.pos"], obs["y.pos"], obs["gamma.pos"], obs["d.pos"]] == pytest.approx(
+            [0.4, 0.55, 1.0, 0.25], abs=5e-3
+        )
     finally:
         robot.disconnect()
     # A new instance loads the stored calibration and is calibrated without moving.
@@ -138,15 +140,15 @@ def test_clamping_is_reported_and_never_sent_unclamped(ur5_parts) -> None:
             and any("x=1.7" in r for r in report.reasons)
             and any("d=1.4" in r for r in report.reasons)
         )
-        assert sent["x"] <= cfg.workspace_x[1] + 1e-9 and sent["d"] == 1.0
+        assert sent["x.pos"] <= cfg.workspace_x[1] + 1e-9 and sent["d.pos"] == 1.0
         # The top of the image maps above z_max: clamped in metres, the returned action re-projected.
         sent = robot.send_action({"x": 0.5, "y": 0.0, "gamma": 0, "d": 1.0})
         report = robot.last_command
         assert any("base z" in r for r in report.reasons)
         pose = arm.getActualTCPPose()
         assert pose[2] <= cfg.workspace_z_m[1] + 1e-3
-        assert sent["y"] > cfg.workspace_y[0]  # the image point actually reached, below the clicked one
-        np.testing.assert_allclose(_true_image_xy(pose), [sent["x"], sent["y"]], atol=2e-3)
+        assert sent["y.pos"] > cfg.workspace_y[0]  # the image point actually reached, below the clicked one
+        np.testing.assert_allclose(_true_image_xy(pose), [sent["x.pos"], sent["y.pos"]], atol=2e-3)
         moves = [c for c in arm.calls if c[0] == "moveL"]
         for c in moves:
             assert cfg.workspace_y_m[0] - 1e-9 <= c[1][0][1] <= cfg.workspace_y_m[1] + 1e-9

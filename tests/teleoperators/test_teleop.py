@@ -70,12 +70,12 @@ def test_clicks_drive_a_lerobot_loop_with_the_sim_robot(tmp_path) -> None:
             state = _recv_state(ws, lambda s: s["session"] and s["session"]["turn"] == 1 and not s["busy"])
         assert state["gripper"][:2] == pytest.approx([0.35, 0.5], abs=0.02)
         assert state["gripper"][2] == -1
-        clicked = [a for a in sent if abs(a["x"] - 0.35) < 1e-6]
-        assert clicked and clicked[0]["gamma"] == -1 and clicked[0]["d"] == pytest.approx(0.6)
+        clicked = [a for a in sent if abs(a["x.pos"] - 0.35) < 1e-6]
+        assert clicked and clicked[0]["gamma.pos"] == -1 and clicked[0]["d.pos"] == pytest.approx(0.6)
         # Without clicks the loop gets the hold action: the robot stays where it is.
         held = sent[-1]
-        assert held["x"] == pytest.approx(0.35) and held["y"] == pytest.approx(0.5)
-        assert start_state["x"] != pytest.approx(0.35)
+        assert held["x.pos"] == pytest.approx(0.35) and held["y.pos"] == pytest.approx(0.5)
+        assert start_state["x.pos"] != pytest.approx(0.35)
     finally:
         stop.set()
         worker.join(timeout=30)

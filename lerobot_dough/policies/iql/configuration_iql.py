@@ -14,7 +14,7 @@ convention: momentum = 1 - target_update_rate.)
 
 Dough actions ``<x, y, gamma, d>``: when the dataset's action names are the dough cell's (``ACTION_NAMES``),
 ``dough_actions`` switches on (auto) and the policy learns *relative* actions (thesis 5.1.3; the post-processor
-hands them on as relative actions by default, matching the dough env's default action mode), with the gripper
+adds the state back, so the policy hands out absolute actions like every other), with the gripper
 orientation ``gamma`` as a 3-way categorical head (classes -1, 0, +1, trained with the same AWR weights) and a
 Gaussian head for the continuous ``x, y, d``. Any other dataset (e.g. a low-dimensional gymnasium task) gets
 a plain Gaussian actor on min-max-normalised actions.
@@ -104,10 +104,9 @@ class IQLConfig(PreTrainedConfig):
     dough_actions: bool | None = None
     # Learn relative actions (thesis 5.1.3); the pre-processor converts the dataset's absolute ones.
     relative_actions: bool = True
-    # What the post-processor hands the env/robot (fixed in the saved post-processor at training time):
-    # "relative" (default: the dough env's default ``action_mode="relative"``, thesis 5.1.3) or "absolute"
-    # (relative + observation.state: for ``--env.action_mode=absolute`` and robots taking absolute targets).
-    output_to: str = OUTPUT_RELATIVE
+    # Read and ignored (kept so that older checkpoints' config.json still parse): the post-processor always
+    # hands out absolute actions, adding observation.state back to the relative ones.
+    output_to: str = OUTPUT_ABSOLUTE
 
     # Output features of the goal-conditioned convolutional encoder (thesis 5.3: 16).
     encoder_feature_dim: int = 16

@@ -31,7 +31,7 @@ from typing import Any
 from huggingface_hub import ModelCard, ModelCardData
 
 from lerobot_dough.constants import ACTION, ACTION_NAMES, OBS_GOAL, OBS_IMAGE, OBS_RELIEF, OBS_STATE
-from lerobot_dough.policies.iql.configuration_iql import NON_INPUT_KEYS, OUTPUT_ABSOLUTE, IQLConfig
+from lerobot_dough.policies.iql.configuration_iql import NON_INPUT_KEYS, IQLConfig
 from lerobot_dough.utils.files import write_json_atomic, write_text_atomic
 
 logger = logging.getLogger(__name__)
@@ -157,9 +157,8 @@ def _features(config: IQLConfig) -> tuple[list[dict], list[dict], list[str], lis
             derived.append(row(key, ft, FEATURE_WHAT[OBS_RELIEF]))
         else:
             inputs.append(row(key, ft, FEATURE_WHAT.get(key, "")))
-    mode = "absolute target" if config.output_to == OUTPUT_ABSOLUTE else "relative to the current state"
     outputs = [
-        row(ACTION, ft, f"`<{', '.join(ACTION_NAMES)}>`, {mode}")
+        row(ACTION, ft, f"`<{', '.join(ACTION_NAMES)}>`, absolute target")
         for key, ft in (config.output_features or {}).items()
         if key == ACTION
     ]
@@ -169,9 +168,8 @@ def _features(config: IQLConfig) -> tuple[list[dict], list[dict], list[str], lis
 def run_commands(config: IQLConfig, policy_path: str) -> dict[str, str]:
     """The card's ``lerobot-eval``, ``lerobot-dough evaluate`` and Python lines for ``policy_path``."""
     path = shlex.quote(policy_path)
-    env_mode = " --env.action_mode=absolute" if config.output_to == OUTPUT_ABSOLUTE else ""
     lerobot_eval = (
-        f"lerobot-eval --policy.path={path} --env.type=dough --env.task=dent{env_mode} \\\n"
+        f"lerobot-eval --policy.path={path} --env.type=dough --env.task=dent \\\n"
         "  --eval.n_episodes=3 --eval.batch_size=1 --output_dir=outputs/eval/dent"
     )
     dough_evaluate = (
@@ -322,7 +320,6 @@ def build_model_card(
         lerobot_version=lerobot_version,
         evaluation=_evaluation_context(evaluation),
         eval_tasks=list(EVAL_TASKS),
-        output_absolute=config.output_to == OUTPUT_ABSOLUTE,
         **run_commands(config, policy_path),
     )
     return card  # not ``card.validate()``: that asks the Hub (the push does it)

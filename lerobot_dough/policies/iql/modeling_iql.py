@@ -31,7 +31,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
-from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, REWARD
+from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, OBS_GOAL, REWARD
 from lerobot_dough.policies.iql import model_card
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, random_shift
@@ -437,6 +437,14 @@ class IQLPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
         """Deterministic action in the policy's (normalised, relative for dough) action space."""
+        missing = [key for key in self._input_keys() if key not in batch]
+        if missing:
+            hint = (
+                " (name the goal as the task: lerobot-rollout --task=<task or goal>)"
+                if OBS_GOAL in missing
+                else ""
+            )
+            raise KeyError(f"IQL policy inputs {missing} are missing from the batch {sorted(batch)}{hint}")
         obs = {key: batch[key] for key in self._input_keys()}
         for key, x in obs.items():
             shape = tuple(self.config.input_features[key].shape)

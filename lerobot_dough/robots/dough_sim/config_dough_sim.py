@@ -26,5 +26,15 @@ class DoughSimConfig(RobotConfig):
     camera_noise_std: float = 0.0
     # Observation key of the camera image (same as ur5_robotiq's, so features are identical).
     camera_key: str = CAMERA_KEY
+    # Start state: an evaluation task id (its dough, gripper and goal) or a goal name (its goal on the default
+    # block); None = the default block, no goal.
+    task: str | None = None
     # Sleep so that one action takes its simulated motion time (for live teleoperation); off for recording.
     realtime: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.task is not None:
+            from lerobot_dough.envs.dough_env import task_goal
+
+            task_goal(self.task)  # an unknown task fails here, naming the known ones

@@ -8,6 +8,11 @@ The cell is stepped and scored by ``lerobot_dough.envs.sim_cell.SimulatedCell``,
 it, with the display camera: the policy image is the resize of the display frame, as for the real camera.
 Actions only move the cell; it renders when an observation is asked for.
 
+``--robot.task=<task>`` starts the cell as that task starts: an evaluation task id (``dent``, ``place_r``, ...;
+``lerobot_dough.envs.tasks``) puts its dough and gripper in place and sets its goal; a goal name (``block``,
+``goal_snail``, ...) sets that goal (at offset 0) on the default block. The policy gets its goal from
+LeRobot's ``--task`` (``lerobot-rollout``), not from the robot.
+
 Beyond the Robot API, for recorders and the game: ``reset(layout, gripper, seed)`` (new dough), ``set_goal`` /
 ``goal`` and ``iou()`` (IoU of the current image with the goal, through the same reward pipeline a real image
 goes through), ``last_report`` (the simulator's ``MotionReport`` of the last action: clamped, contact, ...) and
@@ -27,11 +32,12 @@ from lerobot.lerobot_types import RobotAction, RobotObservation
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
-from lerobot_dough.actions import action_to_dict, as_action
 from lerobot_dough.robots.dough_sim.config_dough_sim import DoughSimConfig
 from lerobot_dough.robots.features import (
     dough_action_features,
     dough_observation_features,
+    robot_action_dict,
+    vector_from_robot_dict,
 )
 
 if TYPE_CHECKING:
@@ -96,7 +102,7 @@ class DoughSim(Robot):
             camera_noise_std=self.config.camera_noise_std,
         )
         self._sim = SimulatedCell(DoughCell(cfg, seed=self.config.seed), display=True)
-        self._sim.reset(seed=self.config.seed, observe=False)
+        self._start_task()
         logger.info("%s connected (fidelity %s, device %s)", self, self.config.fidelity, self.config.device)
 
     def disconnect(self) -> None:
@@ -111,14 +117,17 @@ class DoughSim(Robot):
 
     # --- Robot API --------------------------------------------------------------------------------------------
     def get_observation(self) -> RobotObservation:
-        seen = self._require().observe()
-        obs: dict[str, Any] = action_to_dict(seen.state)
+        seen = self._require().observe(self._goal)
+        if seen.iou is not None:
+            # What a rollout on the simulated cell achieves, step by step (a real cell has no such measurement).
+            logger.info("%s IoU with the goal: %.6f", self, seen.iou)
+        obs: dict[str, Any] = robot_action_dict(seen.state)
         obs[self.config.camera_key] = seen.display
         return obs
 
     def send_action(self, action: RobotAction) -> RobotAction:
         sim = self._require()
-        arr = as_action(action)
+        arr = vector_from_robot_dict(action)
         t0 = time.monotonic()
         report = sim.step(arr, observe=False).report
         self.last_report = report
@@ -130,7 +139,23 @@ class DoughSim(Robot):
             )
         if self.config.realtime:
             time.sleep(max(0.0, float(report.duration) - (time.monotonic() - t0)))
-        return action_to_dict(report.executed)
+        return robot_action_dict(report.executed)
+
+    def _start_task(self) -> None:
+        """The start state of ``config.task`` (an evaluation task: its dough, gripper and goal; a goal name: the
+        default block and that goal), or the default block without a goal."""
+        from lerobot_dough.envs.dough_env import task_goal
+        from lerobot_dough.envs.tasks import EVAL_TASKS
+
+        sim, task = self._require(), self.config.task
+        if task in EVAL_TASKS:
+            spec = EVAL_TASKS[task]
+            sim.reset(
+                spec.layout, np.asarray(spec.gripper, dtype=np.float64), self.config.seed, observe=False
+            )
+        else:
+            sim.reset(seed=self.config.seed, observe=False)
+        self.set_goal(None if task is None else task_goal(task))
 
     # --- extras for recorders and the game ------------------------------------------------------------------
     @property

@@ -21,6 +21,7 @@ SIGINT/SIGTERM until the arm is stopped and every link is closed.
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -33,7 +34,7 @@ from lerobot.lerobot_types import RobotAction, RobotObservation
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
-from lerobot_dough.actions import action_to_dict, as_action
+from lerobot_dough.actions import as_action
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, GAMMA_INDEX
 from lerobot_dough.robots.calibration import CameraCalibration, TagDetector, collect_views, solve_base_camera
 from lerobot_dough.robots.errors import (
@@ -45,6 +46,8 @@ from lerobot_dough.robots.errors import (
 from lerobot_dough.robots.features import (
     dough_action_features,
     dough_observation_features,
+    robot_action_dict,
+    vector_from_robot_dict,
 )
 from lerobot_dough.robots.geometry import (
     CameraIntrinsics,
@@ -339,7 +342,7 @@ class UR5Robotiq(Robot):
                 "--robot.type=ur5_robotiq ...` first"
             )
         cfg = self.config
-        requested = as_action(action)
+        requested = vector_from_robot_dict(action) if isinstance(action, Mapping) else as_action(action)
         sent = requested.copy()
         reasons: list[str] = []
         for i, (name, (lo, hi)) in enumerate(
@@ -380,7 +383,7 @@ class UR5Robotiq(Robot):
         self.gripper.move(report.gripper_position, cfg.gripper_speed, cfg.gripper_force, wait=False)
         self.arm.move_l(report.pose)
         self.gripper.wait_until_stopped(report.gripper_position, timeout_s=cfg.gripper_motion_timeout_s)
-        return action_to_dict(report.sent)
+        return robot_action_dict(report.sent)
 
     def _camera_image(self) -> np.ndarray:
         cam = self.cameras[self.config.camera_key]
@@ -412,6 +415,6 @@ class UR5Robotiq(Robot):
     def get_observation(self) -> RobotObservation:
         if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected; run connect() first")
-        obs: dict[str, Any] = action_to_dict(self.measured_state())
+        obs: dict[str, Any] = robot_action_dict(self.measured_state())
         obs[self.config.camera_key] = self._camera_image()
         return obs
