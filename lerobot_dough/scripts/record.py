@@ -9,8 +9,7 @@ next image with the goal, and a terminal frame per episode. IoU is computed from
 Action sources (``--source``): ``random`` (uniform actions), ``scripted`` (the dataset's scripted player,
 ``lerobot_dough.dataset.demonstrator``, on the image-derived dough mask: what ``lerobot-dough collect`` plays),
 ``teleop`` (any LeRobot teleoperator, e.g. ``--teleop.type=dough_game``) and ``policy`` (a LeRobot checkpoint
-``--policy_path=.../pretrained_model``, run by ``lerobot_dough.policies.runner``, which makes relative outputs
-absolute). Episodes follow the game: the goals of ``--goals`` in order, one episode each, x offset randomised.
+``--policy_path=.../pretrained_model``, run by ``lerobot_dough.policies.runner``: absolute actions). Episodes follow the game: the goals of ``--goals`` in order, one episode each, x offset randomised.
 """
 
 from __future__ import annotations

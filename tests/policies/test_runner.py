@@ -228,3 +228,26 @@ def test_runner_errors_name_the_problem(
     runner.preprocessor = lambda batch: batch  # no state cached: the conversion has none to add
     with pytest.raises(RuntimeError, match=r"no observation\.state cached"):
         runner.act({k: v for k, v in inputs.items() if k != OBS_STATE})
+
+
+@pytest.mark.parametrize("kind", ["relative_policy", "legacy_relative_output"])
+def test_a_robot_frame_and_a_task_name_reach_the_policy_as_its_own_inputs(
+    checkpoints: dict[str, Path], policy_sees: list, kind: str
+) -> None:
+    """What lerobot-rollout hands the pre-processor (the display frame renamed to observation.image, the state, the
+    task string, no goal) reaches the policy as the policy image and the task's goal (both checkpoint formats)."""
+    from lerobot_dough.envs.dough_env import task_goal
+    from lerobot_dough.robots.features import policy_image
+
+    display = np.random.default_rng(1).integers(0, 256, (*DISPLAY_IMAGE_HW, 3), dtype=np.uint8)
+    runner = PolicyRunner.from_checkpoint(checkpoints[kind])
+    frame = torch.from_numpy(display).permute(2, 0, 1).float().div(255.0)[None]
+    rollout_batch = {OBS_IMAGE: frame, OBS_STATE: torch.from_numpy(STATE)[None], "task": ["dent"]}
+    action = runner._select(rollout_batch)
+    reference = runner.act({OBS_IMAGE: policy_image(display), OBS_STATE: STATE, OBS_GOAL: task_goal("dent")})
+    from_robot, from_keys = policy_sees
+    for key in (OBS_IMAGE, OBS_STATE, OBS_GOAL):
+        torch.testing.assert_close(from_robot[key], from_keys[key], rtol=0, atol=0)
+    np.testing.assert_array_equal(action, reference)
+    with pytest.raises(ValueError, match="unknown dough task 'shape the dough'"):
+        runner._select({**rollout_batch, "task": ["shape the dough"]})
