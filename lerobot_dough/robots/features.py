@@ -57,8 +57,11 @@ def vector_from_robot_dict(
     for keys in (ACTION_KEYS, LEGACY_KEYS):
         if set(values) == set(keys):
             return as_action([values[k] for k in keys], name=name, in_range=in_range)  # type: ignore[misc]
+    closest = max((ACTION_KEYS, LEGACY_KEYS), key=lambda keys: len(set(keys) & set(values)))
+    missing = [k for k in closest if k not in values]
+    unknown = [k for k in values if k not in closest]
     raise InvalidActionError(
-        f"{name}: keys {sorted(values)} are not a dough robot's; expected {list(ACTION_KEYS)} "
+        f"{name}: missing key(s) {missing}, unknown key(s) {unknown}; a dough robot takes {list(ACTION_KEYS)} "
         f"(or the older {list(LEGACY_KEYS)})"
     )
 

@@ -48,8 +48,12 @@ def test_recorded_vector_names_of_either_spelling() -> None:
 
 
 def test_bad_dicts_name_the_problem() -> None:
-    with pytest.raises(InvalidActionError, match=r"keys \['x', 'y.pos'\] are not a dough robot's"):
-        vector_from_robot_dict({"x": 0.5, "y.pos": 0.5})
+    with pytest.raises(
+        InvalidActionError, match=r"missing key\(s\) \['gamma', 'd'\], unknown key\(s\) \['y.pos'\]"
+    ):
+        vector_from_robot_dict({"x": 0.5, "y": 0.5, "y.pos": 0.5})
+    with pytest.raises(InvalidActionError, match=r"missing key\(s\) \['d.pos'\], unknown key\(s\) \[\]"):
+        vector_from_robot_dict({"x.pos": 0.5, "y.pos": 0.5, "gamma.pos": 0})
     with pytest.raises(InvalidActionError, match=r"\['d'\] NaN"):
         vector_from_robot_dict({"x.pos": 0.5, "y.pos": 0.5, "gamma.pos": 0, "d.pos": float("nan")})
     with pytest.raises(KeyError, match="lacks state key"):

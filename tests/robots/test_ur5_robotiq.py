@@ -63,7 +63,11 @@ def test_features_match_the_simulated_cell_and_factory_builds_both(tmp_path: Pat
     sim = make_robot_from_config(DoughSimConfig(calibration_dir=tmp_path))
     assert isinstance(real, UR5Robotiq) and isinstance(sim, DoughSim)
     assert real.observation_features == sim.observation_features
-    assert real.action_features == sim.action_features == {"x": float, "y": float, "gamma": float, "d": float}
+    assert (
+        real.action_features
+        == sim.action_features
+        == dict.fromkeys(("x.pos", "y.pos", "gamma.pos", "d.pos"), float)
+    )
     assert real.observation_features["front"] == (*DISPLAY_IMAGE_HW, 3)
 
 

@@ -118,8 +118,8 @@ class DoughSim(Robot):
     # --- Robot API --------------------------------------------------------------------------------------------
     def get_observation(self) -> RobotObservation:
         seen = self._require().observe(self._goal)
-        if seen.iou is not None:
-            # What a rollout on the simulated cell achieves, step by step (a real cell has no such measurement).
+        if seen.iou is not None and self.config.task is not None:
+            # What a rollout of --robot.task achieves, step by step (a real cell has no such measurement).
             logger.info("%s IoU with the goal: %.6f", self, seen.iou)
         obs: dict[str, Any] = robot_action_dict(seen.state)
         obs[self.config.camera_key] = seen.display
