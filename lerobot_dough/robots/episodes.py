@@ -16,11 +16,15 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_dough.actions import action_to_dict, as_action
 from lerobot_dough.constants import POLICY_IMAGE_SIZE
 from lerobot_dough.envs.episode import ActionSource, Observation, WorldStep, recording, run_episode
 from lerobot_dough.reward import compute_reward
-from lerobot_dough.robots.features import policy_image, state_from_observation
+from lerobot_dough.robots.features import (
+    policy_image,
+    robot_action_dict,
+    state_from_observation,
+    vector_from_robot_dict,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -53,8 +57,8 @@ class RobotWorld:
         return self._observe()
 
     def step(self, action: np.ndarray | Mapping[str, float]) -> WorldStep:
-        command = dict(action) if isinstance(action, Mapping) else action_to_dict(action)
-        executed = as_action(self.robot.send_action(command), name="executed action")
+        command = dict(action) if isinstance(action, Mapping) else robot_action_dict(action)
+        executed = vector_from_robot_dict(self.robot.send_action(command), name="executed action")
         self._steps += 1
         return WorldStep(self._observe(), executed)
 

@@ -11,8 +11,8 @@ from lerobot_dough.envs.episode import Observation
 
 
 class Teleoperator:
-    """Shows the teleoperator the robot's observation (``send_feedback``), then takes its action: an
-    ``{x, y, gamma, d}`` dict, handed to the robot as it is (the robot validates it)."""
+    """Shows the teleoperator the robot's observation (``send_feedback``), then takes its action: a
+    robot action dict (``robots.features.ACTION_KEYS``), handed to the robot as it is (the robot validates it)."""
 
     def __init__(self, config: TeleoperatorConfig, name: str = "teleop") -> None:
         from lerobot.teleoperators.utils import make_teleoperator_from_config

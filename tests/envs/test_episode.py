@@ -92,7 +92,7 @@ def test_an_action_is_checked_once_per_step(monkeypatch: pytest.MonkeyPatch) -> 
     try:
         calls.clear()
         sent = robot.send_action(action_to_dict(np.array([0.5, 0.6, 0.0, 1.0])))
-        assert len(calls) == 1 and sent["y"] == pytest.approx(0.6)
+        assert len(calls) == 1 and sent["y.pos"] == pytest.approx(0.6)
         with pytest.raises(ValueError, match=r"gamma=1\.7 does not round"):
             robot.send_action({"x": 0.5, "y": 0.5, "gamma": 1.7, "d": 1.0})
     finally:

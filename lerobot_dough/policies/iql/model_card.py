@@ -31,7 +31,7 @@ from typing import Any
 from huggingface_hub import ModelCard, ModelCardData
 
 from lerobot_dough.constants import ACTION, ACTION_NAMES, OBS_GOAL, OBS_IMAGE, OBS_RELIEF, OBS_STATE
-from lerobot_dough.policies.iql.configuration_iql import NON_INPUT_KEYS, OUTPUT_ABSOLUTE, IQLConfig
+from lerobot_dough.policies.iql.configuration_iql import NON_INPUT_KEYS, IQLConfig
 from lerobot_dough.utils.files import write_json_atomic, write_text_atomic
 
 logger = logging.getLogger(__name__)
@@ -172,9 +172,8 @@ def _features(config: IQLConfig) -> tuple[list[dict], list[dict], list[str], lis
             derived.append(row(key, ft, FEATURE_WHAT[OBS_RELIEF]))
         else:
             inputs.append(row(key, ft, FEATURE_WHAT.get(key, "")))
-    mode = "absolute target" if config.output_to == OUTPUT_ABSOLUTE else "relative to the current state"
     outputs = [
-        row(ACTION, ft, f"`<{', '.join(ACTION_NAMES)}>`, {mode}")
+        row(ACTION, ft, f"`<{', '.join(ACTION_NAMES)}>`, absolute target")
         for key, ft in (config.output_features or {}).items()
         if key == ACTION
     ]
@@ -185,10 +184,9 @@ def run_commands(config: IQLConfig, policy_path: str, fidelity: str | None = Non
     """The card's ``lerobot-eval``, ``lerobot-dough evaluate`` and Python lines for ``policy_path``, at the
     simulator ``fidelity`` of the card's table (:func:`card_fidelity`; None: the env's default)."""
     path = shlex.quote(policy_path)
-    env_mode = " --env.action_mode=absolute" if config.output_to == OUTPUT_ABSOLUTE else ""
     env_fidelity = f" --env.fidelity={fidelity}" if fidelity else ""
     lerobot_eval = (
-        f"lerobot-eval --policy.path={path} --env.type=dough --env.task=dent{env_fidelity}{env_mode} \\\n"
+        f"lerobot-eval --policy.path={path} --env.type=dough --env.task=dent{env_fidelity} \\\n"
         "  --eval.n_episodes=3 --eval.batch_size=1 --output_dir=outputs/eval/dent"
     )
     dough_evaluate = (
@@ -340,7 +338,6 @@ def build_model_card(
         lerobot_version=lerobot_version,
         evaluation=_evaluation_context(evaluation),
         eval_tasks=list(EVAL_TASKS),
-        output_absolute=config.output_to == OUTPUT_ABSOLUTE,
         **run_commands(config, policy_path, card_fidelity(datasets, evaluation)),
     )
     return card  # not ``card.validate()``: that asks the Hub (the push does it)

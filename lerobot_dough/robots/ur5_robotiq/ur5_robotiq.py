@@ -21,6 +21,7 @@ fingers, also in a process started with SIGINT ignored (``signals.StopSignalsWhi
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -33,7 +34,7 @@ from lerobot.lerobot_types import RobotAction, RobotObservation
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
-from lerobot_dough.actions import action_to_dict, as_action
+from lerobot_dough.actions import as_action
 from lerobot_dough.constants import DISPLAY_IMAGE_HW, GAMMA_INDEX
 from lerobot_dough.robots.calibration import CameraCalibration, TagDetector, collect_views, solve_base_camera
 from lerobot_dough.robots.errors import (
@@ -45,6 +46,8 @@ from lerobot_dough.robots.errors import (
 from lerobot_dough.robots.features import (
     dough_action_features,
     dough_observation_features,
+    robot_action_dict,
+    vector_from_robot_dict,
 )
 from lerobot_dough.robots.geometry import (
     CameraIntrinsics,
@@ -345,7 +348,7 @@ class UR5Robotiq(Robot):
                 "--robot.type=ur5_robotiq ...` first"
             )
         cfg = self.config
-        requested = as_action(action)
+        requested = vector_from_robot_dict(action) if isinstance(action, Mapping) else as_action(action)
         sent = requested.copy()
         reasons: list[str] = []
         for i, (name, (lo, hi)) in enumerate(
@@ -394,7 +397,7 @@ class UR5Robotiq(Robot):
                 except Exception as exc:
                     logger.error("could not stop the gripper: %s", exc)
             raise
-        return action_to_dict(report.sent)
+        return robot_action_dict(report.sent)
 
     def _camera_image(self) -> np.ndarray:
         cam = self.cameras[self.config.camera_key]
@@ -426,7 +429,7 @@ class UR5Robotiq(Robot):
     def get_observation(self) -> RobotObservation:
         if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected; run connect() first")
-        obs: dict[str, Any] = action_to_dict(self.measured_state())
+        obs: dict[str, Any] = robot_action_dict(self.measured_state())
         obs[self.config.camera_key] = self._camera_image()
         publish(self, obs)  # the game teleoperator shows it (lerobot-record / lerobot-teleoperate)
         return obs
