@@ -54,6 +54,7 @@ def as_legacy_format(path: Path, post_enabled: bool) -> None:
     pre_file.write_text(json.dumps(pre, indent=2))
     config = json.loads((path / "config.json").read_text())
     config["output_to"] = "absolute" if post_enabled else "relative"
+    config.update(actor_components=1, hold_head=False)  # options of that format, since removed
     (path / "config.json").write_text(json.dumps(config, indent=2))
 
 
@@ -265,3 +266,22 @@ def test_a_robot_frame_and_a_task_name_reach_the_policy_as_its_own_inputs(
     np.testing.assert_array_equal(action, reference)
     with pytest.raises(ValueError, match="unknown dough task 'shape the dough'"):
         runner._select({**rollout_batch, "task": ["shape the dough"]})
+
+
+def test_a_checkpoint_that_used_a_removed_actor_option_is_refused_by_name(
+    checkpoints: dict[str, Path],
+) -> None:
+    from lerobot.configs.policies import PreTrainedConfig
+
+    path = checkpoints["legacy_relative_output"]
+    config = json.loads((path / "config.json").read_text())
+    assert PreTrainedConfig.from_pretrained(path).actor_components == 1  # the older format loads
+    for removed in ({"hold_head": True}, {"actor_components": 3}):
+        (path / "config.json").write_text(json.dumps({**config, **removed}))
+        try:
+            with pytest.raises(Exception) as info:  # draccus wraps the config's ValueError
+                PreTrainedConfig.from_pretrained(path)
+            chain = [info.value, info.value.__cause__, info.value.__context__]
+            assert any("removed actor option" in str(e) for e in chain if e is not None), chain
+        finally:
+            (path / "config.json").write_text(json.dumps(config))

@@ -109,6 +109,10 @@ class IQLConfig(PreTrainedConfig):
     # Read and ignored (kept so that older checkpoints' config.json still parse): the post-processor always
     # hands out absolute actions, adding observation.state back to the relative ones.
     output_to: str = OUTPUT_ABSOLUTE
+    # Removed options, read only so that older checkpoints' config.json still parse; a checkpoint that used
+    # them (a mixture actor, a hold head) is refused with the reason.
+    actor_components: int = 1
+    hold_head: bool = False
 
     # Output features of the goal-conditioned convolutional encoder (thesis 5.3: 16).
     encoder_feature_dim: int = 16
@@ -207,6 +211,12 @@ class IQLConfig(PreTrainedConfig):
             raise ValueError(f"deadband must lie in [0, 1), got {self.deadband}.")
         if self.ddpg_bc_alpha < 0:
             raise ValueError(f"ddpg_bc_alpha must be >= 0, got {self.ddpg_bc_alpha}.")
+        if self.actor_components != 1 or self.hold_head:
+            raise ValueError(
+                "this checkpoint uses a removed actor option "
+                f"(actor_components={self.actor_components}, hold_head={self.hold_head}): its actor head no "
+                "longer exists; retrain it with this version (one Gaussian, no hold head)."
+            )
         if self.output_to not in (OUTPUT_ABSOLUTE, OUTPUT_RELATIVE):
             raise ValueError(
                 f"output_to must be {OUTPUT_ABSOLUTE!r} or {OUTPUT_RELATIVE!r}, got {self.output_to!r}."
