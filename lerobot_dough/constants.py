@@ -40,6 +40,9 @@ GOAL_LINE_WIDTH: int = 3
 ACTION_NAMES: tuple[str, ...] = ("x", "y", "gamma", "d")
 ACTION_DIM: int = len(ACTION_NAMES)
 STATE_NAMES: tuple[str, ...] = ACTION_NAMES
+#: Suffix of a robot's position features (``x.pos``, ...): LeRobot's ``lerobot-rollout`` routes only robot floats
+#: ending in ``.pos`` / ``.vel`` to the policy and the recorded dataset.
+ROBOT_POSITION_SUFFIX: str = ".pos"
 #: Gripper orientation codes gamma and their angle about the tool axis in degrees.
 GAMMA_VALUES: tuple[int, ...] = (-1, 0, 1)
 GAMMA_TO_DEGREES: dict[int, float] = {-1: -90.0, 0: 0.0, 1: 90.0}

@@ -41,6 +41,7 @@ from lerobot_dough.constants import (
     GOAL_WIDTH,
     OBS_IMAGE,
     OBS_STATE,
+    ROBOT_POSITION_SUFFIX,
     SOURCE_CODES,
     STATE_NAMES,
 )
@@ -53,8 +54,6 @@ from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
 
-#: LeRobot's name suffix for a robot's position readings (``x.pos``); the vector names may carry it or not.
-POS_SUFFIX: str = ".pos"
 #: Prefix of a goal shape named as a task (``goal_block``), as ``--env.task`` names it.
 GOAL_TASK_PREFIX: str = "goal_"
 #: Separator of a goal shape and its x offset (``block@0.2``).
@@ -152,10 +151,10 @@ def vector_columns(names: list[str] | None, column: str, wanted: tuple[str, ...]
     names = [str(n) for n in (names or [])]
     index = []
     for key in wanted:
-        hits = [i for i, n in enumerate(names) if n in (key, key + POS_SUFFIX)]
+        hits = [i for i, n in enumerate(names) if n in (key, key + ROBOT_POSITION_SUFFIX)]
         if len(hits) != 1:
             raise DoughUserError(
-                f"{column} names {names}: expected each of {list(wanted)} (or {key}{POS_SUFFIX}) once, as the "
+                f"{column} names {names}: expected each of {list(wanted)} (or {key}{ROBOT_POSITION_SUFFIX}) once, as the "
                 "dough robots record them"
             )
         index.append(hits[0])

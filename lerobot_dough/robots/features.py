@@ -8,8 +8,8 @@ recorded dataset, and ``lerobot-record`` / ``lerobot-rollout`` turn them into on
 policy size, goal and reward columns, vector names ``x, y, gamma, d``).
 
 Data recorded with the stock tools before the ``.pos`` suffix (vector names ``x, y, gamma, d``) stays valid:
-:func:`vector_from_robot_dict`, :func:`state_from_observation` and :func:`dough_vector_order` accept both
-spellings, and the robots' ``send_action`` takes either key set.
+:func:`vector_from_robot_dict`, :func:`state_from_observation` and ``lerobot-dough label`` (``dataset.labelling.vector_columns``)
+accept both spellings, and the robots' ``send_action`` takes either key set.
 """
 
 from __future__ import annotations
@@ -19,17 +19,21 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from lerobot_dough.actions import InvalidActionError, as_action
-from lerobot_dough.constants import ACTION_NAMES, DISPLAY_IMAGE_HW, POLICY_IMAGE_SIZE, STATE_NAMES
+from lerobot_dough.constants import (
+    ACTION_NAMES,
+    DISPLAY_IMAGE_HW,
+    POLICY_IMAGE_SIZE,
+    ROBOT_POSITION_SUFFIX,
+    STATE_NAMES,
+)
 from lerobot_dough.reward.iou import resize_for_reward
 
 #: Observation key of the side-view camera image (display size, RGB uint8, HWC).
 CAMERA_KEY: str = "front"
-#: Suffix LeRobot's rollout requires of a robot's position features.
-POSITION_SUFFIX: str = ".pos"
 #: Action dict keys, in vector order (the dough vector names with LeRobot's position suffix).
-ACTION_KEYS: tuple[str, ...] = tuple(name + POSITION_SUFFIX for name in ACTION_NAMES)
+ACTION_KEYS: tuple[str, ...] = tuple(name + ROBOT_POSITION_SUFFIX for name in ACTION_NAMES)
 #: Absolute state dict keys, in vector order.
-STATE_KEYS: tuple[str, ...] = tuple(name + POSITION_SUFFIX for name in STATE_NAMES)
+STATE_KEYS: tuple[str, ...] = tuple(name + ROBOT_POSITION_SUFFIX for name in STATE_NAMES)
 #: The keys and vector names of stock recordings made before the suffix (still read everywhere).
 LEGACY_KEYS: tuple[str, ...] = ACTION_NAMES
 
@@ -82,17 +86,6 @@ def state_from_observation(observation: Mapping[str, object]) -> np.ndarray:
             return np.array([float(observation[k]) for k in keys], dtype=np.float32)  # type: ignore[arg-type]
     missing = [k for k in STATE_KEYS if k not in observation]
     raise KeyError(f"observation lacks state key(s) {missing}; expected {list(STATE_KEYS)}")
-
-
-def dough_vector_order(names: Sequence[str]) -> list[int]:
-    """Indices of ``x, y, gamma, d`` in a recorded vector's ``names`` (``x.pos`` ... or the older ``x`` ...)."""
-    names = list(names)
-    for keys in (ACTION_KEYS, LEGACY_KEYS):
-        if all(k in names for k in keys):
-            return [names.index(k) for k in keys]
-    raise ValueError(
-        f"vector names {names} are not a dough robot's; expected {list(ACTION_KEYS)} (or {list(LEGACY_KEYS)})"
-    )
 
 
 def policy_image(display_image: np.ndarray, size: int = POLICY_IMAGE_SIZE) -> np.ndarray:

@@ -11,7 +11,6 @@ from lerobot_dough.robots.features import (
     STATE_KEYS,
     dough_action_features,
     dough_observation_features,
-    dough_vector_order,
     robot_action_dict,
     state_from_observation,
     vector_from_robot_dict,
@@ -38,13 +37,6 @@ def test_both_key_sets_give_the_same_vector() -> None:
     np.testing.assert_array_equal(vector_from_robot_dict(old), vector)
     np.testing.assert_array_equal(state_from_observation({**new, "front": None}), vector.astype(np.float32))
     np.testing.assert_array_equal(state_from_observation({**old, "front": None}), vector.astype(np.float32))
-
-
-def test_recorded_vector_names_of_either_spelling() -> None:
-    assert dough_vector_order(["x.pos", "y.pos", "gamma.pos", "d.pos"]) == [0, 1, 2, 3]
-    assert dough_vector_order(["d", "gamma", "y", "x"]) == [3, 2, 1, 0]  # stock recordings before the suffix
-    with pytest.raises(ValueError, match="not a dough robot's"):
-        dough_vector_order(["shoulder_pan.pos", "elbow.pos"])
 
 
 def test_bad_dicts_name_the_problem() -> None:
