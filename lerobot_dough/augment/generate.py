@@ -56,6 +56,7 @@ from lerobot_dough.dataset.loading import load_dough_dataset
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
 from lerobot_dough.utils.errors import DoughUserError
 from lerobot_dough.utils.files import write_json_atomic
+from lerobot_dough.utils.resume import check_same_settings
 
 logger = logging.getLogger(__name__)
 
@@ -396,10 +397,12 @@ def augment(cfg: AugmentConfig) -> Path:
     plan_file = parts_root / "plan.json"
     if rank == 0 and _plan_replaceable(plan_file, plan, parts_root):
         write_json_atomic(plan_file, plan, indent=1)
-    elif plan_file.exists() and _read_plan(plan_file) != plan:
-        raise DoughUserError(
-            f"{parts_root} holds parts generated with other settings ({plan_file}): rerun with those settings "
-            f"to resume, or delete {parts_root} to start over"
+    else:  # the one resume check of every command (a shard that starts before shard 0 wrote the plan: none)
+        check_same_settings(
+            _read_plan(plan_file),
+            plan,
+            f"{parts_root} holds parts generated ({plan_file})",
+            f"rerun with those settings to resume, or delete {parts_root} to start over",
         )
     helpers = None
     if cfg.workers > 1 and not cfg.merge_only:

@@ -32,8 +32,9 @@ from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
 from lerobot_dough.utils.configs import config_names, load_presets
-from lerobot_dough.utils.errors import CollectSettingsError
+from lerobot_dough.utils.errors import CollectSettingsError, DoughUserError
 from lerobot_dough.utils.files import write_json_atomic
+from lerobot_dough.utils.resume import check_same_settings, read_settings
 
 if TYPE_CHECKING:
     from lerobot_dough.envs.sim_cell import SimulatedCell
@@ -380,13 +381,14 @@ def check_resume(cfg: CollectConfig, root: Path) -> None:
         )
     recorded = _read_settings(base / SETTINGS_FILE) or _read_settings(root / MERGED_MARKER)
     if recorded is not None:
-        diff = {k: (recorded.get(k), v) for k, v in settings.items() if recorded.get(k) != v}
-        if diff:
-            named = ", ".join(f"{k}: recorded {old!r}, now {new!r}" for k, (old, new) in diff.items())
-            raise CollectSettingsError(
-                f"{base} holds a collection recorded with other settings ({named}). To resume it, rerun with "
-                f"{_flags(recorded)}; for a new collection, choose another --root."
-            )
+        check_same_settings(
+            {k: recorded.get(k) for k in settings},  # what this version records
+            settings,
+            f"{base} holds a collection recorded",
+            f"to resume it, rerun with {_flags(recorded)}; for a new collection, choose another --root.",
+            error=CollectSettingsError,
+            shown=len(settings),
+        )
     elif base.is_dir() and any(_recorded(s) for s in base.glob("worker-*")):
         logger.warning(
             "%s was recorded before collect kept its settings: resuming it with %s, unchecked",
@@ -396,19 +398,10 @@ def check_resume(cfg: CollectConfig, root: Path) -> None:
 
 
 def _read_settings(path: Path) -> dict[str, Any] | None:
-    if not path.is_file():
-        return None
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise CollectSettingsError(
-            f"{path} is not valid JSON ({err}); restore it, or collect into another --root"
-        ) from None
-    if not isinstance(data, dict):
-        raise CollectSettingsError(
-            f"{path} should hold a JSON object; restore it, or collect into another --root"
-        )
-    return data
+        return read_settings(path, "restore it, or collect into another --root")
+    except DoughUserError as err:
+        raise CollectSettingsError(str(err)) from None
 
 
 def _describe(root: Path) -> str:

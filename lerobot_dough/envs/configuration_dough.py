@@ -207,28 +207,34 @@ class DoughEnvConfig(EnvConfig):
         return PolicyProcessorPipeline(steps=[rename]), PolicyProcessorPipeline(steps=[])
 
 
-def _cli_value(args: Sequence[str], name: str) -> str | None:
-    """The value of ``--name=value`` / ``--name value`` in ``args``; the last one wins, as in the parser."""
-    option, value = f"--{name}", None
-    for i, arg in enumerate(args):
-        if arg.startswith(option + "="):
-            value = arg.removeprefix(option + "=")
-        elif arg == option and i + 1 < len(args) and not args[i + 1].startswith("--"):
-            value = args[i + 1]
-    return value
+#: The flags the env reads from its command line (see ``metrics_output``).
+_FLAGS = ("env.type", "output_dir", "eval.n_episodes", "config_path")
+
+
+def _cli_values(args: Sequence[str]) -> dict[str, str | None]:
+    """``--name=value`` / ``--name value`` of :data:`_FLAGS` in ``args``, parsed as draccus's argparse parser
+    parses them (the last of repeated flags wins); every other argument is left alone."""
+    import argparse
+
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    for name in _FLAGS:
+        parser.add_argument(f"--{name}", dest=name)
+    known, _ = parser.parse_known_args(list(args))
+    return vars(known)
 
 
 def _setting(args: Sequence[str], name: str) -> str | None:
     """``--name`` from ``args``, else from their ``--config_path`` file: the command line wins, as in the parser."""
-    value = _cli_value(args, name)
-    config_path = _cli_value(args, "config_path")
+    from lerobot_dough.utils.configs import read_config
+    from lerobot_dough.utils.errors import DoughUserError
+
+    values = _cli_values(args)
+    value, config_path = values[name], values["config_path"]
     if value is not None or not config_path:
         return value
-    import yaml
-
     try:
-        data = yaml.safe_load(Path(config_path).read_text())  # YAML or JSON (a subset of YAML)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        data: object = read_config(Path(config_path))  # YAML or JSON, as the parser reads it
+    except DoughUserError:
         return None  # the parser reports what is wrong with the file
     for key in name.split("."):
         if not isinstance(data, dict) or key not in data:

@@ -15,6 +15,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from lerobot_dough.utils.configs import read_config
 from lerobot_dough.utils.errors import DoughUserError
 
 log = logging.getLogger(__name__)
@@ -51,21 +52,7 @@ def _lerobot_train_only() -> tuple[set[str], set[str]]:
 def _load(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise DoughUserError(f"--config_path={path}: no such file")
-    text = path.read_text()
-    try:
-        if path.suffix in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except ValueError as err:  # json.JSONDecodeError and yaml.YAMLError both derive from ValueError
-        raise DoughUserError(
-            f"--config_path={path}: not valid {path.suffix.lstrip('.') or 'JSON'} ({err})"
-        ) from None
-    if not isinstance(data, dict):
-        raise DoughUserError(f"--config_path={path}: the file must hold a mapping of settings")
-    return data
+    return read_config(path)
 
 
 def translate_config(data: dict[str, Any], where: str) -> dict[str, Any]:
@@ -94,28 +81,19 @@ def normalize_args(argv: list[str]) -> tuple[list[str], tempfile.TemporaryDirect
     """``argv`` with ``--policy.type`` checked and removed and a ``--config_path`` file translated.
 
     Returns the arguments for the parser and the temporary folder holding a translated config (the caller
-    keeps it until parsing is done).
+    keeps it until parsing is done). The flags are found as LeRobot's own parser finds ``--policy.path``.
     """
-    out: list[str] = []
+    from lerobot.configs.parser import filter_arg, parse_arg
+
     tmp: tempfile.TemporaryDirectory | None = None
-    args = iter(argv)
-    for arg in args:
-        key, eq, value = arg.partition("=")
-        if key in ("--policy.type", "--config_path") and not eq:
-            value = next(args, "")  # the "--flag value" form
-        if key == "--policy.type":
-            _check_type(value, "--policy.type")
-            continue
-        if key == "--feature_cache_dir":  # its earlier name
-            out.append(f"--cache_dir{eq}{value}")
-            continue
-        if key == "--config_path":
-            path = Path(value)
-            data = translate_config(_load(path), f"--config_path={path}")
-            tmp = tempfile.TemporaryDirectory(prefix="dough-train-config-")
-            translated = Path(tmp.name) / "train_config.json"
-            translated.write_text(json.dumps(data))
-            out.append(f"--config_path={translated}")
-            continue
-        out.append(arg)
-    return out, tmp
+    if (policy_type := parse_arg("policy.type", argv)) is not None:
+        _check_type(policy_type, "--policy.type")
+        argv = filter_arg("policy.type", argv)
+    if (config_path := parse_arg("config_path", argv)) is not None:
+        path = Path(config_path)
+        data = translate_config(_load(path), f"--config_path={path}")
+        tmp = tempfile.TemporaryDirectory(prefix="dough-train-config-")
+        translated = Path(tmp.name) / "train_config.json"
+        translated.write_text(json.dumps(data))
+        argv = [f"--config_path={translated}", *filter_arg("config_path", argv)]
+    return list(argv), tmp

@@ -67,3 +67,28 @@ def test_a_bad_crop_scale_is_refused_and_leaves_nothing_that_blocks_the_fix(
     )
     augment(cfg)
     assert load_dough_dataset("local/crop", root=out).num_episodes == 6
+
+
+def test_parts_finished_under_other_settings_are_refused_with_the_difference(
+    toy_root: Path, tmp_path: Path
+) -> None:
+    import pytest
+
+    from lerobot_dough.utils.errors import DoughUserError
+
+    out = tmp_path / "crop"
+    parts = tmp_path / "crop.parts"
+    parts.mkdir()
+    (parts / "plan.json").write_text(json.dumps({"config": {"crop_scale_min": 0.5, "seed": 3}}))
+    (parts / "part-00000.done.json").write_text("{}")  # a finished part: the plan stays
+    cfg = AugmentConfig(
+        source_repo_id="local/toy",
+        source_root=str(toy_root),
+        output_repo_id="local/crop",
+        output_root=str(out),
+    )
+    with pytest.raises(
+        DoughUserError, match=r"holds parts generated .*config\.seed: recorded 3, now 0.*to start over"
+    ):
+        augment(cfg)
+    assert json.loads((parts / "plan.json").read_text())["config"]["seed"] == 3  # left as it was

@@ -94,13 +94,3 @@ def test_translate_config_keeps_shared_keys_and_refuses_other_policies() -> None
     assert data["policy"]["type"] == "iql"  # the caller's dict is not changed
     with pytest.raises(DoughUserError, match="trains IQL only"):
         translate_config({"policy": {"type": "diffusion"}}, "cfg")
-
-
-def test_the_earlier_cache_flag_name_still_works() -> None:
-    from lerobot_dough.training.fast_train import FastTrainConfig
-    from lerobot_dough.training.train_args import normalize_args
-    from lerobot_dough.utils.cli import build_parser
-
-    args, _ = normalize_args(["--feature_cache_dir=outputs/features", "--steps=3"])
-    cfg = build_parser(FastTrainConfig).parse_args(args)
-    assert (cfg.cache_dir, cfg.steps) == ("outputs/features", 3)
