@@ -43,7 +43,7 @@ from lerobot_dough.augment.model_aug import ModelAugConfig, ModelAugmenter
 from lerobot_dough.augment.unet import widen_model
 from lerobot_dough.augment.world_model import WorldModel, WorldModelConfig
 from lerobot_dough.dataset.loading import load_dough_dataset
-from lerobot_dough.dataset.splits import choose_test_episodes
+from lerobot_dough.dataset.splits import SPLIT_SEED, TEST_FRACTION, choose_test_episodes
 from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
@@ -101,8 +101,9 @@ class TrainWorldModelConfig:
     eval_every: int = 100
     #: Stop each model's training after this many seconds (0 = no limit).
     time_budget_s: float = 0.0
-    #: Fraction of episodes held out for testing when neither --test_episodes nor a split file is given.
-    test_fraction: float = 0.17
+    #: Fraction of episodes held out for testing when neither --test_episodes nor a split file is given (the
+    #: thesis's 20 of 116, drawn with the fixed split seed, as the policy trainer).
+    test_fraction: float = TEST_FRACTION
     #: Test episodes; default: the dataset's meta/dough_splits.json, else a seeded --test_fraction hold-out.
     test_episodes: list[int] | None = None
     #: Fine-tune U_theta from this world_model.safetensors (or an older world_model.pt): its architecture and
@@ -115,7 +116,7 @@ class TrainWorldModelConfig:
     k: int = 20
     #: Torch device for training ("cpu", "cuda", "cuda:0", ...).
     device: str = "cpu"
-    #: Seed of the hold-out split, the initialisation and the batches.
+    #: Seed of the initialisation and the batches.
     seed: int = 0
 
 
@@ -124,8 +125,8 @@ def split_episodes(
 ) -> tuple[list[int], list[int], str]:
     """(train, test, where the split came from) of ``n`` episodes by the shared rule
     (``dataset.splits.choose_test_episodes``): ``--test_episodes``, else the dataset's split file under ``root``,
-    else a ``--test_fraction`` hold-out seeded by ``--seed``."""
-    return choose_test_episodes(range(n), cfg.test_episodes, root, cfg.test_fraction, cfg.seed)
+    else a ``--test_fraction`` hold-out seeded by ``SPLIT_SEED`` (not ``--seed``: every seed holds out the same)."""
+    return choose_test_episodes(range(n), cfg.test_episodes, root, cfg.test_fraction, SPLIT_SEED)
 
 
 @dataclass

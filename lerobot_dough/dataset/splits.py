@@ -4,7 +4,8 @@ The split is stored next to the dataset as ``meta/dough_splits.json`` so that ev
 world-model evaluation, the experiment pipeline) uses the same held-out episodes. The thesis holds out 20 test
 episodes of about 116; smaller datasets hold out the same fraction (at least one episode), stratified by goal
 (the task string) so each goal is represented. :func:`choose_test_episodes` is the one rule by which both
-trainers pick their test episodes: the flag, else this file, else a seeded fraction.
+trainers pick their test episodes: the flag, else this file, else the same fraction (``TEST_FRACTION``) drawn
+with ``SPLIT_SEED``. ``collect`` writes the file; the experiment reads it.
 
 Keyframes are frames whose action is semantically clear (a dent, a cut, a grip), flagged by the scripted
 demonstrator in the ``keyframe`` column; :func:`keyframe_indices` finds their rows. The keyframe evaluation set
@@ -32,6 +33,10 @@ SPLITS_FILE = "meta/dough_splits.json"
 #: The thesis's dataset: 116 episodes (7250 transitions) of which 20 are held out.
 THESIS_EPISODES: int = 116
 THESIS_TEST_EPISODES: int = 20
+#: The trainers' hold-out without a split file or explicit test episodes: the thesis's share of test episodes,
+#: drawn with one fixed seed, so that every training seed (and both trainers) holds out the same episodes.
+TEST_FRACTION: float = THESIS_TEST_EPISODES / THESIS_EPISODES
+SPLIT_SEED: int = 0
 
 
 def _episode_tasks(ds: LeRobotDataset) -> dict[int, str]:

@@ -51,7 +51,7 @@ from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK, PRETR
 from lerobot.utils.random_utils import set_seed
 from tqdm import tqdm
 
-from lerobot_dough.dataset.splits import choose_test_episodes
+from lerobot_dough.dataset.splits import SPLIT_SEED, TEST_FRACTION, choose_test_episodes
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.modeling_iql import IQLPolicy
 from lerobot_dough.training.data import FastDatasetConfig, open_dataset
@@ -66,10 +66,6 @@ from lerobot_dough.training.replay_buffer import ReplayBuffer
 from lerobot_dough.training.train_step import TrainStep
 
 logger = logging.getLogger(__name__)
-
-#: Seed of the random hold-out without --test_episodes or a split file: fixed, not --seed, so that runs with
-#: different seeds are measured on the same episodes.
-SPLIT_SEED = 0
 
 
 @dataclass
@@ -96,8 +92,8 @@ class FastTrainConfig:
     #: seeded random ``test_fraction`` of the episodes.
     test_episodes: list[int] = field(default_factory=list)
     #: Fraction of the episodes held out (random, the same for every --seed) without --test_episodes or a split
-    #: file; 0 = none.
-    test_fraction: float = 0.1
+    #: file (the thesis's 20 of 116, as train-world-model); 0 = none.
+    test_fraction: float = TEST_FRACTION
     #: Frame indices evaluated separately as keyframes (thesis appendix Fig. 5); empty = the frames flagged in
     #: the dataset's ``keyframe`` column, if it has one.
     keyframes: list[int] = field(default_factory=list)

@@ -92,3 +92,16 @@ def test_choose_test_episodes_refuses_unknown_episodes_and_an_empty_training_set
         choose_test_episodes(range(3), [0, 1, 2])
     with pytest.raises(DoughUserError, match=r"fraction must lie in \[0, 1\)"):
         choose_test_episodes(range(3), fraction=1.0)
+
+
+def test_both_trainers_hold_out_the_same_episodes_without_a_split_file() -> None:
+    """One fallback rule: the thesis's share of the episodes, one fixed seed, whatever each run's --seed."""
+    from lerobot_dough.augment.train_models import TrainWorldModelConfig, split_episodes
+    from lerobot_dough.dataset.splits import SPLIT_SEED, TEST_FRACTION
+    from lerobot_dough.training.fast_train import FastTrainConfig
+
+    assert FastTrainConfig().test_fraction == TrainWorldModelConfig().test_fraction == TEST_FRACTION
+    policy_rule = choose_test_episodes(range(116), None, None, FastTrainConfig().test_fraction, SPLIT_SEED)
+    for seed in (0, 5):
+        assert split_episodes(116, TrainWorldModelConfig(seed=seed)) == policy_rule
+    assert len(policy_rule[1]) == 20  # the thesis's 20 of 116
