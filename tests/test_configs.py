@@ -3,6 +3,7 @@ installed wheel carries them. The configs run through the stock scripts in tests
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -18,57 +19,52 @@ import yaml
 from lerobot_dough.constants import CONFIGS_DIR
 from lerobot_dough.dataset import collect
 from lerobot_dough.experiment import pipeline
+from lerobot_dough.experiment.settings import Presets
 from lerobot_dough.sim.config import CellConfig
 from lerobot_dough.utils import configs
 from lerobot_dough.utils.cli import build_parser
 from lerobot_dough.utils.errors import DoughUserError
 
 ROOT = Path(__file__).parents[1]
-#: Every preset as the code defined it before the presets moved into configs/ (written by that code): the
-#: experiment presets with their stage-record settings, the collect sizes and the simulator fidelities.
-REFERENCE = json.loads((Path(__file__).parent / "preset_reference.json").read_text())
+#: A fingerprint of every packaged preset (sha256 of its values as settings.json records them): a preset that
+#: changes, in its file or through a default of a stage's config, fails here. Experiment folders made with the
+#: earlier preset then no longer resume (their settings.json differs); if the change is meant, put the new
+#: fingerprint that the failure names here.
+FINGERPRINTS = json.loads((Path(__file__).parent / "preset_fingerprints.json").read_text())
 
 
-def _as_json(value: object) -> object:
-    return json.loads(json.dumps(value, default=str))  # as settings.json holds it: tuples become lists
+def _fingerprint(value: object) -> str:
+    text = json.dumps(value, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _typed(value: object) -> object:
-    """``value`` with the type of every leaf, so that 30 and 30.0, or 1 and True, count as different."""
-    if isinstance(value, dict):
-        return [(k, _typed(v)) for k, v in value.items()]
-    if isinstance(value, list | tuple):
-        return [_typed(v) for v in value]
-    return (type(value).__name__, value)
+def _preset_values() -> dict[str, dict[str, object]]:
+    return {
+        "experiment": {n: pipeline.resume_settings(n, 0, pipeline.PRESETS[n]) for n in pipeline.PRESETS},
+        "collect": {n: asdict(p) for n, p in collect.PRESETS.items()},
+        "sim": {n: asdict(CellConfig.preset(n)) for n in collect.FIDELITIES},
+    }
 
 
-@pytest.mark.parametrize("name", sorted(REFERENCE["experiment"]))
-def test_an_experiment_preset_from_its_file_has_the_settings_it_had_in_code(name: str) -> None:
-    # A failure here means experiment folders made with the earlier preset no longer resume (settings.json
-    # differs): if the change is meant, rewrite preset_reference.json.
-    ref = REFERENCE["experiment"][name]
-    preset = pipeline.PRESETS[name]
-    assert _typed(_as_json(asdict(preset))) == _typed(ref["preset"])
-    settings = pipeline.resume_settings(pipeline.ExperimentConfig(preset=name), preset)
-    assert _typed(_as_json(settings)) == _typed(ref["resume_settings"])
-
-
-def test_collect_and_simulator_presets_from_their_files_have_the_values_they_had_in_code() -> None:
-    assert list(collect.PRESETS) == list(REFERENCE["collect"])
-    for name, ref in REFERENCE["collect"].items():
-        assert asdict(collect.PRESETS[name]) == ref
-        cfg = collect.CollectConfig(preset=name)
-        assert (cfg.sessions, cfg.step_limit) == (ref["sessions"], ref["max_steps"])
-        assert cfg.recording_settings()["fidelity"] == ref["fidelity"]
-    assert sorted(collect.FIDELITIES) == sorted(REFERENCE["sim"])
-    for name, ref in REFERENCE["sim"].items():
-        assert _typed(asdict(CellConfig.preset(name))) == _typed(ref)
-    # Overrides still apply on top, and every call gets its own copy.
+def test_every_preset_keeps_its_fingerprint() -> None:
+    values = _preset_values()
+    found = {kind: {n: _fingerprint(v) for n, v in presets.items()} for kind, presets in values.items()}
+    changed = [
+        f"{k}/{n}: {found[k][n]}" for k in found for n in found[k] if FINGERPRINTS[k].get(n) != found[k][n]
+    ]
+    assert not changed and found == FINGERPRINTS, (
+        f"presets changed (new fingerprints: {changed}): folders made with the earlier ones no longer resume"
+    )
+    # Overrides still apply on top of a simulator preset, and every call gets its own copy.
     fast = CellConfig.preset("fast", grid_res=50)
-    assert (fast.grid_res, fast.dt) == (50, REFERENCE["sim"]["fast"]["dt"])
-    assert CellConfig.preset("fast").grid_res == REFERENCE["sim"]["fast"]["grid_res"]
+    assert fast.grid_res == 50 and fast.dt == CellConfig.preset("fast").dt
+    assert CellConfig.preset("fast").grid_res != 50
     with pytest.raises(ValueError, match="unknown fidelity 'turbo'; choose one of"):
         CellConfig.preset("turbo")  # type: ignore[arg-type]
+    for name, preset in collect.PRESETS.items():
+        cfg = collect.CollectConfig(preset=name)
+        assert (cfg.sessions, cfg.step_limit) == (preset.sessions, preset.max_steps)
+        assert cfg.recording_settings()["fidelity"] == preset.fidelity
 
 
 def test_the_top_level_configs_folder_is_the_packaged_one() -> None:
@@ -89,16 +85,16 @@ def test_preset_and_config_path_read_the_same_file_and_flags_change_one_setting(
     by_name = _parse(["--preset=study"])
     by_file = _parse([f"--config_path={CONFIGS_DIR / 'experiment' / 'study.yaml'}"])
     assert by_name.settings == by_file.settings == study and by_name.preset == by_file.preset == "study"
-    assert pipeline.resume_settings(by_file, by_file.settings) == pipeline.resume_settings(
-        pipeline.ExperimentConfig(preset="study"), study
-    )
     assert _parse([]).settings == pipeline.PRESETS["quick"]  # the default preset
-    # docs/experiment.md's flags: each changes one setting; a mapping is merged key by key, as draccus merges
-    # a config file and the command line.
-    flags = ["--settings.iql_steps=500", "--settings.seeds=[0,1]", "--settings.iql_options={discount: 0.95}"]
+    # docs/experiment.md's flags: each changes one setting of the tree, the rest of its section stays.
+    flags = ["--settings.train.steps=500", "--settings.seeds=[0,1]", "--settings.train.policy.discount=0.95"]
     cfg = _parse(["--preset", "study", *flags])
-    options = {**study.iql_options, "discount": 0.95}
-    assert cfg.settings == replace(study, iql_steps=500, seeds=(0, 1), iql_options=options)
+    policy = replace(study.train.policy, discount=0.95)
+    assert cfg.settings == replace(study, train=replace(study.train, steps=500, policy=policy), seeds=(0, 1))
+    # The CPU presets share their policy settings (configs/experiment/shared/iql_cpu.yaml); each adds its own.
+    quick = pipeline.PRESETS["quick"]
+    assert quick.train.policy == study.train.policy and quick.train.policy.deadband > 0
+    assert quick.train.policy.freeze_encoder and quick.device == "cpu"
 
 
 @pytest.mark.parametrize(
@@ -107,6 +103,7 @@ def test_preset_and_config_path_read_the_same_file_and_flags_change_one_setting(
         (["--preset=bogus"], "--preset must be one of ['quick', 'study', 'thesis'], got 'bogus'"),
         (["--settings.variants=[src,crop2]"], "variants ['crop2'] are not among"),
         (["--settings.pretrain_on=all"], "pretrain_on must be 'src' or 'each', got 'all'"),
+        (["--settings.train.output_dir=x"], "train.output_dir is set by the experiment itself"),
         (["--preset=study", "--variants=[model9]"], "--variants: ['model9'] not among preset 'study''s"),
     ],
 )
@@ -133,42 +130,51 @@ def configs_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def _edit(path: Path, edit) -> None:
-    data = yaml.safe_load(path.read_text())
+    """Edit a config file's values (its ``!include`` blocks written out in place)."""
+    data = configs.read_config(path)
     edit(data)
     path.write_text(yaml.safe_dump(data))
 
 
 def test_a_preset_is_its_file_a_key_per_field(configs_copy: Path) -> None:
     study = configs_copy / "experiment" / "study.yaml"
-    _edit(study, lambda d: d["settings"]["iql_options"].update(discount=0.8))
-    _edit(study, lambda d: d["settings"].update(eval_seed=7))  # a field the file left at its default
+    shared = configs_copy / "experiment" / "shared" / "iql_cpu.yaml"
+    _edit(shared, lambda d: d.update(discount=0.8))  # both CPU presets include it
+    text = study.read_text()  # a field the file left out (the file keeps its include)
+    study.write_text(text.replace("  evaluate:\n", "  evaluate:\n    save_gifs: false\n"))
     _edit(configs_copy / "collect" / "quick.yaml", lambda d: d.update(max_steps=3))
-    presets = pipeline._load_presets()
+    before = {n: pipeline.PRESETS[n] for n in ("quick", "study")}
+    presets = Presets()
+    policy = replace(before["study"].train.policy, discount=0.8)
     assert presets["study"] == replace(
-        pipeline.PRESETS["study"],
-        iql_options={**pipeline.PRESETS["study"].iql_options, "discount": 0.8},
-        eval_seed=7,
+        before["study"],
+        train=replace(before["study"].train, policy=policy),
+        evaluate=replace(before["study"].evaluate, save_gifs=False),
     )
-    assert presets["quick"] == pipeline.PRESETS["quick"]
+    assert presets["quick"].train.policy == policy
     assert configs.load_presets("collect", collect.CollectPreset)["quick"].max_steps == 3
 
 
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda d: d["settings"].update(iql_step=5), "The fields `iql_step` are not valid for Preset"),
-        (lambda d: d["settings"].pop("iql_steps"), "Missing required field(s) `iql_steps`"),
-        (lambda d: d["settings"].update(iql_steps="many"), "Couldn't parse 'many' into an int"),
+        (
+            lambda d: d["settings"]["train"].update(step=5),
+            "The fields `step` are not valid for FastTrainConfig",
+        ),
+        (lambda d: d["settings"]["train"].update(steps="many"), "Couldn't parse 'many' into an int"),
         (lambda d: d.update(preset="other"), "must hold 'preset: study' and a 'settings:' mapping"),
-        (lambda d: d["settings"].update(model_reproject="some"), "model_reproject must be none | all"),
+        (lambda d: d["settings"]["augment"].update(reproject="some"), "augment.reproject must be none | all"),
+        (lambda d: d["settings"]["collect"].update(seed=3), "collect.seed is set by the experiment itself"),
+        (lambda d: d["settings"]["collect"].update(preset="huge"), "--preset must be one of"),
     ],
-    ids=["unknown-key", "missing-key", "bad-type", "wrong-name", "bad-value"],
+    ids=["unknown-key", "bad-type", "wrong-name", "bad-value", "set-by-the-experiment", "nested-refusal"],
 )
 def test_a_bad_preset_file_is_named_with_the_problem(configs_copy: Path, edit, message: str) -> None:
     path = configs_copy / "experiment" / "study.yaml"
     _edit(path, edit)
     with pytest.raises(DoughUserError) as err:
-        pipeline._load_presets()
+        Presets()["study"]
     assert str(path) in str(err.value) and message in str(err.value)
 
 
@@ -196,7 +202,7 @@ def test_the_configs_ship_in_the_wheel_and_load_from_an_installed_package(tmp_pa
         "from lerobot_dough.experiment.pipeline import PRESETS\n"
         "from lerobot_dough.dataset.collect import PRESETS as COLLECT\n"
         "from lerobot_dough.utils.configs import config_file\n"
-        "print(json.dumps([lerobot_dough.__file__, PRESETS['study'].iql_steps, COLLECT['thesis'].sessions,\n"
+        "print(json.dumps([lerobot_dough.__file__, PRESETS['study'].train.steps, COLLECT['thesis'].sessions,\n"
         "                  str(config_file('train', 'iql'))]))\n"
     )
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "site"), "OMP_NUM_THREADS": "1"}
@@ -214,5 +220,8 @@ def test_the_configs_ship_in_the_wheel_and_load_from_an_installed_package(tmp_pa
     assert proc.returncode == 0, proc.stderr[-3000:]
     module, iql_steps, sessions, iql_config = json.loads(proc.stdout.splitlines()[-1])
     assert Path(module).is_relative_to(tmp_path / "site")  # the unpacked wheel, not the checkout
-    assert (iql_steps, sessions) == (pipeline.PRESETS["study"].iql_steps, collect.PRESETS["thesis"].sessions)
+    assert (iql_steps, sessions) == (
+        pipeline.PRESETS["study"].train.steps,
+        collect.PRESETS["thesis"].sessions,
+    )
     assert Path(iql_config).is_file() and Path(iql_config).is_relative_to(tmp_path / "site")

@@ -360,17 +360,33 @@ SMALL_TRAIN = [
 #: The tiny experiment of tests/experiment/test_pipeline.py, as flags over the documented quick config, plus
 #: two ACT steps (through configs/train/act.yaml).
 TINY_EXPERIMENT = {
-    "collect_episodes": 2,
-    "collect_max_steps": 2,
-    "practice_episodes": 0,
-    "pretrain_epochs": 1,
-    "iql_steps": 4,
-    "iql_batch": 8,
-    "iql_eval_freq": 0,
+    "collect.num_episodes": 2,
+    "collect.max_steps": 2,
+    "collect.practice_episodes": 0,
+    "pretrain.epochs": 1,
+    "train.steps": 4,
+    "train.batch_size": 8,
+    "train.eval_freq": 0,
     "bc_steps": 2,
     "act_steps": 2,
-    "tasks": ("dent",),
+    "evaluate.tasks": ["dent"],
 }
+
+
+def _changed(config, changes: dict[str, object]):
+    """``config`` with ``changes`` (dotted paths into its nested configs) made, as the flags make them."""
+    from dataclasses import replace
+
+    nested: dict[str, dict[str, object]] = {}
+    top = {}
+    for path, value in changes.items():
+        head, _, rest = path.partition(".")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            top[head] = value
+    top |= {head: _changed(getattr(config, head), inner) for head, inner in nested.items()}
+    return replace(config, **top)
 
 
 def _readme_config_commands() -> dict[str, list[str]]:
@@ -473,8 +489,6 @@ def test_readme_act_config_trains_with_lerobot_train(collected: Path, tmp_path: 
 def test_readme_experiment_config_runs_and_resumes_as_its_preset(tmp_path: Path) -> None:
     """The documented --config_path run (tiny sizes as flags), then --preset=quick with the same flags resumes it:
     the file and the preset name are one set of settings."""
-    from dataclasses import replace
-
     from lerobot_dough.experiment import pipeline
 
     cwd = _checkout_like(tmp_path)
@@ -489,9 +503,7 @@ def test_readme_experiment_config_runs_and_resumes_as_its_preset(tmp_path: Path)
     assert {"collect", "pretrain", "iql_src_s0", "bc_s0", "act", "evaluate"} <= set(stages)
     results = json.loads((out / "evaluate" / "results.json").read_text())
     assert {"iql_src_s0", "bc_s0", "act", "scripted"} <= {r["policy"] for r in results}
-    expected = pipeline.resume_settings(
-        pipeline.ExperimentConfig(preset="quick"), replace(pipeline.PRESETS["quick"], **TINY_EXPERIMENT)
-    )
+    expected = pipeline.resume_settings("quick", 0, _changed(pipeline.PRESETS["quick"], TINY_EXPERIMENT))
     assert json.loads((out / "settings.json").read_text()) == json.loads(json.dumps(expected))
 
     proc = _ok(run_dough(["experiment", "--preset=quick", *flags], cwd, timeout=600))

@@ -1,14 +1,116 @@
-"""Tables 6.3 / 6.4 (markdown + CSV, best per column in bold) and Fig. 6.8 (IoU improvement over time)."""
+"""Tables 6.3 / 6.4 (markdown + CSV, best learned value per column in bold) and Fig. 6.8 (IoU improvement over
+time): the one writer of the evaluation's tables, for ``lerobot-dough evaluate``'s files and the experiment's
+``report.md`` (``summary.py``) alike.
+
+A table's row is a group of runs that differ only in their training seed (``iql_crop3_s0`` .. ``iql_crop3_s2``
+of ``iql_crop3``; the experiment passes ``groups``, run -> group): a group's number for a task is the mean over
+its seeds of each seed's mean over attempts, and its interval is Student's t over the seeds. A group with one
+member (``scripted``) gets its interval over attempts instead. Without ``groups`` (a standalone evaluation), a
+name ``<group>_s<k>`` is read as seed k of its group.
+"""
 
 from __future__ import annotations
 
 import csv
+import math
+import re
+from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from lerobot_dough.reward.metrics import AttemptResult, improvement_band, mean_table
+
+#: Two-sided 95 % quantiles of Student's t by degrees of freedom (1..30); above that, the normal 1.96.
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+        2.045, 2.042)  # fmt: skip
+_SEED = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
+#: Rows that are references, not learned policies: the tasks' scripts and the simulator oracle (it plans on the
+#: simulator's state). They get no bold and no sentence of their own.
+REFERENCES: tuple[str, ...] = ("scripted", "oracle")
+
+
+def ci95(values: list[float]) -> tuple[float, float]:
+    """(mean, half-width of the 95 % t-interval); the half-width is nan for fewer than two values."""
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.size == 0:
+        return float("nan"), float("nan")
+    if arr.size < 2:
+        return float(arr.mean()), float("nan")
+    dof = arr.size - 1
+    t = _T95[dof - 1] if dof <= len(_T95) else 1.96
+    return float(arr.mean()), float(t * arr.std(ddof=1) / math.sqrt(arr.size))
+
+
+def group_of(policy: str, groups: dict[str, str] | None = None) -> str:
+    """The group (report row) of a policy: from ``groups`` when given, else from a ``_s<k>`` suffix."""
+    if groups is not None:
+        return groups.get(policy, policy)
+    m = _SEED.match(policy)
+    return m.group("group") if m else policy
+
+
+def fmt_interval(mean: float, half: float) -> str:
+    """``+m.mmm ± h.hhh`` (``+m.mmm`` without an interval)."""
+    return f"{mean:+.3f}" if math.isnan(half) else f"{mean:+.3f} ± {half:.3f}"
+
+
+def seed_table(
+    rows: list[dict], metric: str, groups: dict[str, str] | None = None
+) -> tuple[list[str], dict[str, dict[str, tuple[float, float]]]]:
+    """tasks, and group -> task (and "Sum") -> (mean, 95 % half-width) of ``metric``."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    per_run: dict[str, dict[str, dict[str, list[float]]]] = defaultdict(
+        lambda: defaultdict(lambda: defaultdict(list))
+    )
+    for r in rows:
+        per_run[group_of(r["policy"], groups)][r["policy"]][r["task"]].append(float(r[metric]))
+    out: dict[str, dict[str, tuple[float, float]]] = {}
+    for group, runs in per_run.items():
+        cells: dict[str, tuple[float, float]] = {}
+        if len(runs) > 1:  # interval over seeds
+            for task in tasks:
+                cells[task] = ci95([float(np.mean(v[task])) for v in runs.values() if task in v])
+            cells["Sum"] = ci95([sum(float(np.mean(v[t])) for t in tasks if t in v) for v in runs.values()])
+        else:  # one run: interval over its attempts
+            (only,) = runs.values()
+            for task in tasks:
+                cells[task] = ci95(only.get(task, []))
+            counts = {len(only[t]) for t in tasks if t in only}
+            if len(counts) == 1:  # attempt a of every task: one sum each
+                (n,) = counts
+                cells["Sum"] = ci95([sum(only[t][a] for t in tasks if t in only) for a in range(n)])
+            else:  # tasks with other numbers of attempts: the sum of the means, without an interval
+                cells["Sum"] = (float(sum(np.mean(only[t]) for t in tasks if t in only)), float("nan"))
+        out[group] = cells
+    return tasks, out
+
+
+def markdown_seed_table(
+    rows: list[dict], metric: str, caption: str, groups: dict[str, str] | None = None
+) -> str:
+    tasks, table = seed_table(rows, metric, groups)
+    header = ["Policy", *tasks, "Sum"]
+    lines = [caption, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    learned = [g for g in table if g not in REFERENCES]
+    best = {c: max(table[g][c][0] for g in learned) for c in [*tasks, "Sum"]} if learned else {}
+    for group, cells in table.items():
+        row = [group]
+        for c in [*tasks, "Sum"]:
+            text = fmt_interval(*cells[c])
+            row.append(f"**{text}**" if group in learned and np.isclose(cells[c][0], best[c]) else text)
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def attempt_rows(results: Sequence[AttemptResult]) -> list[dict]:
+    """The attempts as attempts.csv rows hold them (what :func:`seed_table` reads)."""
+    return [
+        {"policy": r.policy, "task": r.task, "last_improvement": r.last, "best_improvement": r.best}
+        for r in results
+    ]
 
 
 def _ordered(results: Sequence[AttemptResult]) -> tuple[list[str], list[str]]:
@@ -30,18 +132,11 @@ def table_rows(results: Sequence[AttemptResult], metric: str) -> tuple[list[str]
 
 
 def markdown_table(results: Sequence[AttemptResult], metric: str, caption: str) -> str:
-    header, rows = table_rows(results, metric)
-    columns = list(zip(*[r[1:] for r in rows], strict=True)) if rows else []
-    best = [max(col) for col in columns]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        cells = [str(row[0])]
-        for value, top in zip(row[1:], best, strict=True):
-            text = f"{value:.3f}"
-            # Ties are all marked: several policies can share the best value (often 0.000).
-            cells.append(f"**{text}**" if np.isclose(value, top) and len(rows) > 1 else text)
-        lines.append("| " + " | ".join(cells) + " |")
-    return f"{caption}\n\n" + "\n".join(lines) + "\n"
+    """Table 6.3 (``metric="last"``) or 6.4 (``"best"``) of one evaluation, one row per policy (each its own
+    group: its interval is over its attempts)."""
+    key = {"last": "last_improvement", "best": "best_improvement"}[metric]
+    policies = dict.fromkeys(r.policy for r in results)
+    return markdown_seed_table(attempt_rows(results), key, caption, {p: p for p in policies})
 
 
 def write_csv(results: Sequence[AttemptResult], metric: str, path: Path) -> None:
@@ -96,8 +191,6 @@ def plot_improvement_over_time(results: Sequence[AttemptResult], path: Path) -> 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from lerobot_dough.experiment.summary import group_of
 
     policies, tasks = _ordered(results)
     groups = list(dict.fromkeys(group_of(p) for p in policies))

@@ -1,95 +1,29 @@
 """The experiment's ``report.md``: Tables 5.1, 6.3 and 6.4 with mean and 95 % confidence intervals over training
 seeds, the critics' curves per variant, the held-out action MAE and a reading of the numbers.
 
-Policies named ``<group>_s<k>`` are seeds of one group (``iql_crop3_s0`` .. ``iql_crop3_s2``): a group's number
-for a task is the mean over its seeds of each seed's mean over attempts, and its interval is Student's t over the
-seeds. A group with one member (``scripted``) gets its interval over attempts instead, and the table says so.
+The tables are ``report.py``'s (its docstring: how a row's seeds and interval are counted), with the rows the
+experiment passes as ``groups`` (run -> group).
 """
 
 from __future__ import annotations
 
 import csv
 import math
-import re
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
-
-#: Two-sided 95 % quantiles of Student's t by degrees of freedom (1..30); above that, the normal 1.96.
-_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
-        2.045, 2.042)  # fmt: skip
-_SEED = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
-#: Rows that are references, not learned policies: the tasks' scripts and the simulator oracle (it plans on the
-#: simulator's state). They get no bold and no sentence of their own.
-REFERENCES: tuple[str, ...] = ("scripted", "oracle")
-
-
-def ci95(values: list[float]) -> tuple[float, float]:
-    """(mean, half-width of the 95 % t-interval); the half-width is nan for fewer than two values."""
-    arr = np.asarray(values, dtype=np.float64)
-    if arr.size == 0:
-        return float("nan"), float("nan")
-    if arr.size < 2:
-        return float(arr.mean()), float("nan")
-    dof = arr.size - 1
-    t = _T95[dof - 1] if dof <= len(_T95) else 1.96
-    return float(arr.mean()), float(t * arr.std(ddof=1) / math.sqrt(arr.size))
-
-
-def group_of(policy: str) -> str:
-    m = _SEED.match(policy)
-    return m.group("group") if m else policy
-
-
-def _fmt(mean: float, half: float) -> str:
-    return f"{mean:+.3f}" if math.isnan(half) else f"{mean:+.3f} ± {half:.3f}"
+from lerobot_dough.experiment.report import (
+    REFERENCES,
+    fmt_interval,
+    group_of,
+    markdown_seed_table,
+    seed_table,
+)
 
 
 def _read_attempts(path: Path) -> list[dict]:
     with path.open() as f:
         return list(csv.DictReader(f))
-
-
-def seed_table(rows: list[dict], metric: str) -> tuple[list[str], dict[str, dict[str, tuple[float, float]]]]:
-    """tasks, and group -> task (and "Sum") -> (mean, 95 % half-width) of ``metric``."""
-    tasks = list(dict.fromkeys(r["task"] for r in rows))
-    per_run: dict[str, dict[str, dict[str, list[float]]]] = defaultdict(
-        lambda: defaultdict(lambda: defaultdict(list))
-    )
-    for r in rows:
-        per_run[group_of(r["policy"])][r["policy"]][r["task"]].append(float(r[metric]))
-    out: dict[str, dict[str, tuple[float, float]]] = {}
-    for group, runs in per_run.items():
-        cells: dict[str, tuple[float, float]] = {}
-        if len(runs) > 1:  # interval over seeds
-            for task in tasks:
-                cells[task] = ci95([float(np.mean(v[task])) for v in runs.values() if task in v])
-            cells["Sum"] = ci95([sum(float(np.mean(v[t])) for t in tasks if t in v) for v in runs.values()])
-        else:  # one run: interval over its attempts
-            (only,) = runs.values()
-            for task in tasks:
-                cells[task] = ci95(only.get(task, []))
-            n = min((len(only[t]) for t in tasks if t in only), default=0)
-            cells["Sum"] = ci95([sum(only[t][a] for t in tasks if t in only) for a in range(n)])
-        out[group] = cells
-    return tasks, out
-
-
-def markdown_seed_table(rows: list[dict], metric: str, caption: str) -> str:
-    tasks, table = seed_table(rows, metric)
-    header = ["Policy", *tasks, "Sum"]
-    lines = [caption, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    learned = [g for g in table if g not in REFERENCES]
-    best = {c: max(table[g][c][0] for g in learned) for c in [*tasks, "Sum"]} if learned else {}
-    for group, cells in table.items():
-        row = [group]
-        for c in [*tasks, "Sum"]:
-            text = _fmt(*cells[c])
-            row.append(f"**{text}**" if group in learned and np.isclose(cells[c][0], best[c]) else text)
-        lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def _read_csv(path: Path) -> list[dict[str, float]]:
@@ -99,7 +33,9 @@ def _read_csv(path: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
 
 
-def critic_summary(runs: dict[str, str]) -> tuple[list[str], dict[str, dict[str, list[dict]]]]:
+def critic_summary(
+    runs: dict[str, str], groups: dict[str, str] | None = None
+) -> tuple[list[str], dict[str, dict[str, list[dict]]]]:
     """Markdown rows of the critics' extremes per run, and the curves per group and run."""
     lines = [
         "| run | steps | max Q (batch max) | bound r_max / (1 - gamma) | final q_loss | max q_loss | final held-out MAE |",
@@ -110,7 +46,7 @@ def critic_summary(runs: dict[str, str]) -> tuple[list[str], dict[str, dict[str,
         metrics = _read_csv(Path(train_dir) / "train_metrics.csv")
         if not metrics:
             continue
-        curves[group_of(name)][name] = metrics
+        curves[group_of(name, groups)][name] = metrics
         mae = _read_csv(Path(train_dir) / "eval_mae.csv")
         final_mae = f"{mae[-1]['test_mae']:.4f}" if mae and "test_mae" in mae[-1] else "n/a"
         lines.append(
@@ -148,10 +84,10 @@ def plot_curves(curves: dict[str, dict[str, list[dict]]], path: Path) -> None:
     plt.close(fig)
 
 
-def reading(rows: list[dict]) -> list[str]:
+def reading(rows: list[dict], groups: dict[str, str] | None = None) -> list[str]:
     """One sentence per learned group, written from the last-state sums: against src, BC and pi_random."""
-    _, last = seed_table(rows, "last_improvement")
-    _, best = seed_table(rows, "best_improvement")
+    _, last = seed_table(rows, "last_improvement", groups)
+    _, best = seed_table(rows, "best_improvement", groups)
     sentences = []
 
     def verdict(a: tuple[float, float], b: tuple[float, float]) -> str:
@@ -166,7 +102,9 @@ def reading(rows: list[dict]) -> list[str]:
         if not (group.startswith("iql_") or group == "wm_mpc"):
             continue
         s = cells["Sum"]
-        parts = [f"**{group}**: last-state sum {_fmt(*s)}, best-state sum {_fmt(*best[group]['Sum'])}"]
+        parts = [
+            f"**{group}**: last-state sum {fmt_interval(*s)}, best-state sum {fmt_interval(*best[group]['Sum'])}"
+        ]
         for ref, value in refs.items():
             if ref == group:
                 continue
@@ -181,19 +119,21 @@ def reading(rows: list[dict]) -> list[str]:
             if group not in REFERENCES
         ]
         sentences.append(
-            f"- The oracle's last-state sum {_fmt(*last['oracle']['Sum'])} is what the tasks allow within their "
+            f"- The oracle's last-state sum {fmt_interval(*last['oracle']['Sum'])} is what the tasks allow within their "
             f"horizons at its budget; the gap of each policy to it: {', '.join(gaps)}."
         )
     return sentences
 
 
-def decision_costs(rows: list[dict]) -> list[str]:
+def decision_costs(rows: list[dict], groups: dict[str, str] | None = None) -> list[str]:
     """Markdown rows of the wall time per decision of each group: mean over all its decisions, and the largest
     attempt mean (``seconds_per_decision`` of attempts.csv)."""
     per_group: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for r in rows:
         if r.get("seconds_per_decision"):
-            per_group[group_of(r["policy"])].append((int(r["decisions"]), float(r["seconds_per_decision"])))
+            per_group[group_of(r["policy"], groups)].append(
+                (int(r["decisions"]), float(r["seconds_per_decision"]))
+            )
     lines = [
         "| policy | decisions | seconds per decision (mean) | largest attempt mean |",
         "|---|---|---|---|",
@@ -212,8 +152,10 @@ def write_report(
     runs: dict[str, str],
     timings: dict[str, float],
     notes: list[str],
+    groups: dict[str, str] | None = None,
 ) -> Path:
-    """``<out>/report.md`` from the evaluation in ``<out>/evaluate`` and the runs' training logs."""
+    """``<out>/report.md`` from the evaluation in ``<out>/evaluate`` and the runs' training logs; ``groups``:
+    run -> its row (see the module docstring)."""
     eval_dir = out / "evaluate"
     rows = _read_attempts(eval_dir / "attempts.csv")
     lines = [
@@ -235,10 +177,10 @@ def write_report(
         "## Policy evaluation on the 8 tasks",
         "",
         markdown_seed_table(
-            rows, "last_improvement", f"Table 6.3: IoU improvement of the last state. {ci_note}"
+            rows, "last_improvement", f"Table 6.3: IoU improvement of the last state. {ci_note}", groups
         ),
         markdown_seed_table(
-            rows, "best_improvement", f"Table 6.4: best IoU improvement in the episode. {ci_note}"
+            rows, "best_improvement", f"Table 6.4: best IoU improvement in the episode. {ci_note}", groups
         ),
         "![IoU improvement over time](evaluate/fig_6_8_improvement_over_time.png)",
         "",
@@ -246,10 +188,10 @@ def write_report(
         "",
         "## What the numbers say",
         "",
-        *reading(rows),
+        *reading(rows, groups),
         "",
     ]
-    critic_lines, curves = critic_summary(runs)
+    critic_lines, curves = critic_summary(runs, groups)
     if curves:
         plot_curves(curves, out / "critic_curves.png")
         lines += [
@@ -267,7 +209,7 @@ def write_report(
         "",
         "Wall time of one `act` call in the evaluation (the evaluation's workers share the machine's cores).",
         "",
-        *decision_costs(rows),
+        *decision_costs(rows, groups),
         "",
     ]
     lines += ["## Stage timings", "", "| stage | seconds |", "|---|---|"]

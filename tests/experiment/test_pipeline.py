@@ -10,35 +10,44 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lerobot_dough.augment.train_models import TrainWorldModelConfig
+from lerobot_dough.dataset.collect import CollectConfig
 from lerobot_dough.experiment import pipeline
+from lerobot_dough.experiment.evaluate import EvaluateConfig
 from lerobot_dough.experiment.policies import RandomDatasetPolicy
+from lerobot_dough.experiment.settings import ExperimentSettings
+from lerobot_dough.experiment.variants import (
+    Dataset,
+    Selection,
+    SourceData,
+    augment_factors,
+    variant_datasets,
+)
+from lerobot_dough.policies.iql.configuration_iql import IQLConfig
+from lerobot_dough.training.fast_train import FastTrainConfig
+from lerobot_dough.training.pretrain import PretrainConfig
 
-TINY = pipeline.Preset(
-    collect_preset="quick",
+TINY = ExperimentSettings(
+    expected_time="a minute",
     variants=("src", "crop1"),
     all_factor=1,
-    world_model_steps=1,
-    diffusion_steps=1,
-    world_model_channels=4,
-    diffusion_channels=4,
-    pretrain_epochs=1,
-    iql_steps=4,
-    iql_eval_freq=0,
-    bc_steps=2,
-    n_attempts=1,
-    device="cpu",
-    expected_time="a minute",
-    collect_episodes=2,
-    collect_max_steps=2,
-    tasks=("dent",),
-    iql_batch=8,
-    eval_fidelity="fast",
     seeds=(0, 1),
-    frozen_encoder=True,
     pretrain_on="src",
-    encoder_downsample=2,
-    feature_views=2,
+    bc_steps=2,
     planners=("oracle:budget=2x1x1", "wm_mpc:budget=2x1x1"),
+    collect=CollectConfig(preset="quick", num_episodes=2, max_steps=2),
+    world_models=TrainWorldModelConfig(
+        steps_dynamics=1, steps_diffusion=1, dynamics_channels=4, diffusion_channels=4
+    ),
+    pretrain=PretrainConfig(epochs=1),
+    train=FastTrainConfig(
+        steps=4,
+        batch_size=8,
+        eval_freq=0,
+        feature_views=2,
+        policy=IQLConfig(device="cpu", freeze_encoder=True, encoder_downsample=2),
+    ),
+    evaluate=EvaluateConfig(tasks=["dent"], n_attempts=1, fidelity="fast", seed=1_000_000),
 )
 
 
@@ -117,16 +126,16 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
 
 def test_variants_are_prefixes_of_one_generated_dataset_per_method() -> None:
     preset = pipeline.PRESETS["study"]
-    assert pipeline.augment_factors(preset) == {"crop": 9, "model": 3}
-    src = {"repo_id": "s", "root": "r", "episodes": 10, "test_episodes": [3, 7]}
-    aug = {"crop": {"repo_id": "c", "root": "rc"}, "model": {"repo_id": "m", "root": "rm"}}
-    (crop3,) = pipeline.variant_datasets("crop3", preset, src, aug)
-    assert crop3["episodes"] == list(
-        range(10 + 3 * 8)
-    )  # the source, then 3 copies of the 8 training episodes
-    crop, model = pipeline.variant_datasets("all", preset, src, aug)
-    assert crop["episodes"] == list(range(10 + 3 * 8))
-    assert model["episodes"] == list(range(10, 10 + 3 * 8))  # augmented episodes only: no second source
+    assert augment_factors(preset.variants, preset.all_factor) == {"crop": 9, "model": 3}
+    src = SourceData("s", "r", episodes=10, test_episodes=(3, 7))
+    aug = {"crop": Dataset("c", "rc"), "model": Dataset("m", "rm")}
+    (crop3,) = variant_datasets("crop3", preset.all_factor, src, aug)
+    assert crop3 == Selection(
+        aug["crop"], tuple(range(10 + 3 * 8))
+    )  # the source, then 3 copies of 8 episodes
+    crop, model = variant_datasets("all", preset.all_factor, src, aug)
+    assert crop.episodes == tuple(range(10 + 3 * 8))
+    assert model.episodes == tuple(range(10, 10 + 3 * 8))  # augmented episodes only: no second source
 
 
 def test_rerun_resumes_without_redoing_stages(experiment: Path) -> None:
@@ -147,9 +156,9 @@ def test_rerun_with_other_settings_is_refused(
     out = tmp_path / "changed"
     shutil.copytree(experiment, out)
     records = {p: p.read_bytes() for p in (out / "stages").glob("*.json")}
-    monkeypatch.setitem(pipeline.PRESETS, "tiny-test", replace(TINY, iql_steps=5))
+    monkeypatch.setitem(pipeline.PRESETS, "tiny-test", replace(TINY, train=replace(TINY.train, steps=5)))
     with pytest.raises(
-        DoughUserError, match=r"other settings \(iql_steps: recorded 4, now 5\).*--force=true"
+        DoughUserError, match=r"other settings \(train\.steps: recorded 4, now 5\).*--force=true"
     ):
         pipeline.run_experiment(pipeline.ExperimentConfig(preset="tiny-test", output_dir=out, workers=1))
     assert {p: p.read_bytes() for p in records} == records  # nothing rewritten

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_dough.experiment.pipeline import _Stages
+from lerobot_dough.experiment.stages import Stages
 from lerobot_dough.utils.errors import DoughUserError
 
 BIN = Path(sys.executable).parent
@@ -18,9 +18,9 @@ BIN = Path(sys.executable).parent
 FULL_DISK_CHILD = """
 import resource, signal, sys
 from pathlib import Path
-from lerobot_dough.experiment.pipeline import _Stages
+from lerobot_dough.experiment.stages import Stages
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write beyond the limit then fails with EFBIG
-stages = _Stages(Path(sys.argv[1]), force=False)
+stages = Stages(Path(sys.argv[1]), force=False)
 resource.setrlimit(resource.RLIMIT_FSIZE, (64, 64))
 stages.run("collect", lambda: {"root": "x" * 500, "episodes": 20})
 """
@@ -33,9 +33,9 @@ def test_a_failed_write_leaves_no_half_record_and_the_stage_runs_again(tmp_path:
     assert proc.returncode != 0 and "File too large" in proc.stderr, proc.stderr[-2000:]
     assert [p.name for p in (tmp_path / "stages").iterdir()] == []  # neither the record nor a temporary file
     ran = []
-    data = _Stages(tmp_path, force=False).run("collect", lambda: ran.append(1) or {"episodes": 20})
+    data = Stages(tmp_path, force=False).run("collect", lambda: ran.append(1) or {"episodes": 20})
     assert ran == [1] and data["episodes"] == 20
-    assert _Stages(tmp_path, force=False).run("collect", lambda: pytest.fail("ran twice"))["episodes"] == 20
+    assert Stages(tmp_path, force=False).run("collect", lambda: pytest.fail("ran twice"))["episodes"] == 20
 
 
 def test_a_record_cut_short_is_named_with_the_fix(tmp_path: Path) -> None:
@@ -43,7 +43,7 @@ def test_a_record_cut_short_is_named_with_the_fix(tmp_path: Path) -> None:
     stages.mkdir()
     (stages / "collect.json").write_text('{\n "repo_id": "local/dough_src",\n "root": "outp')
     with pytest.raises(DoughUserError, match=r"stage 'collect'.*collect\.json.*cut short.*delete it"):
-        _Stages(tmp_path, force=False).run("collect", lambda: {})
+        Stages(tmp_path, force=False).run("collect", lambda: {})
     # The command says the same, without a traceback.
     env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", HF_LEROBOT_HOME=str(tmp_path / "home"))
     proc = subprocess.run(

@@ -65,9 +65,10 @@ def test_markdown_marks_the_best_per_column() -> None:
     text = markdown_table(_results(), "last", "caption")
     iql_row = next(line for line in text.splitlines() if line.startswith("| iql"))
     random_row = next(line for line in text.splitlines() if line.startswith("| random"))
-    assert "**0.050**" in iql_row  # dent: iql 0.05 beats random -0.3
-    assert "**0.050**" in random_row  # cut: random 0.05 beats iql 0.0
-    assert iql_row.endswith("**0.050** |")  # sum: 0.05 vs -0.25
+    half = 12.706 * np.std([0.2, -0.1], ddof=1) / np.sqrt(2)  # the t-interval over iql's two dent attempts
+    assert f"**+0.050 ± {half:.3f}**" in iql_row  # dent: iql 0.05 beats random -0.3
+    assert "**+0.050**" in random_row  # cut: random 0.05 (one attempt) beats iql 0.0
+    assert iql_row.endswith("**+0.050** |")  # sum of the means: 0.05 vs -0.25
 
 
 def test_report_files(tmp_path) -> None:

@@ -1,21 +1,28 @@
 # `lerobot-dough experiment --preset=thesis`, or --config_path=configs/experiment/thesis.yaml.
 # The thesis's sizes: 7250 source transitions, factors 1/3/9, 1M IQL steps. Meant for a GPU machine.
-# `settings` are the fields of lerobot_dough.experiment.pipeline.Preset (their meaning:
-# `lerobot-dough experiment --help`); a field left out keeps the Preset's default. Override one with
-# --settings.<field>=<value>.
+# `settings` nest each stage's own config (lerobot_dough.experiment.settings.ExperimentSettings; their meaning:
+# `lerobot-dough experiment --help`); a field left out keeps its config's default. Override one with its path,
+# e.g. --settings.train.steps=500.
 preset: thesis
 settings:
   expected_time: "unmeasured; for a GPU machine (eight 1M-step IQL runs dominate)"
-  device: cuda
-  collect_preset: thesis
   variants: [src, crop1, crop3, crop9, model1, model3, model9, all]
   all_factor: 9
-  world_model_steps: 193000
-  diffusion_steps: 50000
-  world_model_channels: 36
-  diffusion_channels: 26
-  pretrain_epochs: 250
-  iql_steps: 1000000
-  iql_eval_freq: 5000
   act_steps: 100000
-  n_attempts: 3
+  collect:
+    preset: thesis
+  world_models:
+    batch_size: 32
+    diffusion_batch_size: 32
+    steps_dynamics: 193000
+    steps_diffusion: 50000
+  pretrain:
+    epochs: 250
+  train:
+    steps: 1000000
+    eval_freq: 5000
+    policy:
+      device: cuda
+  evaluate:
+    n_attempts: 3
+    seed: 1000000
