@@ -1,6 +1,6 @@
 """One runner for LeRobot policy checkpoints: load, reset, act -> one absolute dough action <x, y, gamma, d>.
 
-The evaluation (``lerobot_dough.experiment.policies``), ``lerobot-dough record --source=policy`` and the game's
+The action sources (``lerobot_dough.sources.checkpoint``), ``lerobot-dough record --source=policy`` and the game's
 correction mode all run checkpoints through :class:`PolicyRunner`, so that loading (config, weights, the saved
 pre/post-processors on one device) and the ``select_action`` call exist once. A policy's post-processor hands out
 absolute actions (for IQL: ``processor_iql.AbsoluteActionProcessorStep``, the one place that adds the state
@@ -122,10 +122,18 @@ class PolicyRunner:
             self._env_processors[task] = DoughEnvConfig(task=task).get_env_processors()[0]
         return self._env_processors[task]
 
-    def _select(self, batch: dict[str, Any]) -> np.ndarray:
+    def act_vector(self, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The post-processed action of any policy for its dataset keys, as a float32 vector, unchecked: for
+        envs whose actions are not the dough cell's (``lerobot-dough train --eval_env``)."""
+        return self._post_processed(dough_batch(inputs))
+
+    def _post_processed(self, batch: dict[str, Any]) -> np.ndarray:
         with torch.inference_mode():
             action = self.postprocessor(self.policy.select_action(self.preprocessor(batch)))
-        values = np.asarray(torch.as_tensor(action).detach().cpu().numpy(), dtype=np.float32).reshape(-1)
+        return np.asarray(torch.as_tensor(action).detach().cpu().numpy(), dtype=np.float32).reshape(-1)
+
+    def _select(self, batch: dict[str, Any]) -> np.ndarray:
+        values = self._post_processed(batch)
         if values.shape != (ACTION_DIM,):
             raise ValueError(
                 f"policy {self.name} returned {values.size} values; a dough cell takes one <x, y, gamma, d>"

@@ -12,9 +12,9 @@ import difflib
 from typing import Any
 
 import numpy as np
-import torch
 
 from lerobot_dough.constants import OBS_STATE
+from lerobot_dough.policies.runner import PolicyRunner
 from lerobot_dough.utils.errors import DoughUserError
 
 
@@ -51,22 +51,22 @@ def check_env_matches(policy: Any, env: Any, env_id: str) -> None:
         )
 
 
-@torch.no_grad()
 def env_returns(
     policy: Any, preprocessor: Any, postprocessor: Any, env: Any, episodes: int, seed: int
 ) -> list[float]:
-    """Undiscounted return of each of ``episodes`` episodes (reset seeds ``seed``, ``seed + 1``, ...)."""
-    device = torch.device(policy.config.device)
+    """Undiscounted return of each of ``episodes`` episodes (reset seeds ``seed``, ``seed + 1``, ...); the policy
+    acts through ``PolicyRunner``, as every other consumer of a policy does."""
+    runner = PolicyRunner(policy, preprocessor, postprocessor, name="the trained policy")
     was_training = policy.training
     policy.eval()
     low, high = env.action_space.low, env.action_space.high
     returns = []
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
+        runner.reset()
         total, done = 0.0, False
         while not done:
-            batch = preprocessor({OBS_STATE: torch.as_tensor(obs, dtype=torch.float32, device=device)})
-            action = postprocessor(policy.select_action(batch))[0].cpu().numpy()
+            action = runner.act_vector({OBS_STATE: np.asarray(obs, dtype=np.float32)})
             obs, reward, terminated, truncated, _ = env.step(
                 np.clip(action, low, high).astype(env.action_space.dtype)
             )
