@@ -91,6 +91,11 @@ def _table_step(image_size: int) -> int:
     return Fraction(TABLE_ROW_FRACTION).limit_denominator(image_size).denominator
 
 
+def _pixel_span(vmin: float, vmax: float, image_size: int) -> int:
+    """Pixels a window with a whole-pixel corner needs to hold the normalised interval [vmin, vmax]."""
+    return int(np.ceil(vmax * image_size - 1e-9)) - int(np.floor(vmin * image_size + 1e-9))
+
+
 def sample_crop_params(
     rng: np.random.Generator,
     image_size: int,
@@ -124,6 +129,12 @@ def sample_crop_params(
     # round the size *up* to the step so containment survives the quantisation
     size = min(s, int(np.ceil(u * s / step - 1e-9)) * step)
     size = max(size, step)
+    if pts is not None:
+        # The window's corner is a whole pixel: the span the points cover in whole pixels can be one more than
+        # their span times the image size; such a window is grown (the draw of u is kept).
+        spans = [_pixel_span(xmin, xmax, s)] + ([_pixel_span(ymin, ymax, s)] if vertical == "random" else [])
+        if size < max(spans):
+            size = min(s, int(np.ceil(max(spans) / step)) * step)
     if vertical == "table":
         top = round(yt * (s - size))
     if pts is None:

@@ -3,19 +3,27 @@
 The dough tasks have their own evaluation (``lerobot-dough evaluate``, ``lerobot-eval --env.type=dough``). For a
 low-dimensional dataset a user brings (``lerobot-dough import-arrays``), this runs the policy's deterministic
 action in any registered gymnasium env whose observation is the dataset's ``observation.state`` vector, with the
-policy's own pre- and post-processors, as ``lerobot-eval`` would.
+policy's own pre- and post-processors (through ``PolicyRunner``), as ``lerobot-eval`` would. The episodes run in
+the one episode loop (``envs.episode.run_episode``): the env is a :class:`GymWorld`, whose observations carry
+only the state (no image, goal or IoU) and whose steps hand on the env's reward.
 """
 
 from __future__ import annotations
 
 import difflib
+import sys
 from typing import Any
 
 import numpy as np
 
 from lerobot_dough.constants import OBS_STATE
+from lerobot_dough.envs.episode import Observation, Transition, WorldStep, run_episode
 from lerobot_dough.policies.runner import PolicyRunner
 from lerobot_dough.utils.errors import DoughUserError
+
+#: A gymnasium env's observation has no policy image and no goal.
+_NO_IMAGE = np.zeros((0, 0, 3), dtype=np.uint8)
+_NO_GOAL = np.zeros(0, dtype=np.float32)
 
 
 def make_eval_env(env_id: str) -> Any:
@@ -51,27 +59,64 @@ def check_env_matches(policy: Any, env: Any, env_id: str) -> None:
         )
 
 
+def _observation(state: Any) -> Observation:
+    return Observation(image=_NO_IMAGE, state=np.asarray(state, dtype=np.float32), goal=_NO_GOAL)
+
+
+class GymWorld:
+    """A gymnasium env with a state-vector observation, as a world of the episode loop: actions are clipped to
+    its action space; each step's ``info["reward"]`` is the env's reward."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+
+    def reset(self, seed: int) -> Observation:
+        obs, _ = self.env.reset(seed=seed)
+        return _observation(obs)
+
+    def step(self, action: np.ndarray) -> WorldStep:
+        space = self.env.action_space
+        executed = np.clip(action, space.low, space.high).astype(space.dtype)
+        obs, reward, terminated, truncated, _ = self.env.step(executed)
+        return WorldStep(
+            _observation(obs), executed, done=bool(terminated or truncated), info={"reward": reward}
+        )
+
+
+class StatePolicy:
+    """A loaded state-only policy as an action source (its post-processed action, unchecked: not a dough one)."""
+
+    def __init__(self, runner: PolicyRunner) -> None:
+        self.runner = runner
+        self.name = runner.name
+
+    def reset(self) -> None:
+        self.runner.reset()
+
+    def act(self, observation: Observation) -> np.ndarray:
+        return self.runner.act_vector({OBS_STATE: observation.state})
+
+    def close(self) -> None:
+        pass
+
+
 def env_returns(
     policy: Any, preprocessor: Any, postprocessor: Any, env: Any, episodes: int, seed: int
 ) -> list[float]:
-    """Undiscounted return of each of ``episodes`` episodes (reset seeds ``seed``, ``seed + 1``, ...); the policy
-    acts through ``PolicyRunner``, as every other consumer of a policy does."""
-    runner = PolicyRunner(policy, preprocessor, postprocessor, name="the trained policy")
+    """Undiscounted return of each of ``episodes`` episodes (reset seeds ``seed``, ``seed + 1``, ...)."""
+    source = StatePolicy(PolicyRunner(policy, preprocessor, postprocessor, name="the trained policy"))
+    world = GymWorld(env)
     was_training = policy.training
     policy.eval()
-    low, high = env.action_space.low, env.action_space.high
     returns = []
     for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        runner.reset()
-        total, done = 0.0, False
-        while not done:
-            action = runner.act_vector({OBS_STATE: np.asarray(obs, dtype=np.float32)})
-            obs, reward, terminated, truncated, _ = env.step(
-                np.clip(action, low, high).astype(env.action_space.dtype)
-            )
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
+        total = [0.0]
+
+        def add(t: Transition, total: list[float] = total) -> None:
+            total[0] += float(t.after.info["reward"])
+
+        # The env's own end (termination or its time limit) ends the episode, as in a plain gymnasium loop.
+        run_episode(world, source, world.reset(seed + episode), max_steps=sys.maxsize, on_step=add)
+        returns.append(total[0])
     policy.train(was_training)
     return returns

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 import torchvision.transforms.v2.functional as TF
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from lerobot.datasets import LeRobotDataset
 
@@ -67,6 +67,8 @@ positions = st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=2, ma
 
 @settings(max_examples=60, deadline=None)
 @given(pts=positions, seed=st.integers(0, 2**31 - 1), vertical=st.sampled_from(["table", "random"]))
+# A span one pixel longer than its length once its ends meet the pixel grid (the window used to miss it).
+@example(pts=np.array([[0.0, 0.89257812], [0.0, 0.06242135]]), seed=1032666, vertical="random")
 def test_relative_translation_scales_by_one_over_u(pts: np.ndarray, seed: int, vertical: str) -> None:
     params = sample_crop_params(np.random.default_rng(seed), 128, pts, vertical=vertical)
     mapped = params.map_xy(pts)

@@ -109,9 +109,11 @@ class IQLConfig(PreTrainedConfig):
     # Read and ignored (kept so that older checkpoints' config.json still parse): the post-processor always
     # hands out absolute actions, adding observation.state back to the relative ones.
     output_to: str = OUTPUT_ABSOLUTE
-    # Removed options, read only so that older checkpoints' config.json still parse; a checkpoint that used
-    # them (a mixture actor, a hold head) is refused with the reason.
+    # Removed (a mixture-of-Gaussians actor): read only so that older checkpoints' config.json still parse;
+    # one that used it is refused with the reason.
     actor_components: int = 1
+    # Removed (a hold-or-move actor head): read only so that older checkpoints' config.json still parse; one
+    # that used it is refused with the reason.
     hold_head: bool = False
 
     # Output features of the goal-conditioned convolutional encoder (thesis 5.3: 16).
