@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from lerobot_dough.constants import DISPLAY_IMAGE_HW
-from lerobot_dough.robots.features import ACTION_KEYS, STATE_KEYS
+from lerobot_dough.robots.features import STATE_KEYS, robot_action_dict, state_from_observation
 
 if TYPE_CHECKING:
     from lerobot_dough.envs.sim_cell import CellStep, SimulatedCell
@@ -174,7 +174,7 @@ class RobotBackend:
         return observation_from_robot(obs, self.camera_key)
 
     def act(self, action: np.ndarray) -> CellObservation:
-        self.robot.send_action({name: float(v) for name, v in zip(ACTION_KEYS, action, strict=True)})
+        self.robot.send_action(robot_action_dict(action))
         return self.observe()
 
     def disconnect(self) -> None:
@@ -185,7 +185,7 @@ class RobotBackend:
 def observation_from_robot(obs: dict[str, Any], camera_key: str | None = None) -> CellObservation:
     """Pick the camera image and the state <x, y, gamma, d> out of a LeRobot observation dict.
 
-    State entries are the robots' ``STATE_KEYS``, with or without LeRobot's ``.pos`` suffix (``x`` or ``x.pos``);
+    The state is read by ``robots.features.state_from_observation`` (the ``.pos`` keys or the older plain ones);
     the image is ``camera_key`` or the only (H, W, 3) array present.
     """
     if camera_key is not None:
@@ -199,16 +199,7 @@ def observation_from_robot(obs: dict[str, Any], camera_key: str | None = None) -
                 f"expected exactly one camera image in the observation, found {images}; set camera_key"
             )
         image = obs[images[0]]
-    state = []
-    for name in STATE_KEYS:
-        base = name.removesuffix(".pos")
-        for key in (name, base, f"{base}.pos"):
-            if key in obs:
-                state.append(float(obs[key]))
-                break
-        else:
-            raise KeyError(f"observation lacks the state entry {name!r} (or {base}.pos); keys: {sorted(obs)}")
-    return CellObservation.make(image, state)
+    return CellObservation.make(image, state_from_observation(obs))
 
 
 class BridgeBackend:
