@@ -137,13 +137,15 @@ def _edit(path: Path, edit) -> None:
 
 
 def test_a_preset_is_its_file_a_key_per_field(configs_copy: Path) -> None:
+    # The packaged presets, read before any edit: pipeline.PRESETS reads a preset when first asked for and keeps
+    # it for the whole process, so reading it after the edits would hand the edited one to later tests.
+    before = {n: pipeline.PRESETS[n] for n in ("quick", "study")}
     study = configs_copy / "experiment" / "study.yaml"
     shared = configs_copy / "experiment" / "shared" / "iql_cpu.yaml"
     _edit(shared, lambda d: d.update(discount=0.8))  # both CPU presets include it
     text = study.read_text()  # a field the file left out (the file keeps its include)
     study.write_text(text.replace("  evaluate:\n", "  evaluate:\n    save_gifs: false\n"))
     _edit(configs_copy / "collect" / "quick.yaml", lambda d: d.update(max_steps=3))
-    before = {n: pipeline.PRESETS[n] for n in ("quick", "study")}
     presets = Presets()
     policy = replace(before["study"].train.policy, discount=0.8)
     assert presets["study"] == replace(
