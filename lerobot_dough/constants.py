@@ -16,6 +16,9 @@ import numpy as np
 POLICY_IMAGE_SIZE: int = 128
 #: Display image for the game UI, (height, width), 4:3 like the thesis's 960x720 crop of the 1280x720 camera.
 DISPLAY_IMAGE_HW: tuple[int, int] = (480, 640)
+#: Radius in display pixels of the ring the game draws around the policy's proposal in correction mode
+#: (teleoperators/dough_game/static/game.js draws it with this number): the "same place" a player judges by.
+PROPOSAL_RING_PX: int = 14
 #: The real camera's native resolution, (height, width).
 CAMERA_NATIVE_HW: tuple[int, int] = (720, 1280)
 
@@ -28,6 +31,12 @@ GOAL_NAMES: tuple[str, ...] = ("block", "dent", "split", "smooth", "snail")
 FREE_MODE_TASK: str = "free"
 #: Image row of the table surface as a fraction of the image height (goal shapes stand on it; y down).
 TABLE_ROW_FRACTION: float = 0.75
+#: Practice episodes (``dataset.practice``): the largest sideways shift of a practice scene (normalised image
+#: widths), the largest change of the gripper's start height (normalised image heights), and the distance pieces
+#: keep from the image borders. The held-out task variants (``envs.task_variants``) lie beyond the first two.
+PRACTICE_MAX_SHIFT: float = 0.08
+PRACTICE_MAX_LIFT: float = 0.04
+PRACTICE_BORDER: float = 0.03
 #: The goal line drawn over display images (the game, ``DoughEnv.render()``): dashes of these RGB colours
 #: alternate along it, dashed yellow-magenta as in the thesis (5.1.1).
 GOAL_LINE_COLORS: tuple[tuple[int, int, int], ...] = ((255, 0, 255), (255, 255, 0))
@@ -84,6 +93,9 @@ OBS_RELIEF: str = "observation.relief"
 ACTION: str = "action"
 REWARD: str = "next.reward"
 DONE: str = "next.done"
+#: The episode ends on this frame by a time limit (a horizon or step limit: the state could still improve), not
+#: by a true end; always together with ``next.done`` (gymnasium's terminated/truncated; LeRobot's own name).
+TRUNCATED: str = "next.truncated"
 #: Default frames per second written into datasets (one transition per "frame").
 DATASET_FPS: int = 5
 #: Bookkeeping columns of dough datasets (docs/dataset.md documents each one).

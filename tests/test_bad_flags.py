@@ -26,6 +26,12 @@ from test_documented_commands import run_dough
         ),
         (["train-world-model", "--repo_id=local/none", "--which=both_"], "--which must be both, dynamics or"),
         (["evaluate", "--tasks=[place_r,fold]"], "unknown evaluation task(s) ['fold']"),
+        (["evaluate", "--split=final"], "--split must be one of ['dev', 'test'], got 'final'"),
+        (["evaluate", "--task_set=all"], "--task_set must be one of ['practised', 'heldout'], got 'all'"),
+        (
+            ["evaluate", "--split=test", "--tasks=[dent@dev_left]"],
+            "unknown evaluation task(s) ['dent@dev_left']",
+        ),
     ],
     ids=[
         "pretrain-loss",
@@ -33,6 +39,9 @@ from test_documented_commands import run_dough
         "augment-crop_vertical",
         "wm-which",
         "evaluate-tasks",
+        "evaluate-split",
+        "evaluate-task_set",
+        "evaluate-variant-of-another-split",
     ],
 )
 def test_a_bad_choice_is_named_without_a_traceback(args: list[str], message: str, tmp_path: Path) -> None:

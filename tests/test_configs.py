@@ -100,7 +100,10 @@ def test_preset_and_config_path_read_the_same_file_and_flags_change_one_setting(
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--preset=bogus"], "--preset must be one of ['quick', 'study', 'thesis'], got 'bogus'"),
+        (
+            ["--preset=bogus"],
+            "--preset must be one of ['quick', 'single_task', 'study', 'thesis'], got 'bogus'",
+        ),
         (["--settings.variants=[src,crop2]"], "variants ['crop2'] are not among"),
         (["--settings.pretrain_on=all"], "pretrain_on must be 'src' or 'each', got 'all'"),
         (["--settings.train.output_dir=x"], "train.output_dir is set by the experiment itself"),

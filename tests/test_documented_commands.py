@@ -369,7 +369,8 @@ TINY_EXPERIMENT = {
     "train.eval_freq": 0,
     "bc_steps": 2,
     "act_steps": 2,
-    "evaluate.tasks": ["dent"],
+    "evaluate.tasks": ["dent@test_left"],  # one practised task and one held-out variant
+    "rounds.episodes": 1,
 }
 
 
@@ -501,7 +502,7 @@ def test_readme_experiment_config_runs_and_resumes_as_its_preset(tmp_path: Path)
     out = cwd / "outputs" / "experiment"
     stages = {p.stem: p.stat().st_mtime_ns for p in (out / "stages").glob("*.json")}
     assert {"collect", "pretrain", "iql_src_s0", "bc_s0", "act", "evaluate"} <= set(stages)
-    results = json.loads((out / "evaluate" / "results.json").read_text())
+    results = json.loads((out / "evaluate" / "practised" / "results.json").read_text())
     assert {"iql_src_s0", "bc_s0", "act", "scripted"} <= {r["policy"] for r in results}
     expected = pipeline.resume_settings("quick", 0, _changed(pipeline.PRESETS["quick"], TINY_EXPERIMENT))
     assert json.loads((out / "settings.json").read_text()) == json.loads(json.dumps(expected))

@@ -8,8 +8,11 @@ the same LeRobotDataset v3: the same files, statistics and metadata. Most of eit
 image-embedding pass over every row of every episode, which a dataset without images does not need; the import
 skips it (``benchmarks/import_arrays.py`` times both routes).
 
-Columns: ``observation.state``, ``action``, ``next.reward`` and ``next.done`` (the terminal flag), the ones
-``lerobot-dough train`` and ``lerobot-train --policy.type=iql`` read.
+Columns: ``observation.state``, ``action``, ``next.reward``, ``next.done`` (the episode ends on this row, by a
+terminal or a time limit, as LeRobot's own recorder writes it) and ``next.truncated`` (it ends by a time limit),
+the ones ``lerobot-dough train`` and ``lerobot-train --policy.type=iql`` read. An episode's last row that is not
+flagged a terminal counts as a time limit: a timeout, the end of the arrays, or an ``episode_index`` change
+without a terminal. Such a row has no next observation in this layout, so the trainers drop it, as d3rlpy does.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_dough.constants import ACTION, DONE, OBS_STATE, REWARD
+from lerobot_dough.constants import ACTION, DONE, OBS_STATE, REWARD, TRUNCATED
 from lerobot_dough.utils.errors import DoughUserError
 
 logger = logging.getLogger(__name__)
@@ -143,8 +146,14 @@ def dataset_from_arrays(
     obs = _as_2d("observations", observations, n)
     act = _as_2d("actions", actions, n)
     rew = _as_2d("rewards", np.asarray(rewards).reshape(-1), n)
-    done = _flags("terminals", terminals, n)
+    terminal = _flags("terminals", terminals, n)
+    _flags("timeouts", timeouts, n)  # checked; an episode's end is a time limit unless it is a terminal
     bounds = episode_bounds(n, terminals, timeouts, episode_index)
+    done = np.zeros(n, dtype=bool)
+    done[[b - 1 for _, b in bounds]] = True
+    truncated = done & ~terminal
+    # A terminal flag inside an episode (episode_index given) ends nothing there: keep it as it was given.
+    done |= terminal
     for label, names, dim in (
         ("state_names", state_names, obs.shape[1]),
         ("action_names", action_names, act.shape[1]),
@@ -164,6 +173,7 @@ def dataset_from_arrays(
         },
         REWARD: {"dtype": "float32", "shape": (1,), "names": None},
         DONE: {"dtype": "bool", "shape": (1,), "names": None},
+        TRUNCATED: {"dtype": "bool", "shape": (1,), "names": None},
     }
     ds = LeRobotDataset.create(repo_id, fps=fps, root=root, features=features, use_videos=False)
     with _without_image_embedding():
@@ -185,11 +195,19 @@ def dataset_from_arrays(
                         ACTION: act[a:b],
                         REWARD: rew[a:b],
                         DONE: done[a:b, None],
+                        TRUNCATED: truncated[a:b, None],
                     }
                 )
         finally:
             ds.finalize()
-    logger.info("Imported %d frames in %d episodes into %s", n, len(bounds), root)
+    logger.info(
+        "Imported %d frames in %d episodes into %s (%d end by a time limit, %d by a terminal)",
+        n,
+        len(bounds),
+        root,
+        int(truncated.sum()),
+        len(bounds) - int(truncated.sum()),
+    )
     return LeRobotDataset(repo_id, root=root)
 
 

@@ -2,7 +2,9 @@
 
 A session plays the five goals in order on one piece of dough (a fresh block per session); each goal is an
 episode whose goal sits at a random x offset; the player presses "Next goal" when satisfied or at the step limit
-(see :mod:`lerobot_dough.dataset.demonstrator`). Sessions run in parallel worker processes; each worker records
+(see :mod:`lerobot_dough.dataset.demonstrator`). A goal the player ends is a true end; one cut at the step limit,
+and every practice episode (an evaluation task runs to its horizon), ends by a time limit (``next.truncated``,
+docs/dataset.md). Sessions run in parallel worker processes; each worker records
 its own crash-safe shard with :class:`DoughRecorder` (``<root>.shards/worker-k``), so a killed collection resumes
 where it stopped (a half-played session continues with its next goal on a fresh block). The shards are then
 merged into ``root`` with LeRobot's ``aggregate_datasets``, a goal-stratified split is written, and a summary to
@@ -28,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD
+from lerobot_dough.constants import DONE, GOAL_NAMES, REWARD, TRUNCATED
 from lerobot_dough.dataset.recorder import EPISODES_SIDECAR, DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
 from lerobot_dough.utils.configs import config_names, load_presets
@@ -237,7 +239,9 @@ def play_sessions(
             )
             demo = ScriptedDemonstrator(profile, rng)
             hold = PRACTICE_HOLD_STEPS if practice else 0
-            episode = _Episode(rec, sim, demo, session, player, step_limit, fidelity, profile.__dict__, hold)
+            episode = _Episode(
+                rec, sim, demo, session, player, step_limit, fidelity, profile.__dict__, hold, practice
+            )
             # Each episode renders its own first image (play), so a reset does not render.
             if start is not None:
                 sim.reset(start.layout, start.gripper, seed=int(rng.integers(2**31)), observe=False)
@@ -279,6 +283,9 @@ class _Episode:
     profile: dict[str, Any]
     #: Actions that hold the gripper still after the player is satisfied (practice: the task's time is not up).
     hold_steps: int = 0
+    #: Every episode ends by a time limit (practice: an evaluation task's horizon); otherwise the player ending
+    #: a goal is a true end and only the step limit is a time limit (``next.truncated``).
+    ends_at_horizon: bool = False
 
     def play(self, name: str, goal: np.ndarray, meta: dict[str, Any]) -> None:
         sim, demo, rec = self.sim, self.demo, self.rec
@@ -315,7 +322,7 @@ class _Episode:
             after = sim.step(seen.state)
             rec.add_transition(seen.image, seen.state, seen.state, reward=after.iou, iou_before=seen.iou)
             seen = after
-        rec.end_episode(seen.image, seen.state, seen.iou)
+        rec.end_episode(seen.image, seen.state, seen.iou, truncated=self.ends_at_horizon or not satisfied)
 
 
 #: Shape of the collection's goal-offset distribution, Beta(a, a) over ``offset_bounds``: a < 1 favours the ends
@@ -470,6 +477,7 @@ def collection_summary(ds) -> dict[str, Any]:
     ``near_zero_after_switch_share`` is the share of transitions whose reward is near 0 while the dough has not
     yet reached the episode's goal (no earlier reward of the episode at or above ``NEAR_ZERO_REWARD``): the
     reset after a goal switch. ``final_iou_hist`` counts episodes per 0.1-wide bin of their final IoU.
+    ``episodes_time_limit`` counts the episodes cut by a time limit (``next.truncated``), the others truly ended.
     """
     from lerobot_dough.dataset.splits import _episode_tasks
 
@@ -487,11 +495,16 @@ def collection_summary(ds) -> dict[str, Any]:
     final = reward[done]
     task_of = _episode_tasks(ds)
     final_tasks = np.array([task_of[int(e)] for e in episode[done]])
+    truncated = 0
+    if TRUNCATED in ds.features:
+        flags = ds.hf_dataset.select_columns([TRUNCATED]).with_format("numpy")[:][TRUNCATED]
+        truncated = int((np.asarray(flags).reshape(-1).astype(bool) & done).sum())
     by_goal = {t: float(final[final_tasks == t].mean()) for t in dict.fromkeys(task_of.values())}
     counts, edges = np.histogram(final, bins=10, range=(0.0, 1.0))
     n = max(int(transitions.sum()), 1)
     return {
         "episodes": int(done.sum()),
+        "episodes_time_limit": truncated,
         "transitions": int(transitions.sum()),
         "reward_mean": float(reward[transitions].mean()) if transitions.any() else 0.0,
         "reward_near_zero_share": float((near & transitions).sum() / n),
@@ -516,7 +529,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         for lo, hi, count in zip(hist["edges"][:-1], hist["edges"][1:], hist["counts"], strict=True)
     )
     return (
-        f"{summary['episodes']} episodes, {summary['transitions']} transitions, mean reward "
+        f"{summary['episodes']} episodes ({summary.get('episodes_time_limit', 0)} cut by a time limit, the "
+        f"others ended by the player), {summary['transitions']} transitions, mean reward "
         f"{summary['reward_mean']:.3f}\n"
         f"rewards < {NEAR_ZERO_REWARD}: {100 * summary['reward_near_zero_share']:.1f} % of transitions "
         f"({100 * summary['near_zero_after_switch_share']:.1f} % right after a goal switch, before the dough "

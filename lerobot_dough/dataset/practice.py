@@ -19,17 +19,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_dough.constants import ABS_ACTION_HIGH, ABS_ACTION_LOW, GOAL_WIDTH
+from lerobot_dough.constants import (
+    ABS_ACTION_HIGH,
+    ABS_ACTION_LOW,
+    GOAL_WIDTH,
+    PRACTICE_BORDER,
+    PRACTICE_MAX_LIFT,
+    PRACTICE_MAX_SHIFT,
+)
 from lerobot_dough.envs.tasks import EVAL_TASKS, EvalTask
 from lerobot_dough.reward.goals import make_goal, offset_bounds
 from lerobot_dough.sim.layout import DoughLayout, DoughPiece
 
 #: Largest sideways shift of a practice scene (normalised image widths).
-MAX_SHIFT: float = 0.08
+MAX_SHIFT: float = PRACTICE_MAX_SHIFT
 #: Largest change of the gripper's start height (normalised image heights).
-MAX_LIFT: float = 0.04
+MAX_LIFT: float = PRACTICE_MAX_LIFT
 #: Pieces keep at least this distance from the image borders.
-BORDER: float = 0.03
+BORDER: float = PRACTICE_BORDER
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ from lerobot_dough.constants import (
     REWARD,
     SESSION,
     SOURCE,
+    TRUNCATED,
     TURN,
 )
 from lerobot_dough.dataset.journal import (
@@ -53,6 +54,7 @@ from lerobot_dough.dataset.journal import (
 )
 from lerobot_dough.dataset.schema import (
     DEFAULT_USE_VIDEOS,
+    OPTIONAL_COLUMNS,
     DoughSchemaError,
     dough_features,
     source_code,
@@ -94,7 +96,11 @@ class DoughRecorder:
         with DoughRecorder.create("user/dough", root) as rec:
             rec.start_episode("block", goal, source="scripted")
             rec.add_transition(image, state, action, reward=iou_next, iou_before=iou_now)
-            index = rec.end_episode(final_image, final_state, final_iou)
+            index = rec.end_episode(final_image, final_state, final_iou, truncated=True)
+
+    ``truncated`` says how the episode ended: ``True`` (the default) for a time limit (a horizon, a step limit, a
+    stopped session: the dough could still improve), ``False`` for a true end (the player declared the shape
+    done, the goal was reached). Trainers bootstrap from s_T after a time limit and not after a true end.
     """
 
     def __init__(
@@ -121,6 +127,8 @@ class DoughRecorder:
         self._episode: _Episode | None = None
         self._closed = False
         self._num_episodes = 0
+        #: False when appending to a dataset recorded before the ``next.truncated`` column existed.
+        self._write_truncated = True
 
     # -- construction ------------------------------------------------------------------------------------------
 
@@ -190,7 +198,16 @@ class DoughRecorder:
                 "fps", f"dataset was recorded at {info['fps']} fps, recorder asked for {self.fps}"
             )
         expected = dough_features(self.image_size, self.goal_width, self.use_videos)
-        missing = [key for key in expected if key not in features]
+        if TRUNCATED not in features:
+            self._write_truncated = False
+            logger.info(
+                "resuming %s, recorded without %s: its new episodes are written without it too (every episode"
+                " end then reads as a terminal; the episodes' ends are in %s)",
+                self.root,
+                TRUNCATED,
+                EPISODES_SIDECAR,
+            )
+        missing = [key for key in expected if key not in features and key not in OPTIONAL_COLUMNS]
         if missing:
             raise DoughSchemaError(missing[0], "missing; cannot append DoughRecorder frames to this dataset")
 
@@ -288,6 +305,7 @@ class DoughRecorder:
             iou=iou,
             goal=ep.goal if goal is None else self._goal(goal),
             done=False,
+            truncated=False,
             keyframe=keyframe,
             correction=correction,
             augment_params=augment_params,
@@ -299,10 +317,19 @@ class DoughRecorder:
         ep.turn += 1
         ep.frames += 1
 
-    def end_episode(self, final_image: np.ndarray, final_state: np.ndarray, final_iou: float) -> int:
+    def end_episode(
+        self,
+        final_image: np.ndarray,
+        final_state: np.ndarray,
+        final_iou: float,
+        *,
+        truncated: bool = True,
+    ) -> int:
         """Write the terminal frame (s_T, hold action, IoU(s_T), done) and commit the episode durably.
 
-        Returns the episode's index in the dataset.
+        ``truncated``: the episode was cut by a time limit (the default; ``next.truncated`` on the terminal
+        frame) rather than truly ended (``False``: the player ended it, the goal was reached). Returns the
+        episode's index in the dataset.
         """
         ep = self._active()
         final_iou = self._unit(final_iou, "final_iou")
@@ -317,6 +344,7 @@ class DoughRecorder:
             iou=final_iou,
             goal=ep.goal,
             done=True,
+            truncated=bool(truncated),
             keyframe=False,
             correction=False,
             augment_params=None,
@@ -325,7 +353,7 @@ class DoughRecorder:
         writer.add_frame(frame)
         index = self._num_episodes
         try:
-            commit_episode(self.root, writer, lambda: self._append_sidecar(index, ep))
+            commit_episode(self.root, writer, lambda: self._append_sidecar(index, ep, bool(truncated)))
         finally:
             # Committed or rolled back, the episode is over and the writer is spent.
             self._writer_ = None
@@ -387,7 +415,7 @@ class DoughRecorder:
             raise RuntimeError("no episode in progress; call start_episode() first")
         return self._episode
 
-    def _append_sidecar(self, index: int, ep: _Episode) -> None:
+    def _append_sidecar(self, index: int, ep: _Episode, truncated: bool) -> None:
         record = {
             "episode_index": index,
             "task": ep.task,
@@ -396,6 +424,7 @@ class DoughRecorder:
             "session": ep.session,
             "length": ep.frames + 1,
             "keyframes": ep.keyframes,
+            "truncated": truncated,
             "meta": ep.meta,
         }
         with open(self.root / EPISODES_SIDECAR, "a") as fh:
@@ -411,6 +440,7 @@ class DoughRecorder:
         iou: float,
         goal: np.ndarray,
         done: bool,
+        truncated: bool,
         keyframe: bool,
         correction: bool,
         augment_params: np.ndarray | None,
@@ -426,7 +456,7 @@ class DoughRecorder:
                     f"augment_params must be at most {AUGMENT_PARAMS_DIM} finite values, got {params.size}"
                 )
             params = np.pad(params, (0, AUGMENT_PARAMS_DIM - params.size))
-        return {
+        frame = {
             OBS_IMAGE: self._image(image),
             # The one action rule, in range (its InvalidActionError is a ValueError naming the column).
             OBS_STATE: as_action(state, name=OBS_STATE, in_range=True).astype(np.float32),
@@ -444,6 +474,9 @@ class DoughRecorder:
             CORRECTION: np.array([bool(correction)], dtype=bool),
             "task": ep.task,
         }
+        if self._write_truncated:
+            frame[TRUNCATED] = np.array([truncated], dtype=bool)
+        return frame
 
     def _image(self, image: np.ndarray) -> np.ndarray:
         img = np.asarray(image)

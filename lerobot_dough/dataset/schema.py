@@ -37,6 +37,7 @@ from lerobot_dough.constants import (
     SOURCE,
     SOURCE_CODES,
     STATE_NAMES,
+    TRUNCATED,
     TURN,
 )
 from lerobot_dough.dataset.integrity import (
@@ -65,6 +66,9 @@ BOOKKEEPING_COLUMNS: tuple[str, ...] = (
     KEYFRAME,
     CORRECTION,
 )
+#: Columns checked when present but not required: datasets recorded before they existed still load, and their
+#: readers say what they assume instead (``next.truncated``: every episode end counts as a terminal).
+OPTIONAL_COLUMNS: tuple[str, ...] = (TRUNCATED,)
 #: Inverse of ``SOURCE_CODES``.
 SOURCE_NAMES: dict[int, str] = {code: name for name, code in SOURCE_CODES.items()}
 
@@ -102,7 +106,9 @@ def dough_features(
 ) -> dict[str, dict[str, Any]]:
     """The LeRobot feature dict of a dough dataset (pass to ``LeRobotDataset.create(features=...)``).
 
-    One frame per transition (s_t, a_t, IoU(s_{t+1})) plus a terminal frame per episode (docs/design.md).
+    One frame per transition (s_t, a_t, IoU(s_{t+1})) plus a terminal frame per episode (docs/design.md). The
+    terminal frame holds s_T with ``next.done``; its ``next.truncated`` says whether the episode was cut by a
+    time limit (s_T is then a state to bootstrap from) or truly ended (nothing to bootstrap).
     """
     if image_size <= 0 or goal_width <= 0:
         raise ValueError(f"image_size and goal_width must be positive, got {image_size} and {goal_width}")
@@ -118,6 +124,7 @@ def dough_features(
         ACTION: {"dtype": "float32", "shape": (ACTION_DIM,), "names": list(ACTION_NAMES)},
         REWARD: {"dtype": "float32", "shape": one, "names": None},
         DONE: {"dtype": "bool", "shape": one, "names": None},
+        TRUNCATED: {"dtype": "bool", "shape": one, "names": None},
         # IoU(s_t): with next.reward = IoU(s_{t+1}) the relative reward is computable for every frame.
         OBS_IOU: {"dtype": "float32", "shape": one, "names": None},
         TURN: {"dtype": "int64", "shape": one, "names": None},
@@ -188,7 +195,7 @@ def _validate_features(features: dict, root: Path | None, goal_width: int, image
     if image_size is not None and img_shape[0] != image_size:
         raise DoughSchemaError(OBS_IMAGE, f"shape is {img_shape}, expected {(image_size, image_size, 3)}")
     missing = [key for key in BOOKKEEPING_COLUMNS if key not in features]
-    for key in BOOKKEEPING_COLUMNS:
+    for key in (*BOOKKEEPING_COLUMNS, *OPTIONAL_COLUMNS):
         if key in features:
             _check(features, key, expected[key]["dtype"], tuple(expected[key]["shape"]))
     if missing:
@@ -208,7 +215,7 @@ def _check_parquet_types(root: Path, features: dict) -> None:
         raise DoughDatasetError(
             f"{files[0]} is damaged ({str(err).splitlines()[0]}); restore it from a copy, or record the dataset again"
         ) from err
-    for key in (*REQUIRED_COLUMNS, OBS_IOU):
+    for key in (*REQUIRED_COLUMNS, OBS_IOU, *OPTIONAL_COLUMNS):
         if key not in features:
             continue
         if key not in schema.names:

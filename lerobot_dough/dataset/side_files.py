@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_dough.constants import KEYFRAME, PLAYER_ID, SESSION, SOURCE, SOURCE_CODES
+from lerobot_dough.constants import KEYFRAME, PLAYER_ID, SESSION, SOURCE, SOURCE_CODES, TRUNCATED
 from lerobot_dough.utils.files import write_json_atomic, write_text_atomic
 
 logger = logging.getLogger(__name__)
@@ -72,7 +72,9 @@ def episode_records(ds: LeRobotDataset) -> list[dict[str, Any]]:
     from lerobot_dough.dataset.splits import _episode_tasks
 
     stored = _read_sidecar(Path(ds.root))
-    cols = ds.hf_dataset.select_columns(["episode_index", *RECORD_COLUMNS]).with_format("numpy")[:]
+    # the episode's end (a time limit or a true end) where the dataset has the column (older ones do not)
+    extra = [TRUNCATED] if TRUNCATED in ds.meta.features else []
+    cols = ds.hf_dataset.select_columns(["episode_index", *RECORD_COLUMNS, *extra]).with_format("numpy")[:]
     episode = np.asarray(cols["episode_index"]).reshape(-1)
     tasks = _episode_tasks(ds)
     records = []
@@ -85,6 +87,7 @@ def episode_records(ds: LeRobotDataset) -> list[dict[str, Any]]:
         source = int(np.asarray(cols[SOURCE][first]).reshape(-1)[0])
         session = int(np.asarray(cols[SESSION][first]).reshape(-1)[0])
         keyframe = np.asarray(cols[KEYFRAME][rows]).reshape(-1).astype(bool)
+        end = {"truncated": bool(np.asarray(cols[TRUNCATED][rows[-1]]).reshape(-1)[0])} if extra else {}
         records.append(
             {
                 "episode_index": e,
@@ -95,6 +98,7 @@ def episode_records(ds: LeRobotDataset) -> list[dict[str, Any]]:
                 "length": len(rows),
                 "keyframes": np.flatnonzero(keyframe).tolist(),
                 "meta": _restored_meta(source, session),
+                **end,
             }
         )
     return records

@@ -116,8 +116,10 @@ class DoughEnvConfig(EnvConfig):
 
     def __post_init__(self) -> None:
         from lerobot_dough.envs.dough_env import ACTION_MODES, REWARD_MODES, known_tasks
+        from lerobot_dough.envs.task_variants import is_variant_id
 
-        if self.task not in known_tasks():
+        # A held-out variant has no gym id (lerobot-eval cannot make it) but its env processors are a task's.
+        if self.task not in known_tasks() and not is_variant_id(str(self.task)):
             raise ValueError(f"unknown dough task {self.task!r}; choose one of {known_tasks()}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"env.action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
@@ -131,6 +133,13 @@ class DoughEnvConfig(EnvConfig):
 
     @property
     def gym_id(self) -> str:
+        from lerobot_dough.envs.task_variants import is_variant_id
+
+        if is_variant_id(str(self.task)):
+            raise ValueError(
+                f"the held-out variant {self.task!r} is not a registered gym id; evaluate it with "
+                "`lerobot-dough evaluate --task_set=heldout` (docs/tasks.md)"
+            )
         return gym_id_for_task(str(self.task))
 
     @property

@@ -23,14 +23,16 @@ Reward: ``reward_mode="absolute"`` gives IoU(s_{t+1}) (what datasets store as ``
 they are truncated after ``episode_length`` steps. ``info["is_success"]`` is IoU >= ``success_threshold``
 (default 0.8, the running score most players aimed for, thesis 5.1.2).
 
-``task`` is an evaluation task id (``EVAL_TASKS``: fixed start and goal), ``goal_<name>`` for a goal shape
+``task`` is an evaluation task id (``EVAL_TASKS``: fixed start and goal) or a held-out variant's
+(``envs.task_variants``, e.g. ``place_r@test_left``), ``goal_<name>`` for a goal shape
 (random start block and random goal offset per reset; the plain goal name works too where it is not also an
 evaluation task id: ``block`` and ``split``, while ``dent``, ``smooth`` and ``snail`` are evaluation tasks), or
 ``"free"`` (random start, no goal, reward 0). Same seed + same actions give the same images.
 
 ``render()`` returns the display image (``DISPLAY_IMAGE_HW``) with the goal line drawn over it as the game draws
 it (``goal_outline=False``: the bare camera image); the observation's ``pixels`` never show the line, so the
-policy sees what it was trained on.
+policy sees what it was trained on. It is the frame the last observation was made from (no second render: with
+camera noise on, watching an episode does not change it).
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from lerobot_dough.constants import (
     REL_ACTION_LOW,
 )
 from lerobot_dough.envs.sim_cell import CellStep, SimulatedCell
+from lerobot_dough.envs.task_variants import get_task, is_task_id, is_variant_id
 from lerobot_dough.envs.tasks import EVAL_TASKS, EvalTask
 from lerobot_dough.reward.goals import draw_goal_line, make_goal, random_goal
 from lerobot_dough.sim import CellConfig, DoughCell, DoughLayout
@@ -88,8 +91,8 @@ def known_tasks() -> tuple[str, ...]:
 def task_goal_name(task: str) -> str:
     """The goal shape a task asks for (``FREE_MODE_TASK`` for free mode)."""
     _check_task(task)
-    if task in EVAL_TASKS:
-        return EVAL_TASKS[task].goal_name
+    if is_task_id(task):
+        return get_task(task).goal_name
     return task.removeprefix(GOAL_TASK_PREFIX)
 
 
@@ -103,20 +106,24 @@ def task_goal(task: str) -> np.ndarray:
         raise ValueError(
             f"task {task!r} has no goal; name an evaluation task or a goal ({known_tasks()[:-1]})"
         )
-    if task in EVAL_TASKS:
-        return EVAL_TASKS[task].goal(GOAL_WIDTH)
+    if is_task_id(task):
+        return get_task(task).goal(GOAL_WIDTH)
     return make_goal(task_goal_name(task), GOAL_WIDTH, 0.0)
 
 
 def task_horizon(task: str) -> int:
     """Default episode length of ``task``."""
     _check_task(task)
-    return EVAL_TASKS[task].horizon if task in EVAL_TASKS else DEFAULT_HORIZON
+    return get_task(task).horizon if is_task_id(task) else DEFAULT_HORIZON
 
 
 def _check_task(task: str) -> None:
-    if task not in known_tasks():
-        raise ValueError(f"unknown dough task {task!r}; choose one of {known_tasks()}")
+    # Held-out variants (``envs.task_variants``) are tasks too, though not registered as gym ids.
+    if task not in known_tasks() and not is_variant_id(task):
+        raise ValueError(
+            f"unknown dough task {task!r}; choose one of {known_tasks()} or a held-out variant id such as "
+            "'place_r@test_left' (docs/tasks.md)"
+        )
 
 
 class DoughEnv(gym.Env):
@@ -163,7 +170,10 @@ class DoughEnv(gym.Env):
         cfg = cell_config if cell_config is not None else CellConfig.preset(fidelity)  # type: ignore[arg-type]
         if randomize_appearance:
             cfg.randomize_lighting = cfg.randomize_colors = True
-        self._sim = SimulatedCell(DoughCell(cfg.validate()))
+        # With a render mode the camera renders the display frame and the policy image is its resize (the same
+        # pixels as rendering the policy camera, which draws at display size and resizes too): render() then
+        # hands out the frame the observation was made from instead of drawing the scene a second time.
+        self._sim = SimulatedCell(DoughCell(cfg.validate()), display=render_mode is not None)
 
         size = POLICY_IMAGE_SIZE
         self.observation_space = spaces.Dict(
@@ -193,8 +203,8 @@ class DoughEnv(gym.Env):
     # --- LeRobot's rollout reads these -------------------------------------------------------------------------
     @property
     def task_description(self) -> str:
-        if self.task in EVAL_TASKS:
-            return EVAL_TASKS[self.task].description
+        if is_task_id(self.task):
+            return get_task(self.task).description
         if self.task == FREE_MODE_TASK:
             return "Free practice: shape the dough freely (no goal)."
         return f"Shape the dough into the '{task_goal_name(self.task)}' goal shape."
@@ -212,8 +222,8 @@ class DoughEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         rng = self.np_random
-        if self.task in EVAL_TASKS:
-            spec: EvalTask = EVAL_TASKS[self.task]
+        if is_task_id(self.task):
+            spec: EvalTask = get_task(self.task)
             layout, gripper = spec.layout, np.asarray(spec.gripper, dtype=np.float64)
             self._goal, self._goal_offset = spec.goal(GOAL_WIDTH), spec.goal_offset
         else:
@@ -245,9 +255,10 @@ class DoughEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("DoughEnv.render() called with render_mode=None")
             return None
-        frame = self.cell.render_display()
+        seen = self._seen
+        frame = seen.display if seen is not None and seen.display is not None else self.cell.render_display()
         # Only the rendered frame (videos, GIFs) gets the line; observations stay the bare camera image.
-        return draw_goal_line(frame, self._goal) if self.goal_outline else frame
+        return draw_goal_line(frame, self._goal) if self.goal_outline else frame.copy()
 
     # --- helpers ------------------------------------------------------------------------------------------------
     def to_absolute(self, action: np.ndarray) -> np.ndarray:
@@ -299,13 +310,12 @@ def scripted_rollout(task_id: str, seed: int = 0, **env_kwargs: object) -> np.nd
     the one episode loop (``envs.episode``)."""
     from lerobot_dough.envs.episode import EnvWorld, ReferenceScript, run_episode
 
-    if task_id not in EVAL_TASKS:
-        raise ValueError(f"unknown evaluation task {task_id!r}; choose one of {tuple(EVAL_TASKS)}")
+    spec = get_task(task_id)  # an evaluation task or a held-out variant; raises for anything else
     env = DoughEnv(task=task_id, action_mode="absolute", render_mode=None, **env_kwargs)  # type: ignore[arg-type]
     try:
         world = EnvWorld(env)
         start = world.reset(seed=seed)
-        episode = run_episode(world, ReferenceScript(), start, max_steps=len(EVAL_TASKS[task_id].script))
+        episode = run_episode(world, ReferenceScript(), start, max_steps=len(spec.script))
     finally:
         env.close()
     return np.asarray(episode.ious, dtype=np.float64)

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from lerobot_dough.constants import ENV_GOAL, ENV_PIXELS, ENV_STATE, OBS_GOAL, OBS_IMAGE, OBS_STATE
+from lerobot_dough.envs.task_variants import get_task, is_task_id
 from lerobot_dough.envs.tasks import EVAL_TASKS
 from lerobot_dough.sim import CellConfig
 from lerobot_dough.sim.cell import CellState
@@ -249,11 +250,12 @@ class ReferenceScript:
         self._step = 0
 
     def act(self, observation: Observation) -> np.ndarray:
-        if observation.task not in EVAL_TASKS:
+        if not is_task_id(observation.task):
             raise ValueError(
-                f"the scripted policy knows the evaluation tasks {sorted(EVAL_TASKS)}, not {observation.task!r}"
+                f"the scripted policy knows the evaluation tasks {sorted(EVAL_TASKS)} and their held-out "
+                f"variants, not {observation.task!r}"
             )
-        script = EVAL_TASKS[observation.task].script
+        script = get_task(observation.task).script
         self._step += 1
         if self._step <= len(script):
             return np.asarray(script[self._step - 1], dtype=np.float32)

@@ -33,7 +33,29 @@ def collect_src(settings: ExperimentSettings, out: Path, seed: int, workers: int
     collect(replace(settings.collect, repo_id=SRC_REPO_ID, root=str(root), workers=workers, seed=seed))
     ds = LeRobotDataset(SRC_REPO_ID, root=root)
     test = load_splits(root)["test"]
-    return SourceData(SRC_REPO_ID, str(root), ds.meta.total_episodes, ds.meta.total_frames, tuple(test))
+    practice = episode_practice(root, ds.meta.total_episodes)
+    return SourceData(
+        SRC_REPO_ID, str(root), ds.meta.total_episodes, ds.meta.total_frames, tuple(test), practice
+    )
+
+
+def episode_practice(root: Path, episodes: int) -> tuple[str, ...]:
+    """Per episode of the collection at ``root``, the task a practice episode imitates, ``""`` for a game
+    session's episode (from ``meta/dough_episodes.jsonl``, which ``collect`` writes)."""
+    import json
+
+    from lerobot_dough.dataset.recorder import EPISODES_SIDECAR
+
+    path = Path(root) / EPISODES_SIDECAR
+    found: dict[int, str] = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                record = json.loads(line)
+                found[int(record["episode_index"])] = str(record.get("meta", {}).get("practice", ""))
+    if missing := [e for e in range(episodes) if e not in found]:
+        raise RuntimeError(f"{path} lists no record of episodes {missing[:5]} of the collection")
+    return tuple(found[e] for e in range(episodes))
 
 
 def train_world_models(
@@ -250,20 +272,42 @@ def train_act(settings: ExperimentSettings, src: SourceData, out: Path, device: 
 
 def evaluate(
     settings: ExperimentSettings, policies: list[str], src: SourceData, out: Path, seed: int, workers: int
-) -> int:
-    """Every policy on the tasks, from start-state seeds no training run used; the number of attempts."""
+) -> dict[str, Any]:
+    """Every policy on both task sets of the preset's split (``<out>/evaluate/practised``, ``.../heldout``),
+    from start-state seeds no training run used; the numbers of attempts."""
+    from lerobot_dough.envs.task_variants import TASK_SETS
     from lerobot_dough.experiment.evaluate import evaluate as run
+    from lerobot_dough.experiment.evaluate import start_seed
 
-    results = run(
-        replace(
-            settings.evaluate,
-            policies=policies,
-            random_repo_id=src.repo_id,
-            random_root=src.root,
-            output_dir=out / "evaluate",
-            workers=workers,
-            seed=settings.evaluate.seed + seed,
-            update_model_cards=True,  # each IQL / BC checkpoint's card gets its evaluation table
+    counts = {}
+    for task_set in TASK_SETS:
+        attempts, chosen = settings.evaluate.n_attempts, policies
+        if task_set == "heldout":
+            attempts = settings.heldout_attempts or attempts
+            chosen = [p for p in policies if not _planner_left_out(p, settings.heldout_planners)]
+        results = run(
+            replace(
+                settings.evaluate,
+                policies=chosen,
+                n_attempts=attempts,
+                task_set=task_set,
+                random_repo_id=src.repo_id,
+                random_root=src.root,
+                output_dir=out / "evaluate" / task_set,
+                workers=workers,
+                seed=start_seed(settings.evaluate) + seed,
+                # each IQL / BC checkpoint's card gets its evaluation table: the practised tasks' (thesis 6.3)
+                update_model_cards=task_set == "practised",
+                gifs="first_seed",  # GIFs of one policy per report group (encoding one costs as much as the attempt)
+            )
         )
-    )
-    return len(results)
+        counts[task_set] = len(results)
+    return {"attempts": sum(counts.values()), "split": settings.evaluate.split, "task_sets": counts}
+
+
+def _planner_left_out(policy: str, kinds: tuple[str, ...]) -> bool:
+    """Whether ``policy`` (NAME=PATH) is a planner whose kind is not among ``kinds``."""
+    from lerobot_dough.planning.spec import PlannerSpec
+
+    path = policy.partition("=")[2]
+    return PlannerSpec.is_planner(path) and PlannerSpec.parse(path).kind not in kinds

@@ -8,14 +8,19 @@ Stages, each skipped when its record in ``<output_dir>/stages/`` exists (delete 
 3. ``augment_<m>``     f_crop / f_model at the largest factor any variant needs; the variants of Table 5.1 are
                        episode selections of these (``variants.py``)
 4. ``pretrain[_<v>]``  contrastive encoder pre-training: once on D_src's training episodes (``pretrain_on="src"``)
-                       or per variant
+                       or per variant; ``pretrain_game``: on the game sessions' episodes alone (``game_only``)
 5. ``features``        with a frozen encoder: its features of every frame and view, cached once for all runs
 6. ``iql_<v>_s<k>``    one IQL policy per variant and training seed (fast trainer, LeRobot checkpoint format)
 7. ``bc_s<k>``         the goal-conditioned behaviour-cloning baseline: IQL's actor with beta = 0 (plain
-                       likelihood) on the same encoder and data as iql_src; ``act``: stock ACT via lerobot-train
+                       likelihood) on the same encoder and data as iql_src; ``act``: stock ACT via lerobot-train;
+                       ``iql_game_s<k>`` / ``bc_game_s<k>``: on D_src's game sessions alone (``game_only``);
+                       ``st_<v>_<task>_s<k>``: single-task policies (``single_task_variants``, ``single_task.py``)
 8. ``evaluate``        every policy, pi_random, the tasks' reference scripts and the preset's planners (the
-                       simulator oracle, the world-model planner) on the 8 tasks, from start-state seeds no
-                       training run used; Tables 6.3 / 6.4, Fig. 6.8, GIFs
+                       simulator oracle, the world-model planner) on both task sets of the preset's split (the 8
+                       practised tasks and the held-out variants: ``evaluate/practised``, ``evaluate/heldout``),
+                       from start-state seeds no training run used; Tables 6.3 / 6.4, Fig. 6.8, GIFs;
+                       ``evaluate_single_task_<task>``: that task's single-task runs and the multi-task runs
+                       of their variants, on it alone
 9. ``report``          ``<output_dir>/report.md`` with mean and 95 % confidence intervals over seeds
 
 The settings are the tree of ``settings.py`` (each stage's own config), the stages ``adapters.py``, the resume
@@ -31,7 +36,14 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from lerobot_dough.experiment import adapters
+from lerobot_dough.experiment.evaluate import start_seed
 from lerobot_dough.experiment.settings import PRESETS, ExperimentSettings, resume_settings
+from lerobot_dough.experiment.single_task import (
+    append_report,
+    evaluate_single_tasks,
+    report_section,
+    single_task_runs,
+)
 from lerobot_dough.experiment.stages import Stages
 from lerobot_dough.experiment.variants import (
     Dataset,
@@ -46,9 +58,11 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class ExperimentConfig:
-    #: Experiment preset: quick | study | thesis (quick: every stage at demo size, minutes on a CPU; study:
-    #: the CPU study, within 2 h on 2 cores; thesis: the thesis's sizes, for a GPU); its settings are read
-    #: from configs/experiment/<preset>.yaml. With --config_path, only the name the records and the report give.
+    #: Experiment preset: quick | single_task | study | thesis (quick: every stage at demo size, minutes on a
+    #: CPU; single_task: the single-task policies of thesis 8.1, about 50 min on 2 cores, estimated; study: the
+    #: CPU study, 103 min on 2 cores before the held-out variants and rounds, about 3 h with them, estimated;
+    #: thesis: the thesis's sizes, for a GPU); its settings are read from configs/experiment/<preset>.yaml.
+    #: With --config_path, only the name the records and the report give.
     preset: str = "quick"
     #: The experiment's settings (default: those of --preset), each stage's own config; one of them is changed
     #: with its path, e.g. --settings.train.steps=500 or --settings.train.policy.discount=0.95.
@@ -82,7 +96,9 @@ class ExperimentConfig:
 def run_experiment(cfg: ExperimentConfig) -> Path:
     settings = cfg.settings or PRESETS[cfg.preset]  # set by ExperimentConfig from --preset unless given
     if cfg.variants:
-        settings = replace(settings, variants=tuple(cfg.variants))
+        chosen = tuple(cfg.variants)
+        single = tuple(v for v in settings.single_task_variants if v in chosen)
+        settings = replace(settings, variants=chosen, single_task_variants=single)
     device = cfg.device or settings.device
     if device.startswith("cuda"):
         import torch
@@ -133,19 +149,38 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
             )
             encoders[v] = enc["encoder"]
 
+    if settings.game_only:  # the thesis's own data: its encoder sees the game sessions' episodes alone
+        if not src.train_episodes_of(None):
+            raise ValueError("game_only: D_src's training split holds no episode of a game session")
+        game_train = [Selection(src, tuple(src.train_episodes_of(None)))]
+        enc = stages.run(
+            "pretrain_game",
+            lambda: {"encoder": adapters.pretrain(settings, "game", game_train, out, device, cfg.seed)},
+        )
+        encoders["game"] = enc["encoder"]
+        selections["game"] = variant_datasets(
+            "src", settings.all_factor, src, augmented, src.train_episodes_of(None) + list(src.test_episodes)
+        )
+
     runs = _runs(cfg, settings, src, selections, src_train, encoders)
+    single = single_task_runs(settings, src, augmented, encoders, cfg.seed)
+    trained = runs + [s.run for s in single]
     if settings.train.policy.freeze_encoder:
-        stages.run("features", lambda: {"cache_dir": adapters.cache_features(runs, settings, out, device)})
-    jobs = [(r, settings, out, device, cfg.force) for r in runs]
+        stages.run("features", lambda: {"cache_dir": adapters.cache_features(trained, settings, out, device)})
+    jobs = [(r, settings, out, device, cfg.force) for r in trained]
     if cfg.workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn")) as pool:
             done = list(pool.map(adapters.train_iql, jobs))
     else:
         done = [adapters.train_iql(j) for j in jobs]
     checkpoints = {}
-    for run, rec in zip(runs, done, strict=True):
+    for run, rec in zip(trained, done, strict=True):
         checkpoints[run.name] = rec["checkpoint"]
         stages.timings[run.name] = rec.get("_seconds", 0.0)
+    if settings.rounds.k > 0:  # correction rounds and their control (round_stage.py)
+        from lerobot_dough.experiment.round_stage import run_rounds
+
+        runs = runs + run_rounds(stages, settings, runs, checkpoints, out, device, cfg.workers, cfg.force)[0]
     # The report's rows: each group's seeds, as data rather than parsed back out of the names.
     groups = {r.name: r.group for r in runs}
     policies = [f"{r.name}={checkpoints[r.name]}" for r in runs]
@@ -160,21 +195,32 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
         spec = "oracle" if kind == "oracle" else f"wm_mpc:{models_dir}"
         policies.append(f"{kind}={spec}" + (f":{options}" if options else ""))
 
-    stages.run(
-        "evaluate",
-        lambda: {"attempts": adapters.evaluate(settings, policies, src, out, cfg.seed, cfg.workers)},
+    stages.run("evaluate", lambda: adapters.evaluate(settings, policies, src, out, cfg.seed, cfg.workers))
+    folders = evaluate_single_tasks(
+        stages, settings, single, runs, checkpoints, src, out, cfg.seed, cfg.workers
     )
     from lerobot_dough.experiment.summary import write_report
 
+    sizes = {v: adapters.size(selections[v]) for v in settings.variants}
+    if settings.game_only:
+        sizes["game"] = adapters.size([Selection(src, tuple(src.train_episodes_of(None)))])
     report = write_report(
         out,
         title=f"lerobot-dough experiment ({cfg.preset} preset)",
-        sizes={v: adapters.size(selections[v]) for v in settings.variants},
+        sizes=sizes,
         runs={r.name: str(out / "train" / r.name) for r in runs},
         timings=stages.timings,
         notes=preset_notes(settings),
         groups=groups,
+        split=settings.evaluate.split,
     )
+    if single:
+        append_report(report, report_section(single, folders, settings.seeds))
+    if settings.rounds.k > 0:
+        from lerobot_dough.experiment.round_stage import round_table
+
+        with report.open("a") as f:
+            f.write("\n".join(["", *round_table(out, settings, groups)]))
     print(f"Report: {report.resolve()}")
     return report
 
@@ -187,7 +233,8 @@ def _runs(
     src_train: list[Selection],
     encoders: dict[str, str],
 ) -> list[adapters.IQLRun]:
-    """The IQL runs (every variant and seed) and the BC baseline's (on iql_src's data and encoder)."""
+    """The IQL runs (every variant and seed), the BC baseline's (on iql_src's data and encoder) and, with
+    ``selections["game"]`` (``game_only``), IQL and BC on the game sessions alone with their own encoder."""
     test = src.test_episodes
     runs = [
         adapters.IQLRun(
@@ -203,6 +250,21 @@ def _runs(
             adapters.IQLRun(f"bc_s{k}", "bc", bc_data, bc_encoder, test, seed=cfg.seed + 1000 + k, bc=True)
             for k in settings.seeds
         ]
+    if "game" in selections:  # the game sessions alone (settings.game_only): IQL, and BC unless it is skipped
+        kinds = [("iql", False)] + ([("bc", True)] if settings.bc_steps > 0 and not cfg.skip_bc else [])
+        runs += [
+            adapters.IQLRun(
+                f"{kind}_game_s{k}",
+                f"{kind}_game",
+                tuple(selections["game"]),
+                encoders["game"],
+                test,
+                seed=cfg.seed + 1000 + k,
+                bc=bc,
+            )
+            for kind, bc in kinds
+            for k in settings.seeds
+        ]
     return runs
 
 
@@ -216,14 +278,36 @@ def preset_notes(settings: ExperimentSettings) -> list[str]:
         if policy.freeze_encoder
         else "end-to-end image IQL"
     )
+    extra = []
+    if settings.game_only:
+        extra.append(
+            "- iql_game / bc_game: the thesis's own data, D_src's game sessions alone (its training episodes "
+            "without the practice episodes), on an encoder pre-trained on those episodes only."
+        )
+    if settings.single_task_variants:
+        extra.append(
+            f"- Single-task policies (st_<variant>_<task>) for {list(settings.single_task_variants)}, on each "
+            "variant's encoder: see their section."
+        )
     return [
         f"- Policy route: {route}; {train.steps} IQL steps at batch {train.batch_size}, seeds "
         f"{list(settings.seeds)}; IQL settings {_policy_options(settings) or 'defaults'}.",
         f"- BC: IQL's actor with beta = 0 on the same encoder and D_src, {settings.bc_steps} steps.",
         f"- f_model: K = {settings.augment.k}, re-projection {settings.augment.reproject!r}.",
-        f"- Evaluation: {evaluate.n_attempts} attempt(s) per task, fidelity {evaluate.fidelity!r}, start-state "
-        f"seeds from {evaluate.seed}. `scripted` plays each task's reference script (a ceiling, not learned).",
+        *extra,
+        f"- Evaluation: the {evaluate.split!r} split ({_split_words(evaluate.split)}), {evaluate.n_attempts} "
+        f"attempt(s) per task, fidelity {evaluate.fidelity!r}, start-state seeds from {start_seed(evaluate)}; the "
+        "practised tasks (the 8 exact start states) and the held-out variants (start states outside the practice "
+        "range, docs/tasks.md). `scripted` plays each task's reference script (a ceiling, not learned).",
     ]
+
+
+def _split_words(split: str) -> str:
+    return (
+        "locked: for the final tables only"
+        if split == "test"
+        else "the split the presets' settings were tuned on"
+    )
 
 
 #: Policy settings the report's route sentence names itself (or that follow the device).

@@ -17,10 +17,12 @@ import re
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lerobot_dough.reward.metrics import AttemptResult, improvement_band, mean_table
+if TYPE_CHECKING:  # the metrics module's package imports torch: `lerobot-dough compare` reads CSVs only
+    from lerobot_dough.reward.metrics import AttemptResult
 
 #: Two-sided 95 % quantiles of Student's t by degrees of freedom (1..30); above that, the normal 1.96.
 _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
@@ -50,6 +52,12 @@ def group_of(policy: str, groups: dict[str, str] | None = None) -> str:
         return groups.get(policy, policy)
     m = _SEED.match(policy)
     return m.group("group") if m else policy
+
+
+def seed_index(policy: str) -> int | None:
+    """The training seed index k of a run named ``<group>_s<k>`` (``iql_src_s2`` -> 2), else None."""
+    m = _SEED.match(policy)
+    return int(m.group("seed")) if m else None
 
 
 def fmt_interval(mean: float, half: float) -> str:
@@ -106,9 +114,16 @@ def markdown_seed_table(
 
 
 def attempt_rows(results: Sequence[AttemptResult]) -> list[dict]:
-    """The attempts as attempts.csv rows hold them (what :func:`seed_table` reads)."""
+    """The attempts as attempts.csv rows hold them (what :func:`seed_table` and ``paired.py`` read)."""
     return [
-        {"policy": r.policy, "task": r.task, "last_improvement": r.last, "best_improvement": r.best}
+        {
+            "policy": r.policy,
+            "task": r.task,
+            "attempt": r.attempt,
+            "iou_s0": r.ious[0],
+            "last_improvement": r.last,
+            "best_improvement": r.best,
+        }
         for r in results
     ]
 
@@ -122,6 +137,8 @@ def _ordered(results: Sequence[AttemptResult]) -> tuple[list[str], list[str]]:
 def table_rows(results: Sequence[AttemptResult], metric: str) -> tuple[list[str], list[list[object]]]:
     """Header and rows (policy, per-task means..., sum) for one metric."""
     policies, tasks = _ordered(results)
+    from lerobot_dough.reward.metrics import mean_table
+
     means = mean_table(results, metric)
     header = ["Policy", *tasks, "Sum"]
     rows: list[list[object]] = []
@@ -191,6 +208,8 @@ def plot_improvement_over_time(results: Sequence[AttemptResult], path: Path) -> 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from lerobot_dough.reward.metrics import improvement_band
 
     policies, tasks = _ordered(results)
     groups = list(dict.fromkeys(group_of(p) for p in policies))

@@ -58,17 +58,17 @@ class RobotEvaluation:
         self.start_errors: dict[str, list[float]] = {}
 
     def _prepare(self, task_id: str, attempt: int, seed: int) -> None:
-        from lerobot_dough.envs.tasks import EVAL_TASKS
+        from lerobot_dough.envs.task_variants import get_task
 
-        task = EVAL_TASKS[task_id]
+        task = get_task(task_id)
         if hasattr(self.robot, "reset"):  # the simulated cell sets itself up; a real cell needs the operator
             self.robot.reset(task.layout, np.asarray(task.gripper, dtype=np.float32), seed)
 
     def run(self, source: ActionSource, task_id: str, attempt: int, seed: int) -> AttemptResult:
         from lerobot_dough.envs.episode import run_episode
-        from lerobot_dough.envs.tasks import EVAL_TASKS
+        from lerobot_dough.envs.task_variants import get_task
 
-        task = EVAL_TASKS[task_id]
+        task = get_task(task_id)
         world = self.world
         world.goal, world.task = task.goal().astype(np.float32), task_id
         self._prepare(task_id, attempt, seed)

@@ -18,6 +18,7 @@ from lerobot_dough.augment.generate import AugmentConfig
 from lerobot_dough.augment.train_models import TrainWorldModelConfig
 from lerobot_dough.dataset.collect import CollectConfig
 from lerobot_dough.experiment.evaluate import EvaluateConfig
+from lerobot_dough.experiment.rounds import RoundsSettings
 from lerobot_dough.experiment.variants import VARIANTS
 from lerobot_dough.planning.spec import PLANNER_KINDS
 from lerobot_dough.training.fast_train import FastTrainConfig
@@ -82,9 +83,11 @@ SET_BY_EXPERIMENT: dict[str, tuple[str, ...]] = {
         "random_root",
         "output_dir",
         "workers",
+        "task_set",  # the experiment evaluates both task sets of the split
         "robot",
         "confirm_start",
         "update_model_cards",
+        "gifs",
     ),
 }
 
@@ -109,10 +112,26 @@ class ExperimentSettings:
     bc_steps: int = 0
     #: Steps of stock ACT via lerobot-train (0 = none).
     act_steps: int = 0
+    #: The thesis's own data: IQL and BC (iql_game, bc_game) also trained on D_src's game sessions alone (its
+    #: training episodes without the practice episodes), on an encoder pre-trained on those episodes only
+    #: (stage pretrain_game).
+    game_only: bool = False
+    #: Single-task policies (thesis 8.1) for these of ``variants`` (e.g. [src, model1]; none: no single-task
+    #: runs): per task, IQL on that task's practice episodes (and their augmented copies), on the variant's
+    #: encoder, evaluated on that task only next to the variant's multi-task runs.
+    single_task_variants: tuple[str, ...] = ()
+    #: The tasks of the single-task policies (default: all 8 of Table 6.2).
+    single_task_tasks: tuple[str, ...] = ()
     #: Reference planners evaluated next to the policies (docs/planning.md): ``oracle`` (CEM on copies of the
     #: simulator, the ceiling) and ``wm_mpc`` (the same search on this run's U_theta, from images alone), each
     #: optionally with its ``--policies`` options, e.g. ``oracle:budget=4x1x1``.
     planners: tuple[str, ...] = ()
+    #: Attempts per held-out variant (the split has 4 variants of each task, so 1 gives 4 attempts per task);
+    #: 0: ``evaluate.n_attempts``, as on the practised tasks.
+    heldout_attempts: int = 0
+    #: Which of ``planners`` (by kind) are evaluated on the held-out variants too; the rest on the practised
+    #: tasks only (a planner's decisions cost seconds, a policy's milliseconds).
+    heldout_planners: tuple[str, ...] = ("oracle", "wm_mpc")
     #: D_src: `lerobot-dough collect`'s settings (see `lerobot-dough collect --help`).
     collect: CollectConfig = field(default_factory=CollectConfig)
     #: U_theta and U_psi: `lerobot-dough train-world-model`'s settings (``which`` follows augment.reproject).
@@ -127,10 +146,20 @@ class ExperimentSettings:
     #: `lerobot-dough evaluate`'s settings; ``seed`` is the first start-state seed (plus --seed), far from every
     #: seed collection and training use.
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    #: Correction rounds (DAgger) and their more-data control, after the main runs (docs/rounds.md).
+    rounds: RoundsSettings = field(default_factory=RoundsSettings)
 
     def __post_init__(self) -> None:
         if unknown := [v for v in self.variants if v not in VARIANTS]:
             raise ValueError(f"variants {unknown} are not among {list(VARIANTS)}")
+        if unknown := [v for v in self.single_task_variants if v not in self.variants]:
+            raise ValueError(
+                f"single_task_variants {unknown} are not among the variants {list(self.variants)}"
+            )
+        from lerobot_dough.envs.tasks import EVAL_TASKS
+
+        if unknown := [t for t in self.single_task_tasks if t not in EVAL_TASKS]:
+            raise ValueError(f"single_task_tasks {unknown} are not among the tasks {list(EVAL_TASKS)}")
         if self.pretrain_on not in ("src", "each"):
             raise ValueError(f"pretrain_on must be 'src' or 'each', got {self.pretrain_on!r}")
         if self.augment.reproject not in ("none", "all", "outside_dough"):
@@ -139,6 +168,14 @@ class ExperimentSettings:
             )
         if unknown := [p for p in self.planners if p.split(":")[0] not in PLANNER_KINDS]:
             raise ValueError(f"planners {unknown} are not among {list(PLANNER_KINDS)}")
+        if self.heldout_attempts < 0:
+            raise ValueError(f"heldout_attempts must be >= 0, got {self.heldout_attempts}")
+        if unknown := [p for p in self.heldout_planners if p not in PLANNER_KINDS]:
+            raise ValueError(f"heldout_planners {unknown} are not among {list(PLANNER_KINDS)}")
+        if self.rounds.k and self.rounds.variant not in self.variants:
+            raise ValueError(
+                f"rounds.variant {self.rounds.variant!r} is not among the variants {list(self.variants)}"
+            )
         for section, names in SET_BY_EXPERIMENT.items():
             config = self
             for part in section.split("."):
@@ -227,5 +264,5 @@ class Presets(MutableMapping[str, ExperimentSettings]):
         return len(self._names)
 
 
-#: The experiment presets, by name: configs/experiment/*.yaml (quick, study, thesis).
+#: The experiment presets, by name: configs/experiment/*.yaml (quick, single_task, study, thesis).
 PRESETS: Presets = Presets()

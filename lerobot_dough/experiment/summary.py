@@ -12,6 +12,7 @@ import math
 from collections import defaultdict
 from pathlib import Path
 
+from lerobot_dough.experiment.paired import paired_section
 from lerobot_dough.experiment.report import (
     REFERENCES,
     fmt_interval,
@@ -145,6 +146,48 @@ def decision_costs(rows: list[dict], groups: dict[str, str] | None = None) -> li
     return lines
 
 
+#: The evaluation's task sets as the report names them (``<out>/evaluate/<task set>/``).
+TASK_SET_NAMES: dict[str, str] = {"practised": "practised tasks", "heldout": "held-out variants"}
+_TASK_SET_NOTES: dict[str, str] = {
+    "practised": "the 8 tasks at their exact start states, the kind the practice episodes of D_src shift",
+    "heldout": "start states outside the practice range (docs/tasks.md); a task's column is the mean over its "
+    "variants, so the sum compares with the practised one, and a policy without seeds gets its interval over its "
+    "attempts on all the variants",
+}
+
+
+def task_set_rows(eval_dir: Path, task_set: str) -> list[dict]:
+    """attempts.csv of one task set; held-out variants under their task's id (``dent@test_left`` -> ``dent``),
+    so that a column is the mean over a task's variants."""
+    from lerobot_dough.envs.task_variants import base_task
+
+    path = eval_dir / task_set / "attempts.csv"
+    if not path.is_file():
+        return []
+    rows = _read_attempts(path)
+    return [{**r, "task": base_task(r["task"])} for r in rows] if task_set == "heldout" else rows
+
+
+def transfer_table(rows: dict[str, list[dict]], groups: dict[str, str] | None = None) -> list[str]:
+    """Markdown rows: each group's last-state sum on the practised tasks and the held-out variants, and their
+    ratio held-out / practised."""
+    sums = {
+        k: {g: c["Sum"] for g, c in seed_table(v, "last_improvement", groups)[1].items()}
+        for k, v in rows.items()
+    }
+    lines = [
+        "| policy | practised: last-state sum | held-out: last-state sum | ratio held-out / practised |",
+        "|---|---|---|---|",
+    ]
+    for group, practised in sums.get("practised", {}).items():
+        heldout = sums.get("heldout", {}).get(group)
+        if heldout is None:
+            continue
+        ratio = f"{heldout[0] / practised[0]:.2f}" if abs(practised[0]) > 1e-9 else "n/a"
+        lines.append(f"| {group} | {fmt_interval(*practised)} | {fmt_interval(*heldout)} | {ratio} |")
+    return lines
+
+
 def write_report(
     out: Path,
     title: str,
@@ -153,11 +196,14 @@ def write_report(
     timings: dict[str, float],
     notes: list[str],
     groups: dict[str, str] | None = None,
+    split: str = "dev",
 ) -> Path:
-    """``<out>/report.md`` from the evaluation in ``<out>/evaluate`` and the runs' training logs; ``groups``:
-    run -> its row (see the module docstring)."""
+    """``<out>/report.md`` from the evaluation in ``<out>/evaluate/<task set>/`` (both task sets of ``split``)
+    and the runs' training logs; ``groups``: run -> its row (see the module docstring)."""
     eval_dir = out / "evaluate"
-    rows = _read_attempts(eval_dir / "attempts.csv")
+    by_set = {k: task_set_rows(eval_dir, k) for k in TASK_SET_NAMES}
+    by_set = {k: v for k, v in by_set.items() if v}
+    rows = [r for v in by_set.values() for r in v]
     lines = [
         f"# {title}",
         "",
@@ -172,25 +218,49 @@ def write_report(
         "Mean over training seeds of each seed's mean over attempts, ± the 95 % t-interval over seeds; a policy "
         "without seeds (scripted) gets its interval over attempts. Best learned value per column in bold."
     )
+    lines += ["", f"## Policy evaluation on the 8 tasks: the {split!r} split", ""]
+    for number, metric, what in (
+        ("6.3", "last_improvement", "IoU improvement of the last state"),
+        ("6.4", "best_improvement", "best IoU improvement in the episode"),
+    ):
+        for task_set, set_rows in by_set.items():
+            caption = (
+                f"Table {number} ({split} split, {TASK_SET_NAMES[task_set]}: {_TASK_SET_NOTES[task_set]}): "
+                f"{what}. {ci_note}"
+            )
+            lines.append(markdown_seed_table(set_rows, metric, caption, groups))
+    if len(by_set) > 1:
+        lines += [
+            f"Held-out against practised ({split} split), last-state sums:",
+            "",
+            *transfer_table(by_set, groups),
+            "",
+        ]
+    for task_set in by_set:
+        lines += [
+            f"![IoU improvement over time, {TASK_SET_NAMES[task_set]}](evaluate/{task_set}/"
+            "fig_6_8_improvement_over_time.png)",
+            "",
+        ]
     lines += [
-        "",
-        "## Policy evaluation on the 8 tasks",
-        "",
-        markdown_seed_table(
-            rows, "last_improvement", f"Table 6.3: IoU improvement of the last state. {ci_note}", groups
-        ),
-        markdown_seed_table(
-            rows, "best_improvement", f"Table 6.4: best IoU improvement in the episode. {ci_note}", groups
-        ),
-        "![IoU improvement over time](evaluate/fig_6_8_improvement_over_time.png)",
-        "",
-        "Per-attempt numbers: `evaluate/attempts.csv`; one GIF per attempt in `evaluate/gifs/`.",
+        "Per-attempt numbers: `evaluate/<task set>/attempts.csv` (the held-out variants one column each in "
+        "`evaluate/heldout/table_6_3_last_state.md`); GIFs of the first seed of each row in "
+        "`evaluate/<task set>/gifs/`.",
         "",
         "## What the numbers say",
         "",
-        *reading(rows, groups),
-        "",
     ]
+    for task_set, set_rows in by_set.items():
+        lines += [
+            f"{TASK_SET_NAMES[task_set].capitalize()} ({split} split):",
+            "",
+            *reading(set_rows, groups),
+            "",
+        ]
+    for task_set, set_rows in by_set.items():
+        lines += paired_section(
+            set_rows, groups, heading=f"## Paired answers: {TASK_SET_NAMES[task_set]} ({split} split)"
+        )
     critic_lines, curves = critic_summary(runs, groups)
     if curves:
         plot_curves(curves, out / "critic_curves.png")

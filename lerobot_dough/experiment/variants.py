@@ -42,20 +42,34 @@ class SourceData(Dataset):
     episodes: int = 0
     frames: int = 0
     test_episodes: tuple[int, ...] = ()
+    #: Per episode, the task a practice episode imitates (its ``practice`` in ``meta/dough_episodes.jsonl``),
+    #: ``""`` for an episode of a game session.
+    practice: tuple[str, ...] = ()
 
     @property
     def train_episodes(self) -> list[int]:
         test = set(self.test_episodes)
         return [e for e in range(self.episodes) if e not in test]
 
+    def train_episodes_of(self, task: str | None) -> list[int]:
+        """The training episodes of the game sessions (``task=None``) or of one task's practice episodes."""
+        if len(self.practice) != self.episodes:
+            raise ValueError(
+                f"{self.root}: {len(self.practice)} of {self.episodes} episodes say whether they are a game "
+                "session's or a practice episode's (meta/dough_episodes.jsonl)"
+            )
+        want = "" if task is None else task
+        return [e for e in self.train_episodes if self.practice[e] == want]
+
     def record(self) -> dict[str, Any]:
         return {**super().record(), "episodes": self.episodes, "frames": self.frames,
-                "test_episodes": list(self.test_episodes)}  # fmt: skip
+                "test_episodes": list(self.test_episodes), "practice": list(self.practice)}  # fmt: skip
 
     @classmethod
     def from_record(cls, data: dict[str, Any]) -> SourceData:
         return cls(data["repo_id"], data["root"], int(data["episodes"]), int(data["frames"]),
-                   tuple(int(e) for e in data["test_episodes"]))  # fmt: skip
+                   tuple(int(e) for e in data["test_episodes"]),
+                   tuple(str(t) for t in data.get("practice", ())))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -79,10 +93,17 @@ def augment_factors(variants: tuple[str, ...], all_factor: int) -> dict[str, int
 
 
 def variant_datasets(
-    variant: str, all_factor: int, src: SourceData, augmented: dict[str, Dataset]
+    variant: str,
+    all_factor: int,
+    src: SourceData,
+    augmented: dict[str, Dataset],
+    episodes: list[int] | None = None,
 ) -> list[Selection]:
-    """The episode selections a variant trains on (see the module docstring)."""
+    """The episode selections a variant trains on (see the module docstring); with ``episodes``, only these
+    source episodes and the augmented copies of the training episodes among them (a single-task policy's data)."""
     method, factor = VARIANTS[variant]
+    if episodes is not None:
+        return _restricted(method, all_factor if method == "all" else factor, src, augmented, episodes)
     if method is None:
         return [Selection(src)]
     n_src, n_train = src.episodes, src.episodes - len(src.test_episodes)
@@ -93,3 +114,21 @@ def variant_datasets(
             Selection(augmented["model"], tuple(range(n_src, n_src + f * n_train))),  # no second source
         ]
     return [Selection(augmented[method], tuple(range(n_src + factor * n_train)))]
+
+
+def _restricted(
+    method: str | None, factor: int, src: SourceData, augmented: dict[str, Dataset], episodes: list[int]
+) -> list[Selection]:
+    """``episodes`` of the source and, in the augmented datasets, copies 1..factor of its training episodes:
+    copy c of the i-th training episode is episode ``n_src + (c - 1) * n_train + i`` (the module docstring)."""
+    chosen = tuple(sorted(set(episodes)))
+    if method is None:
+        return [Selection(src, chosen)]
+    position = {e: i for i, e in enumerate(src.train_episodes)}
+    n_src, n_train = src.episodes, len(position)
+    copies = tuple(
+        n_src + (c - 1) * n_train + position[e] for c in range(1, factor + 1) for e in chosen if e in position
+    )
+    if method == "all":
+        return [Selection(augmented["crop"], chosen + copies), Selection(augmented["model"], copies)]
+    return [Selection(augmented[method], chosen + copies)]

@@ -24,7 +24,7 @@ from lerobot_dough.envs.episode import Observation
 from lerobot_dough.envs.sim_cell import render_policy_camera
 from lerobot_dough.planning.cem import CEMConfig
 from lerobot_dough.planning.receding import RecedingHorizon
-from lerobot_dough.sim import BatchedDoughCell, CellConfig
+from lerobot_dough.sim import BatchedDoughCell, CellConfig, DoughCell
 from lerobot_dough.sim.cell import CellState
 
 #: Default search budget: 24 candidates x 3 steps x 2 iterations, elites a quarter of the candidates (sized for
@@ -50,6 +50,7 @@ class SimulatorOracle:
         self._cell: BatchedDoughCell | None = None
         self._receding = RecedingHorizon(self.config, min_gain)
         self._rng = np.random.default_rng(seed)
+        self._single: DoughCell | None = None
 
     def _planning_cell(self, config: CellConfig) -> BatchedDoughCell:
         """One planning env per candidate, on ``config``'s physics."""
@@ -79,6 +80,33 @@ class SimulatorOracle:
 
     def close(self) -> None:
         pass
+
+    @property
+    def last_plan(self) -> np.ndarray | None:
+        """The last decision's best sequence, (horizon, 4); its first action is what :meth:`act` returned."""
+        return self._receding.plan
+
+    @property
+    def last_score(self) -> float | None:
+        """The objective (``planning.objective.outcome_score``) of :attr:`last_plan`'s outcome."""
+        return self._receding.last_score
+
+    def score(self, observation: Observation, sequence: np.ndarray) -> float:
+        """The objective of one (horizon, 4) sequence played from the observation's simulator state, on a
+        single-env copy (a corrector weighing a proposal against :attr:`last_plan`)."""
+        from lerobot_dough.planning.objective import outcome_score
+
+        view = observation.simulator
+        if view is None:
+            raise RuntimeError(
+                "the oracle scores sequences on the simulator's state; this observation has none"
+            )
+        if self._single is None or self._single.cfg != view.config:
+            self._single = DoughCell(replace(view.config))
+        self._single.restore(view.snapshot())
+        for action in np.asarray(sequence, dtype=np.float64).reshape(-1, 4):
+            self._single.step(action)
+        return outcome_score(render_policy_camera(self._single), np.asarray(observation.goal, np.float32))
 
     @property
     def last_outcome(self) -> np.ndarray | None:

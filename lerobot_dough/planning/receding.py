@@ -26,8 +26,9 @@ OutcomeFn = Callable[[np.ndarray], np.ndarray]
 def steps_left(task: str, steps_taken: int) -> int | None:
     """Actions left in an episode of ``task`` (its default horizon), or None for a task the env does not know."""
     from lerobot_dough.envs.dough_env import known_tasks, task_horizon
+    from lerobot_dough.envs.task_variants import is_variant_id
 
-    if task not in known_tasks():
+    if task not in known_tasks() and not is_variant_id(task):
         return None
     return max(task_horizon(task) - steps_taken, 1)
 

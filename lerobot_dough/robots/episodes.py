@@ -136,6 +136,8 @@ def record_episodes(robot: Any, source: ActionSource, plan: RecordPlan, recorder
             recorder.discard_episode()
             raise
         last = episode.last
-        indices.append(recorder.end_episode(last.image, last.state, last.iou))
+        # Reaching the IoU target is a true end; the step limit (or the world stopping) is a time limit.
+        reached = plan.iou_target is not None and last.iou is not None and last.iou >= plan.iou_target
+        indices.append(recorder.end_episode(last.image, last.state, last.iou, truncated=not reached))
         logger.info("episode %d (%s): final IoU %.3f", indices[-1], name, last.iou)
     return indices

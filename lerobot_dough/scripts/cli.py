@@ -78,6 +78,16 @@ COMMANDS: dict[str, Command] = {
         "The thesis's whole protocol as one command.",
         config="ExperimentConfig",
     ),
+    "compare": Command(
+        "lerobot_dough.scripts.compare",
+        "Paired differences (b - a) of two evaluations on the same start states.",
+        config="CompareConfig",
+    ),
+    "correct": Command(
+        "lerobot_dough.scripts.correct",
+        "A correction round (DAgger) joined to D_src as a new dataset.",
+        config="CorrectConfig",
+    ),
     "play": Command(
         "lerobot_dough.scripts.play",
         "Start the gamified web UI and record.",

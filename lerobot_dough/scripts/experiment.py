@@ -1,6 +1,6 @@
 """``lerobot-dough experiment``: the thesis's whole protocol as one command (docs/experiment.md).
 
-``--preset=quick|study|thesis`` reads ``configs/experiment/<preset>.yaml``; flags override it.
+``--preset=quick|single_task|study|thesis`` reads ``configs/experiment/<preset>.yaml``; flags override it.
 """
 
 from __future__ import annotations

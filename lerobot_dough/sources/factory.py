@@ -40,6 +40,12 @@ class SourceSpec:
         return cls(name=name.strip(), path=path.strip())
 
 
+def random_seed(name: str, seed: int) -> int:
+    """pi_random's stream seed for the entry ``name`` at ``seed``: salted by the name, so that two pi_random
+    entries (seeds of the baseline) draw different actions."""
+    return int(np.random.SeedSequence([seed, zlib.crc32(name.encode())]).generate_state(1)[0])
+
+
 def make_source(
     spec: SourceSpec, random_source: tuple[str, str] | None = None, seed: int = 0
 ) -> ActionSource:
@@ -56,8 +62,7 @@ def make_source(
             raise ValueError(
                 "pi_random samples actions from a dataset: give --random_repo_id and --random_root"
             )
-        salted = int(np.random.SeedSequence([seed, zlib.crc32(spec.name.encode())]).generate_state(1)[0])
-        return DatasetRandom.from_dataset(*random_source, seed=salted, name=spec.name)
+        return DatasetRandom.from_dataset(*random_source, seed=random_seed(spec.name, seed), name=spec.name)
     if spec.path == SCRIPTED:
         return ReferenceScript(name=spec.name)
     if PlannerSpec.is_planner(spec.path):

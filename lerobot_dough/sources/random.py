@@ -51,15 +51,7 @@ class DatasetRandom:
     def from_dataset(
         cls, repo_id: str, root: str | Path, seed: int = 0, name: str = "random"
     ) -> DatasetRandom:
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-        from lerobot_dough.actions import to_relative_action
-
-        ds = LeRobotDataset(repo_id, root=root)
-        table = ds.hf_dataset.with_format("numpy")
-        actions = np.stack(table[ACTION]).astype(np.float32)
-        states = np.stack(table[OBS_STATE]).astype(np.float32)
-        return cls(to_relative_action(actions, states), seed=seed, name=name)
+        return cls(dataset_relative_actions(repo_id, root), seed=seed, name=name)
 
     def reset(self) -> None:  # stateless between attempts, apart from the rng stream
         return None
@@ -70,3 +62,16 @@ class DatasetRandom:
 
     def close(self) -> None:
         pass
+
+
+def dataset_relative_actions(repo_id: str, root: str | Path) -> np.ndarray:
+    """The relative actions (N, 4) float32 of every transition of a LeRobot dataset: pi_random's pool."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_dough.actions import to_relative_action
+
+    ds = LeRobotDataset(repo_id, root=root)
+    table = ds.hf_dataset.with_format("numpy")
+    actions = np.stack(table[ACTION]).astype(np.float32)
+    states = np.stack(table[OBS_STATE]).astype(np.float32)
+    return to_relative_action(actions, states)

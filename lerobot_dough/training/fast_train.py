@@ -51,6 +51,7 @@ from lerobot.utils.constants import CHECKPOINTS_DIR, LAST_CHECKPOINT_LINK, PRETR
 from lerobot.utils.random_utils import set_seed
 from tqdm import tqdm
 
+from lerobot_dough.constants import TRUNCATED
 from lerobot_dough.dataset.hub import POLICY_NO_PUSH, check_hub_push, push_policy_folder
 from lerobot_dough.dataset.splits import SPLIT_SEED, TEST_FRACTION, choose_test_episodes
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
@@ -89,9 +90,10 @@ class FastTrainConfig:
     save_freq: int = 0
     #: Held-out action MAE every N steps (0 = only at the end).
     eval_freq: int = 5000
-    #: Episodes held out for the action MAE; empty = the dataset's split (meta/dough_splits.json), else a
-    #: seeded random ``test_fraction`` of the episodes.
-    test_episodes: list[int] = field(default_factory=list)
+    #: Episodes held out for the action MAE (never trained on); None = the dataset's split
+    #: (meta/dough_splits.json), else a seeded random ``test_fraction`` of the episodes; [] = none (train on all
+    #: the data, e.g. a benchmark).
+    test_episodes: list[int] | None = None
     #: Fraction of the episodes held out (random, the same for every --seed) without --test_episodes or a split
     #: file (the thesis's 20 of 116, as train-world-model); 0 = none.
     test_fraction: float = TEST_FRACTION
@@ -157,18 +159,48 @@ def _split_episodes(
     seeded by ``SPLIT_SEED`` rather than ``--seed`` so that every training seed holds out the same ones."""
     episodes = torch.unique(buffer.episode_index).tolist()
     train, test, source = choose_test_episodes(
-        episodes, cfg.test_episodes or None, cfg.dataset.root, cfg.test_fraction, SPLIT_SEED
+        episodes, cfg.test_episodes, cfg.dataset.root, cfg.test_fraction, SPLIT_SEED
     )
     if test:
-        logger.info("Held out %d of %d episodes for the action MAE (%s)", len(test), len(episodes), source)
+        logger.info(
+            "Held out %d of %d episodes for the action MAE, not trained on (%s); --test_episodes=[] trains on "
+            "all of them",
+            len(test),
+            len(episodes),
+            source,
+        )
     else:
-        logger.warning(
-            "No held-out episode (%s gives none of %d): the held-out action MAE is not computed; pass "
-            "--test_episodes to choose some.",
+        logger.info(
+            "No held-out episode (%s): training on all %d episodes; the held-out action MAE is not computed",
             source,
             len(episodes),
         )
     return buffer.episode_frames(train), buffer.episode_frames(test), test
+
+
+def _training_transitions(
+    buffer: ReplayBuffer, train_idx: torch.Tensor, policy_cfg: IQLConfig
+) -> torch.Tensor:
+    """The training frames that are transitions (``ReplayBuffer.transitions``), said in one log line."""
+    episodes = torch.unique(buffer.episode_index[train_idx]).numel()
+    kept = buffer.transitions(train_idx, policy_cfg.time_limits_as_terminals)
+    if buffer.time_limit is None:
+        logger.info(
+            "No %s column: every episode end is a terminal, as before time limits were stored", TRUNCATED
+        )
+    elif policy_cfg.time_limits_as_terminals:
+        logger.info("Time limits read as terminals (--policy.time_limits_as_terminals=true)")
+    else:
+        logger.info(
+            "Time limits: %d of %d training episodes end by one (%s): the transition into their last frame "
+            "bootstraps from it, the frame itself is left out (--policy.time_limits_as_terminals=true: terminals)",
+            train_idx.numel() - kept.numel(),
+            episodes,
+            TRUNCATED,
+        )
+    if kept.numel() == 0:
+        raise ValueError("no transition to train on: every training episode is a single time-limited frame.")
+    return kept
 
 
 def _use_features(cfg: FastTrainConfig, policy: IQLPolicy) -> bool:
@@ -183,7 +215,7 @@ def _feature_settings(
 ) -> dict:
     """What the cached features depend on: a cache made with anything else is refused."""
     pc = policy.config
-    return {
+    settings = {
         "dataset": data.repo_id,
         "root": str(Path(data.root).resolve()) if data.root else None,
         "frames": int(dataset.meta.total_frames),
@@ -200,6 +232,11 @@ def _feature_settings(
             "normalization": {str(k): str(v) for k, v in pc.normalization_mapping.items()},
         },
     }
+    if TRUNCATED in dataset.features:
+        # A cache holds the buffer's time-limit flags since they were stored; an older one would lack them
+        # (only set here, so that the caches of datasets without the column stay valid).
+        settings["time_limits"] = True
+    return settings
 
 
 def dataset_fingerprint(root: str | Path) -> str:
@@ -521,6 +558,7 @@ def train(cfg: FastTrainConfig) -> Path:
     )
     buffer = build_buffer(cfg, dataset, policy, preprocessor, device)
     train_idx, test_idx, _ = _split_episodes(buffer, cfg)
+    train_idx = _training_transitions(buffer, train_idx, policy.config)
     eval_sets = {"test": test_idx}
     if cfg.keyframes:
         if max(cfg.keyframes) >= len(buffer) or min(cfg.keyframes) < 0:

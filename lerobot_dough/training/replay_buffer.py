@@ -5,6 +5,14 @@ normalisation; all per-frame, so doing it up front equals doing it per batch) an
 indices are precomputed per episode; the last frame of an episode points at itself and is marked done, so it
 never bootstraps on itself (like LeRobot's padding + ``next.done``).
 
+Time limits: an episode whose last frame carries ``next.truncated`` was cut (a horizon, a step limit), not ended.
+Its last frame has no next observation, so it is no transition to train on: :meth:`ReplayBuffer.transitions`
+leaves it out, and the transition into it bootstraps from V(s_T), s_T being that frame (dough datasets store
+s_T as the terminal frame; an imported array dataset's timed-out last row is dropped the same way). This is
+d3rlpy's rule, whose timed-out episode has one transition fewer than frames, and not "done" on the cut: that
+would teach V(s_T) the hold reward, as if the dough could never improve after the horizon. Datasets without
+the column, and ``IQLConfig.time_limits_as_terminals``, keep every episode end a terminal (the old behaviour).
+
 With a frozen image encoder (``feature_encoder``), images are encoded chunk by chunk as they are decoded and only
 their features are kept (``features``: views x frames x feature_dim; see ``features.py``), so a dataset far
 larger than memory as float images fits as a few megabytes.
@@ -21,7 +29,7 @@ from lerobot.datasets import LeRobotDataset
 from torch import Tensor
 from tqdm import tqdm
 
-from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, OBS_RELIEF, REWARD
+from lerobot_dough.constants import ACTION, DONE, KEYFRAME, OBS_IOU, OBS_RELIEF, REWARD, TRUNCATED
 from lerobot_dough.policies.iql.modeling_iql import IMAGE_FEATURES
 from lerobot_dough.training.features import FeatureEncoder
 
@@ -51,6 +59,9 @@ class ReplayBuffer:
     keyframes: Tensor | None = None
     #: Frozen-encoder features (n_views, frames, feature_dim) standing in for the images; view 0 is unshifted.
     features: Tensor | None = None
+    #: Per frame: it is the last frame of an episode cut by a time limit (``next.truncated``); None when the
+    #: dataset has no such column (every episode end is then a terminal).
+    time_limit: Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.action.shape[0])
@@ -71,6 +82,17 @@ class ReplayBuffer:
             obs[IMAGE_FEATURES] = self.features[views[0], idx]
             next_obs[IMAGE_FEATURES] = self.features[views[1], nxt]
         return obs, next_obs, self.action[idx], self.reward[idx], self.done[idx]
+
+    def transitions(self, idx: Tensor, time_limits_as_terminals: bool = False) -> Tensor:
+        """The frames of ``idx`` to train on: all but the last frames of time-limited episodes (they have no next
+        observation; the module docstring says why), or all of them with ``time_limits_as_terminals``."""
+        if time_limits_as_terminals or self.time_limit is None:
+            return idx
+        return idx[~self.time_limit[idx]]
+
+    def time_limit_episodes(self) -> int:
+        """How many episodes end by a time limit (0 without the ``next.truncated`` column)."""
+        return 0 if self.time_limit is None else int(self.time_limit.sum())
 
     def frames(self, idx: Tensor) -> tuple[dict[str, Tensor], Tensor]:
         """Observations and actions of frames ``idx`` (for evaluation: the unshifted view of the features)."""
@@ -93,6 +115,8 @@ class ReplayBuffer:
             out["keyframes"] = self.keyframes
         if self.features is not None:
             out["features"] = self.features
+        if self.time_limit is not None:
+            out["time_limit"] = self.time_limit
         return out
 
     def select_episodes(self, episodes: Sequence[int]) -> ReplayBuffer:
@@ -115,6 +139,7 @@ class ReplayBuffer:
             episode_index=self.episode_index[keep],
             keyframes=keyframes,
             features=self.features[:, keep] if self.features is not None else None,
+            time_limit=self.time_limit[keep] if self.time_limit is not None else None,
         )
 
     @classmethod
@@ -134,6 +159,13 @@ class ReplayBuffer:
         keyframes = [
             b.keyframes + o for b, o in zip(buffers, offsets, strict=True) if b.keyframes is not None
         ]
+        # A dataset without the column keeps its episode ends terminals next to one that has it.
+        time_limits = [
+            b.time_limit
+            if b.time_limit is not None
+            else torch.zeros(len(b), dtype=torch.bool, device=b.device)
+            for b in buffers
+        ]
         return cls(
             obs={k: torch.cat([b.obs[k] for b in buffers]) for k in keys},
             action=torch.cat([b.action for b in buffers]),
@@ -145,6 +177,7 @@ class ReplayBuffer:
             features=(
                 torch.cat([b.features for b in buffers], dim=1) if buffers[0].features is not None else None
             ),
+            time_limit=(torch.cat(time_limits) if any(b.time_limit is not None for b in buffers) else None),
         )
 
     @classmethod
@@ -160,6 +193,7 @@ class ReplayBuffer:
             episode_index=t["episode_index"],
             keyframes=t.get("keyframes"),
             features=t.get("features"),
+            time_limit=t.get("time_limit"),
         )
 
     def episode_frames(self, episodes: Sequence[int]) -> Tensor:
@@ -227,6 +261,8 @@ class ReplayBuffer:
             parts.setdefault(REWARD, []).append(processed[REWARD].reshape(n).float().to(device))
             done = raw[DONE].reshape(n).bool() if DONE in raw else torch.zeros(n, dtype=torch.bool)
             parts.setdefault(DONE, []).append(done.to(device))
+            if TRUNCATED in raw:
+                parts.setdefault(TRUNCATED, []).append(raw[TRUNCATED].reshape(n).bool().to(device))
             parts.setdefault("episode_index", []).append(raw["episode_index"].reshape(n).to(device))
             if KEYFRAME in raw:
                 parts.setdefault(KEYFRAME, []).append(raw[KEYFRAME].reshape(n).bool().to(device))
@@ -238,6 +274,8 @@ class ReplayBuffer:
         same_next[:-1] = ep[1:] == ep[:-1]
         next_index = torch.where(same_next, idx + 1, idx)
         done = data[DONE] | ~same_next
+        # The flag counts on an episode's last frame only (where gymnasium's truncated can be true).
+        time_limit = data[TRUNCATED] & ~same_next if TRUNCATED in data else None
         logger.info("Replay buffer: %d frames, %d episodes on %s", n, int(torch.unique(ep).numel()), device)
         return cls(
             obs={k: data[k] for k in kept_keys},
@@ -248,4 +286,5 @@ class ReplayBuffer:
             episode_index=ep,
             keyframes=torch.nonzero(data[KEYFRAME]).squeeze(1) if KEYFRAME in data else None,
             features=data.get("features"),
+            time_limit=time_limit,
         )

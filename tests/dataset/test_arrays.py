@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_dough.constants import ACTION, DONE, OBS_STATE, REWARD
+from lerobot_dough.constants import ACTION, DONE, OBS_STATE, REWARD, TRUNCATED
 from lerobot_dough.dataset.arrays import dataset_from_arrays, episode_bounds
 from lerobot_dough.utils.errors import DoughUserError
 
@@ -29,7 +29,7 @@ def _arrays(n: int = 23, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def _columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:
-    keys = [OBS_STATE, ACTION, REWARD, DONE, "episode_index", "frame_index", "index", "timestamp"]
+    keys = [OBS_STATE, ACTION, REWARD, DONE, TRUNCATED, "episode_index", "frame_index", "index", "timestamp"]
     cols = ds.hf_dataset.select_columns(keys).with_format("numpy")[:]
     return {k: np.asarray(cols[k]) for k in keys}
 
@@ -44,6 +44,7 @@ def test_imported_dataset_equals_the_add_frame_one(tmp_path: Path) -> None:
         ACTION: {"dtype": "float32", "shape": (1,), "names": ["a0"]},
         REWARD: {"dtype": "float32", "shape": (1,), "names": None},
         DONE: {"dtype": "bool", "shape": (1,), "names": None},
+        TRUNCATED: {"dtype": "bool", "shape": (1,), "names": None},
     }
     ref = LeRobotDataset.create(
         "test/ref", fps=20, root=tmp_path / "ref", features=features, use_videos=False
@@ -55,7 +56,9 @@ def test_imported_dataset_equals_the_add_frame_one(tmp_path: Path) -> None:
                     OBS_STATE: a["observations"][t],
                     ACTION: a["actions"][t],
                     REWARD: a["rewards"][t : t + 1],
-                    DONE: a["terminals"][t : t + 1],
+                    # LeRobot's convention: done = terminated or truncated, on an episode's last row.
+                    DONE: np.array([t == end - 1]),
+                    TRUNCATED: np.array([t == end - 1 and not a["terminals"][t]]),
                     "task": "offline",
                 }
             )
@@ -72,8 +75,9 @@ def test_imported_dataset_equals_the_add_frame_one(tmp_path: Path) -> None:
     for key in (OBS_STATE, ACTION, REWARD):
         for stat in ("mean", "std", "min", "max"):
             np.testing.assert_allclose(bulk.meta.stats[key][stat], ref.meta.stats[key][stat], rtol=1e-6)
-    # The terminal flag is kept where it was; a timeout ends an episode without one.
-    assert np.flatnonzero(got[DONE].reshape(-1)).tolist() == [6]
+    # Every episode ends done; the timeout and the end of the arrays are time limits, the terminal is not.
+    assert np.flatnonzero(got[DONE].reshape(-1)).tolist() == [6, 15, 22]
+    assert np.flatnonzero(got[TRUNCATED].reshape(-1)).tolist() == [15, 22]
     assert got["episode_index"].tolist() == [0] * 7 + [1] * 9 + [2] * 7
 
 

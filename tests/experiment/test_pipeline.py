@@ -14,6 +14,7 @@ from lerobot_dough.augment.train_models import TrainWorldModelConfig
 from lerobot_dough.dataset.collect import CollectConfig
 from lerobot_dough.experiment import pipeline
 from lerobot_dough.experiment.evaluate import EvaluateConfig
+from lerobot_dough.experiment.report import group_of
 from lerobot_dough.experiment.settings import ExperimentSettings
 from lerobot_dough.experiment.variants import (
     Dataset,
@@ -46,7 +47,8 @@ TINY = ExperimentSettings(
         feature_views=2,
         policy=IQLConfig(device="cpu", freeze_encoder=True, encoder_downsample=2),
     ),
-    evaluate=EvaluateConfig(tasks=["dent"], n_attempts=1, fidelity="fast", seed=1_000_000),
+    # Dent on both task sets of the dev split: its practised start state and one held-out variant.
+    evaluate=EvaluateConfig(tasks=["dent@dev_left"], n_attempts=1, fidelity="fast", seed=1_000_000),
 )
 
 
@@ -83,7 +85,10 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
         if line.startswith("| D_")
     }
     assert sizes["D_crop1"] > sizes["D_src"]  # the source plus augmented copies of its training episodes
-    results = json.loads((experiment / "evaluate" / "results.json").read_text())
+    results = json.loads((experiment / "evaluate" / "practised" / "results.json").read_text())
+    heldout = json.loads((experiment / "evaluate" / "heldout" / "results.json").read_text())
+    assert {r["task"] for r in results} == {"dent"} and {r["task"] for r in heldout} == {"dent@dev_left"}
+    assert {r["policy"] for r in heldout} == {r["policy"] for r in results}
     names = {"iql_src_s0", "iql_src_s1", "iql_crop1_s0", "iql_crop1_s1", "bc_s0", "bc_s1", "random_s0"}
     assert {r["policy"] for r in results} == names | {"random_s1", "scripted", "oracle", "wm_mpc"}
     for r in results:
@@ -112,8 +117,28 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
     assert "gap of each policy to it" in report
     assert (experiment / "critic_curves.png").stat().st_size > 0
     assert "| iql_src_s0 | 4 |" in report  # the critics' table covers every run
-    assert (experiment / "evaluate" / "fig_6_8_improvement_over_time.png").stat().st_size > 0
-    assert len(list((experiment / "evaluate" / "gifs").glob("*.gif"))) == len(results)
+    for task_set, attempts in (("practised", results), ("heldout", heldout)):
+        folder = experiment / "evaluate" / task_set
+        assert (folder / "fig_6_8_improvement_over_time.png").stat().st_size > 0
+        # GIFs of the first policy of each report group (gifs: first_seed)
+        first = {group_of(r["policy"]): r["policy"] for r in reversed(attempts)}
+        assert len(list((folder / "gifs").glob("*.gif"))) == sum(
+            r["policy"] in first.values() for r in attempts
+        )
+    # Tables 6.3 / 6.4 of each task set, captioned with the split; the held-out table's column is the task's.
+    assert "## Policy evaluation on the 8 tasks: the 'dev' split" in report
+    for number in ("6.3", "6.4"):
+        for task_set in ("practised tasks", "held-out variants"):
+            assert f"Table {number} (dev split, {task_set}:" in report
+    tables = report.split("Table 6.3 (dev split, held-out variants")[1].split("Table 6.4")[0]
+    held_gain = next(r["ious"][-1] - r["ious"][0] for r in heldout if r["policy"] == "scripted")
+    scripted_row = next(line for line in tables.splitlines() if line.startswith("| scripted |"))
+    assert "| Policy | dent | Sum |" in tables and f"{held_gain:+.3f}" in scripted_row
+    assert held_gain > 0.02  # the variant's reference script dents the shifted block too
+    ratio = next(
+        line for line in report.splitlines() if line.startswith("| scripted |") and line.count("|") == 5
+    )
+    assert ratio.split("|")[4].strip() == f"{held_gain / gains['scripted']:.2f}"
     # Each IQL / BC checkpoint's model card holds its row of the evaluation, next to pi_random's.
     for name in ("iql_src_s0", "bc_s1"):
         record = json.loads((experiment / "stages" / f"{name}.json").read_text())
@@ -135,6 +160,13 @@ def test_variants_are_prefixes_of_one_generated_dataset_per_method() -> None:
     crop, model = variant_datasets("all", preset.all_factor, src, aug)
     assert crop.episodes == tuple(range(10 + 3 * 8))
     assert model.episodes == tuple(range(10, 10 + 3 * 8))  # augmented episodes only: no second source
+    # Some source episodes (a single-task policy's): those, and the copies of the training episodes among them
+    # (copy c of the i-th training episode 0 1 2 4 5 6 8 9 is 10 + 8 (c - 1) + i).
+    (crop3,) = variant_datasets("crop3", preset.all_factor, src, aug, episodes=[5, 3, 1])
+    assert crop3 == Selection(aug["crop"], (1, 3, 5, 11, 14, 19, 22, 27, 30))
+    crop, model = variant_datasets("all", preset.all_factor, src, aug, episodes=[1, 5])
+    assert crop.episodes == (1, 5, 11, 14, 19, 22, 27, 30) and model.episodes == (11, 14, 19, 22, 27, 30)
+    assert variant_datasets("src", preset.all_factor, src, aug, episodes=[7, 2]) == [Selection(src, (2, 7))]
 
 
 def test_rerun_resumes_without_redoing_stages(experiment: Path) -> None:

@@ -76,6 +76,7 @@ def evaluated(checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> lis
             f"--policies=[iql={checkpoint}]",
             f"--tasks=[{TASK}]",
             "--n_attempts=1",
+            "--seed=0",  # the start state lerobot-rollout's dough_sim starts from
             "--save_gifs=false",
             "--robot.type=dough_sim",
             "--robot.fidelity=fast",

@@ -14,7 +14,16 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 from lerobot.utils.errors import DeviceNotConnectedError
 
-from lerobot_dough.constants import ACTION, DISPLAY_IMAGE_HW, DONE, OBS_GOAL, OBS_IMAGE, OBS_STATE, REWARD
+from lerobot_dough.constants import (
+    ACTION,
+    DISPLAY_IMAGE_HW,
+    DONE,
+    OBS_GOAL,
+    OBS_IMAGE,
+    OBS_STATE,
+    REWARD,
+    TRUNCATED,
+)
 from lerobot_dough.reward import make_goal
 from lerobot_dough.robots import DoughSim, DoughSimConfig
 from lerobot_dough.scripts.record import RecordConfig, main, record
@@ -102,6 +111,10 @@ def test_record_command_writes_the_dough_schema(tmp_path: Path) -> None:
     assert len(frames) <= 2 * (2 + 1)
     assert frames[-1][DONE].item() and not frames[0][DONE].item()
     assert all(0.0 <= f[REWARD].item() <= 1.0 for f in frames)
+    # Two steps rarely reach the IoU target: an episode's end is a time limit unless it did (a true end).
+    ends = [f for f in frames if f[DONE].item()]
+    target = RecordConfig.iou_target  # the default the command above ran with
+    assert [bool(f[TRUNCATED].item()) for f in ends] == [f[REWARD].item() < target for f in ends]
     assert frames[0][OBS_IMAGE].shape == (3, 128, 128)
     np.testing.assert_allclose(frames[0][OBS_GOAL].numpy().max() > 0, True)
     # Actions are absolute and what the robot executed; the next frame's state is that action.

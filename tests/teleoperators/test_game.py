@@ -18,6 +18,7 @@ from lerobot_dough.constants import (
     REWARD,
     SOURCE,
     SOURCE_CODES,
+    TRUNCATED,
 )
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend, to_display
 from lerobot_dough.teleoperators.dough_game.game import GameError
@@ -61,6 +62,23 @@ def test_each_click_is_a_transition_and_next_commits_the_episode(play_config) ->
     assert tuple(frames[0][OBS_GOAL].shape) == (GOAL_WIDTH,)
     assert frames[0][OBS_GOAL].max() > 0  # the block goal, not the empty free-mode goal
     assert all(int(f[SOURCE].item()) == SOURCE_CODES["human"] for f in frames)
+
+
+def test_next_goal_is_a_true_end_and_a_stopped_session_a_time_limit(play_config) -> None:
+    """The player ending a goal is a terminal (``next.truncated`` False); stopping mid-goal cuts the episode."""
+    from lerobot.datasets import LeRobotDataset
+
+    game, recorder = _game(play_config)
+    game.start("Ann", "game")
+    game.click([0.45, 0.6, 0, 0.0])
+    game.next_goal()
+    game.click([0.55, 0.6, 1, 0.4])
+    game.stop()
+    recorder.close()
+    ds = LeRobotDataset(play_config.repo_id, root=play_config.root)
+    cols = ds.hf_dataset.select_columns([DONE, TRUNCATED]).with_format("numpy")[:]
+    assert np.asarray(cols[DONE]).reshape(-1).tolist() == [False, True, False, True]
+    assert np.asarray(cols[TRUNCATED]).reshape(-1).tolist() == [False, False, False, True]
 
 
 def test_free_practice_records_without_score(play_config) -> None:

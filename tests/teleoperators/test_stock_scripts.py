@@ -57,6 +57,11 @@ TELEOPERATE_ARGS = [
 ]
 
 
+def _sigint_as_in_a_terminal() -> None:
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Script:
     """A console script in a subprocess whose output is collected as it comes (for the game's address)."""
 
@@ -68,6 +73,9 @@ class Script:
             [str(BIN / name), *args],
             cwd=cwd,
             env=env,
+            # Ctrl-C as in a terminal: a background job of a shell starts with SIGINT ignored, and a child
+            # inherits an ignored or blocked SIGINT (Python keeps both), so it would never see the Ctrl-C.
+            preexec_fn=_sigint_as_in_a_terminal,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,

@@ -6,7 +6,11 @@
 # --settings.train.steps=500.
 preset: quick
 settings:
-  expected_time: "about 7 min on 2 CPU cores"
+  # 6 min 40 s measured before the game-only row; with it, 38 min 46 s on the 2 cores at a load average of about
+  # 13 (every stage 2-25x its usual time), of which the game row's stages took about 4 min (pretrain_game 24 s,
+  # iql_game and bc_game side by side about 3 min, their share of features and evaluate): about 1 min at the
+  # usual load (estimated from that ratio)
+  expected_time: "about 8 min on 2 CPU cores"
   # D_src, D_crop1, D_model1 and D_all (factor 1)
   variants: [src, crop1, model1, all]
   all_factor: 1
@@ -14,6 +18,9 @@ settings:
   # one encoder, pre-trained on D_src's training episodes
   pretrain_on: src
   bc_steps: 3000
+  # the thesis's own data: IQL and BC on D_src's game sessions alone (iql_game, bc_game), their encoder
+  # pre-trained on those episodes only
+  game_only: true
   # D_src: 100 scripted game episodes of up to 8 steps, 96 practice episodes of up to 12
   collect:
     preset: quick
@@ -46,8 +53,16 @@ settings:
       <<: !include shared/iql_cpu.yaml
       freeze_encoder: true
       encoder_downsample: 2
-  # one attempt per task on the fast-fidelity cell
+  # one attempt per task on the fast-fidelity cell, both task sets (practised and held-out)
   evaluate:
     n_attempts: 1
     fidelity: fast
-    seed: 1000000
+    # the locked test split (docs/tasks.md): its own start-state seeds (from 5000000) and held-out variants,
+    # never used to choose a setting; every tuned choice (shared/iql_cpu.yaml, the practice episodes' two-move
+    # carries) was chosen on the dev split's practised tasks (seeds from 1000000)
+    split: test
+  # one correction round (docs/rounds.md): 8 practice episodes per seed chain, the scripted player corrects;
+  # the more-data control next to it
+  rounds:
+    k: 1
+    episodes: 8

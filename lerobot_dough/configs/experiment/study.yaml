@@ -1,6 +1,6 @@
 # `lerobot-dough experiment --preset=study`, or --config_path=configs/experiment/study.yaml.
-# The thesis's question on a CPU, within 2 h on 2 cores: 100 game episodes and 360 practice episodes from the
-# evaluation tasks' start states (45 per task; about 6000 source transitions, near the thesis's 7000), the
+# The thesis's question on a CPU (meant to fit 2 h on 2 cores; see expected_time): 100 game episodes and 360
+# practice episodes from the evaluation tasks' start states (45 per task; about 6000 source transitions, near the thesis's 7000), the
 # variants of Table 5.1 up to factor 9 for crop and 3 for f_model, 5 seeds each, 3 attempts per task, and the
 # two reference planners of docs/planning.md next to the policies.
 # `settings` nest each stage's own config (lerobot_dough.experiment.settings.ExperimentSettings; their meaning:
@@ -8,14 +8,25 @@
 # --settings.train.steps=500.
 preset: study
 settings:
-  expected_time: "about 100 min on 2 CPU cores"
+  # 103 min measured before the game-only row; that row adds about 12 min (estimated: 10 runs of about 100 s on
+  # 2 workers, its pre-training, features and evaluation)
+  # Not measured with the held-out variants, the game-only row and the rounds: estimated from the committed
+  # study's stage times (103 min) plus the new runs and attempts, about 3 h on 2 CPU cores (docs/experiment.md)
+  expected_time: "about 3 h on 2 CPU cores (estimated)"
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
   seeds: [0, 1, 2, 3, 4]
   pretrain_on: src
   bc_steps: 10000
+  # the thesis's own data: IQL and BC on D_src's game sessions alone (iql_game, bc_game), their encoder
+  # pre-trained on those episodes only
+  game_only: true
   # the simulator oracle (ceiling) and the world-model planner on this run's U_theta, at their default budgets
   planners: [oracle, wm_mpc]
+  # the held-out variants: one attempt each (4 per task), the oracle as their ceiling (wm_mpc on the practised
+  # tasks only: its decisions cost seconds)
+  heldout_attempts: 1
+  heldout_planners: [oracle]
   collect:
     preset: thesis
     num_episodes: 100
@@ -52,4 +63,12 @@ settings:
   evaluate:
     n_attempts: 3
     fidelity: fast
-    seed: 1000000
+    # the locked test split (docs/tasks.md): its own start-state seeds (from 5000000) and held-out variants,
+    # never used to choose a setting; every tuned choice (shared/iql_cpu.yaml, the practice episodes' two-move
+    # carries) was chosen on the dev split's practised tasks (seeds from 1000000)
+    split: test
+  # three correction rounds (docs/rounds.md): 24 practice episodes per round and seed chain (about 10 % of
+  # D_src's transitions each), the scripted player corrects; the more-data control next to them
+  rounds:
+    k: 3
+    episodes: 24

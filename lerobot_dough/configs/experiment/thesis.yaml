@@ -25,4 +25,7 @@ settings:
       device: cuda
   evaluate:
     n_attempts: 3
-    seed: 1000000
+    # the locked test split (docs/tasks.md): its own start-state seeds (from 5000000) and held-out variants,
+    # never used to choose a setting; every tuned choice (shared/iql_cpu.yaml, the practice episodes' two-move
+    # carries) was chosen on the dev split's practised tasks (seeds from 1000000)
+    split: test

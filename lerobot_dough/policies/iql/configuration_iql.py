@@ -153,6 +153,12 @@ class IQLConfig(PreTrainedConfig):
     beta: float = 5.0
     # Rate of the soft target update, weighing the online network (see the module docstring).
     target_update_rate: float = 0.005
+    # Treat an episode cut by a time limit (``next.truncated``: a horizon or step limit) as a true end, as
+    # before that column existed: its last frame s_T then trains as a done transition and V(s_T) is pulled to
+    # its hold reward. False (default): s_T is only the next observation of the transition into it, which
+    # bootstraps from V(s_T); the frame's own hold row has no next observation and is left out (d3rlpy's rule
+    # for a timed-out episode). Both trainers read this one setting.
+    time_limits_as_terminals: bool = False
 
     # r' = reward_scale * r + reward_bias before the TD target (Q is then bounded by max|r'| / (1 - discount))
     reward_scale: float = 1.0

@@ -7,6 +7,11 @@ optimiser, with the right ``detach``es:
 * V (Eq. 2.7): expectile regression of V(s) on min(Q1_target, Q2_target)(s, a).
 * Q (Eq. 2.8): MSE of Q_i(s, a) on r' + discount * (1 - done) * V(s'), with r' = reward_scale * r + reward_bias
   and ``done`` also set where the next frame is episode-end padding (it must never bootstrap on itself).
+  Time limits (``next.truncated``): an episode cut by its horizon is not over, so the transition into its last
+  frame s_T bootstraps from V(s_T) (s_T's frame is the next observation), and s_T's own row, which has no next
+  observation, is left out of the losses: d3rlpy's rule (a timed-out episode has one transition fewer than
+  frames), rather than a done row that would pull V(s_T) to the hold reward as if the dough could never
+  improve. ``IQLConfig.time_limits_as_terminals`` restores the old reading (every episode end a terminal).
 * Actor (Eq. 2.10): advantage-weighted log-likelihood, weights exp(beta * (Q_target - V)) clipped at
   ``max_exp_advantage``; Gaussian head (tanh mean, state-independent std) for continuous dims and, for dough
   actions, a 3-way categorical head for the orientation gamma in {-1, 0, 1}.
@@ -31,7 +36,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
-from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, OBS_GOAL, REWARD
+from lerobot_dough.constants import ACTION, DONE, GAMMA_VALUES, OBS_GOAL, REWARD, TRUNCATED
 from lerobot_dough.policies.iql import model_card
 from lerobot_dough.policies.iql.configuration_iql import IQLConfig
 from lerobot_dough.policies.iql.encoder import GoalConditionedEncoder, mlp, random_shift, size_mismatch
@@ -193,10 +198,17 @@ def gamma_to_class(gamma: Tensor) -> Tensor:
     return (torch.round(gamma).clamp(-1, 1) + 1).long()
 
 
-def expectile_loss(diff: Tensor, expectile: float) -> Tensor:
-    """Eq. 2.4 with u = target - prediction: |tau - 1(u < 0)| * u**2, averaged."""
+def expectile_loss(diff: Tensor, expectile: float, valid: Tensor | None = None) -> Tensor:
+    """Eq. 2.4 with u = target - prediction: |tau - 1(u < 0)| * u**2, averaged (over the ``valid`` samples)."""
     weight = torch.where(diff < 0, 1.0 - expectile, expectile)
-    return (weight * diff.square()).mean()
+    return masked_mean(weight * diff.square(), valid)
+
+
+def masked_mean(x: Tensor, valid: Tensor | None) -> Tensor:
+    """The mean of ``x`` over the samples where ``valid`` is 1 (all of them without a mask)."""
+    if valid is None:
+        return x.mean()
+    return (x * valid).sum() / valid.sum().clamp(min=1.0)
 
 
 class IQLPolicy(PreTrainedPolicy):
@@ -240,6 +252,12 @@ class IQLPolicy(PreTrainedPolicy):
         # The training dataset, for the model card (LeRobot's make_policy hands its metadata over).
         meta = kwargs.get("dataset_meta")
         self._card_datasets = [model_card.dataset_summary(meta)] if meta is not None else []
+        if meta is not None and TRUNCATED not in meta.features and not config.time_limits_as_terminals:
+            logger.info(
+                "The dataset has no %s column (recorded before time limits were stored): every episode end is"
+                " read as a terminal, as before.",
+                TRUNCATED,
+            )
 
     # --- Construction helpers ------------------------------------------------------------------------------
     @classmethod
@@ -383,7 +401,8 @@ class IQLPolicy(PreTrainedPolicy):
         if reduction != "mean":
             raise ValueError("IQL combines three losses per batch; only reduction='mean' is supported.")
         obs, next_obs, action, reward, done = self.split_batch(batch)
-        loss, metrics = self.compute_loss(obs, next_obs, action, reward, done)
+        valid = self.time_limit_mask(batch, reward)
+        loss, metrics = self.compute_loss(obs, next_obs, action, reward, done, valid=valid)
         return loss, {key: float(value) for key, value in metrics.items()}
 
     def update(self) -> None:
@@ -443,6 +462,16 @@ class IQLPolicy(PreTrainedPolicy):
             done = done | next_pad.reshape(b).bool()
         return obs, next_obs, action, reward, done.to(action.dtype)
 
+    def time_limit_mask(self, batch: dict[str, Tensor], reward: Tensor) -> Tensor | None:
+        """1 for the rows to train on, 0 for the last frame s_T of an episode cut by a time limit (its
+        ``next.truncated`` row: no next observation; the row before it bootstraps from V(s_T)); None when
+        nothing is left out (``time_limits_as_terminals``, or a dataset without the column: LeRobot's
+        pre-processor then hands a plain ``False`` over)."""
+        truncated = batch.get(TRUNCATED)
+        if self.config.time_limits_as_terminals or not isinstance(truncated, Tensor):
+            return None
+        return 1.0 - truncated.reshape(reward.shape[0]).to(reward.dtype)
+
     def _augment(self, obs: dict[str, Tensor]) -> dict[str, Tensor]:
         key = self.actor.encoder.image_key
         if key is None or key not in obs or not self.training or self.config.random_shift_pad <= 0:
@@ -457,11 +486,14 @@ class IQLPolicy(PreTrainedPolicy):
         reward: Tensor,
         done: Tensor,
         update_reward_bound: bool = True,
+        valid: Tensor | None = None,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """The summed IQL loss and detached metric tensors (no host sync: the caller decides when to read).
 
         ``update_reward_bound=False`` leaves the ``reward_abs_max`` buffer alone (a function transformed by
         ``torch.func`` may not mutate it): the caller then calls ``track_reward_bound`` itself first.
+        ``valid`` (1 = train on the row, 0 = leave it out; see ``time_limit_mask``) averages the losses over
+        the valid rows only; the fast trainer never samples such rows and passes None.
         """
         cfg = self.config
         obs, next_obs = self._augment(obs), self._augment(next_obs)
@@ -473,10 +505,13 @@ class IQLPolicy(PreTrainedPolicy):
             td_target = reward + cfg.discount * (1.0 - done) * self.value(next_obs)
 
         v = self.value(obs)
-        v_loss = expectile_loss(target_q - v, cfg.expectile)
+        v_loss = expectile_loss(target_q - v, cfg.expectile, valid)
 
         q1, q2 = self.q1(obs, action), self.q2(obs, action)
-        q_loss = F.mse_loss(q1, td_target) + F.mse_loss(q2, td_target)
+        if valid is None:
+            q_loss = F.mse_loss(q1, td_target) + F.mse_loss(q2, td_target)
+        else:
+            q_loss = masked_mean((q1 - td_target).square() + (q2 - td_target).square(), valid)
 
         advantage = target_q - v.detach()
         if cfg.policy_extraction == "ddpg_bc":
@@ -485,12 +520,12 @@ class IQLPolicy(PreTrainedPolicy):
             # the actor only (the online critics would be pulled by it through the one shared optimiser).
             q_pi = torch.minimum(self.q1_target(obs, q_action), self.q2_target(obs, q_action))
             scale = cfg.ddpg_bc_alpha / q_pi.detach().abs().mean().clamp(min=1e-6)
-            actor_loss = (data_term - scale * q_pi).mean()
+            actor_loss = masked_mean(data_term - scale * q_pi, valid)
             weight = torch.ones_like(advantage)  # no advantage weights in this rule
         else:
             weight = torch.exp(cfg.beta * advantage).clamp(max=cfg.max_exp_advantage)
             log_prob, pred_action = self.actor.log_prob(obs, action)
-            actor_loss = -(weight * log_prob).mean()
+            actor_loss = -masked_mean(weight * log_prob, valid)
 
         loss = v_loss + q_loss + actor_loss
         q_min = torch.minimum(q1, q2).detach()

@@ -246,8 +246,11 @@ class GameController:
             initial_iou=self._score(self.obs, s.goal),
         )
 
-    def _close_episode(self) -> int | None:
-        """Commit the open episode (a terminal frame of the current observation); empty ones are dropped."""
+    def _close_episode(self, truncated: bool = True) -> int | None:
+        """Commit the open episode (a terminal frame of the current observation); empty ones are dropped.
+
+        ``truncated=False`` when the player ended the goal ("Next goal": a true end); a stopped session or an
+        outage cuts the episode (a time limit: the dough could still have improved)."""
         s = self.session
         if s is None or not s.episode_open:
             return None
@@ -257,7 +260,9 @@ class GameController:
         if s.episode_transitions == 0 or self.obs is None:
             self.recorder.discard_episode()
             return None
-        index = self.recorder.end_episode(self.obs.image, self.obs.state, self._score(self.obs, s.goal))
+        index = self.recorder.end_episode(
+            self.obs.image, self.obs.state, self._score(self.obs, s.goal), truncated=truncated
+        )
         s.episodes.append(index)
         logger.info("episode %d committed (%s, %d transitions)", index, s.goal_name, s.episode_transitions)
         return index
@@ -365,7 +370,7 @@ class GameController:
             if s.mode != "free":
                 s.running_score = self._score(self.obs, s.goal)
                 s.total_score += s.running_score
-            self._close_episode()
+            self._close_episode(truncated=False)
             if s.mode == "free":
                 self._begin_goal()
                 return
