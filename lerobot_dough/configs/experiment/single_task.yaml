@@ -53,4 +53,5 @@ settings:
   evaluate:
     n_attempts: 3
     fidelity: fast
-    seed: 1000000
+    # the locked test split (docs/tasks.md), as in the study preset; the 4000 steps were not tuned on any split
+    split: test
