@@ -271,10 +271,17 @@ def train_act(settings: ExperimentSettings, src: SourceData, out: Path, device: 
 
 
 def evaluate(
-    settings: ExperimentSettings, policies: list[str], src: SourceData, out: Path, seed: int, workers: int
+    settings: ExperimentSettings,
+    policies: list[str],
+    src: SourceData,
+    out: Path,
+    seed: int,
+    workers: int,
+    practised_only: frozenset[str] = frozenset(),
 ) -> dict[str, Any]:
     """Every policy on both task sets of the preset's split (``<out>/evaluate/practised``, ``.../heldout``),
-    from start-state seeds no training run used; the numbers of attempts."""
+    from start-state seeds no training run used; the policies named in ``practised_only`` on the practised tasks
+    alone. Returns the numbers of attempts."""
     from lerobot_dough.envs.task_variants import TASK_SETS
     from lerobot_dough.experiment.evaluate import evaluate as run
     from lerobot_dough.experiment.evaluate import start_seed
@@ -284,7 +291,12 @@ def evaluate(
         attempts, chosen = settings.evaluate.n_attempts, policies
         if task_set == "heldout":
             attempts = settings.heldout_attempts or attempts
-            chosen = [p for p in policies if not _planner_left_out(p, settings.heldout_planners)]
+            chosen = [
+                p
+                for p in policies
+                if not _planner_left_out(p, settings.heldout_planners)
+                and p.partition("=")[0] not in practised_only
+            ]
         results = run(
             replace(
                 settings.evaluate,

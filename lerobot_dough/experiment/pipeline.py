@@ -177,10 +177,14 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
     for run, rec in zip(trained, done, strict=True):
         checkpoints[run.name] = rec["checkpoint"]
         stages.timings[run.name] = rec.get("_seconds", 0.0)
+    practised_only: frozenset[str] = frozenset()
     if settings.rounds.k > 0:  # correction rounds and their control (round_stage.py)
         from lerobot_dough.experiment.round_stage import run_rounds
 
-        runs = runs + run_rounds(stages, settings, runs, checkpoints, out, device, cfg.workers, cfg.force)[0]
+        in_rounds = run_rounds(stages, settings, runs, checkpoints, out, device, cfg.workers, cfg.force)[0]
+        runs = runs + in_rounds
+        if not settings.rounds.heldout:
+            practised_only = frozenset(r.name for r in in_rounds)
     # The report's rows: each group's seeds, as data rather than parsed back out of the names.
     groups = {r.name: r.group for r in runs}
     policies = [f"{r.name}={checkpoints[r.name]}" for r in runs]
@@ -195,7 +199,10 @@ def run_experiment(cfg: ExperimentConfig) -> Path:
         spec = "oracle" if kind == "oracle" else f"wm_mpc:{models_dir}"
         policies.append(f"{kind}={spec}" + (f":{options}" if options else ""))
 
-    stages.run("evaluate", lambda: adapters.evaluate(settings, policies, src, out, cfg.seed, cfg.workers))
+    stages.run(
+        "evaluate",
+        lambda: adapters.evaluate(settings, policies, src, out, cfg.seed, cfg.workers, practised_only),
+    )
     folders = evaluate_single_tasks(
         stages, settings, single, runs, checkpoints, src, out, cfg.seed, cfg.workers
     )

@@ -10,7 +10,9 @@ all seeds on one policy's states, so the interval over seeds would no longer cov
   episodes of the scripted demonstrator (no policy, no corrections), from start states of their own;
 - ``iql_<v>_r<r>_s<s>`` and ``bc_r<r>_s<s>`` on D_src's training episodes plus the chain's rounds 1..r, and
   ``iql_<v>_ctrl<r>_s<s>`` on D_src plus the control's episodes 1..r, with the preset's training settings; the
-  new frames' frozen-encoder features are cached first (``features_r<r>``: D_src's are cached already).
+  new frames' frozen-encoder features are cached first (``features_r<r>``: D_src's are cached already). With
+  ``rounds.baselines: last`` the BC and control runs are trained at the last round only (their data is
+  gathered every round).
 
 The runs train on D_src and the round datasets as parts of one training set (the fast trainer's
 ``extra_datasets``), which is the joined dataset ``lerobot-dough correct`` writes, without a copy of D_src per
@@ -176,7 +178,8 @@ def run_rounds(
                     seed=iql.seed,
                 )
             )
-            if f"bc_s{k}" in base:
+            baselines = rs.baselines_in(r)
+            if f"bc_s{k}" in base and baselines:
                 bc = base[f"bc_s{k}"]
                 new.append(
                     adapters.IQLRun(
@@ -198,6 +201,7 @@ def run_rounds(
                     ),
                 )
                 controls[k].append(Selection(Dataset(crec["repo_id"], crec["root"]), None))
+            if rs.control and baselines:
                 new.append(
                     adapters.IQLRun(
                         f"iql_{variant}_ctrl{r}_s{k}",

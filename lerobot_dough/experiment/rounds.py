@@ -62,6 +62,8 @@ ROUND_SESSION: int = 2_000_000
 #: Sessions per round: round r's episodes are ROUND_SESSION + r * ROUND_STRIDE + p.
 ROUND_STRIDE: int = 100_000
 CORRECTORS: tuple[str, ...] = ("player", "oracle")
+#: ``RoundsSettings.baselines``: the rounds that retrain BC and the control.
+BASELINES: tuple[str, ...] = ("every", "last")
 #: What a joined dataset says about itself (settings and the round's counts).
 ROUND_FILE: str = "meta/dough_round.json"
 #: Marks a folder this code is building (only such a folder is ever removed, by a later run).
@@ -82,6 +84,11 @@ class RoundsSettings:
     variant: str = "src"
     #: Also train the more-data control: as many added transitions of the demonstrator's practice episodes.
     control: bool = True
+    #: When BC and the control are retrained: every round, or the last one only (their data is still gathered
+    #: every round, so the last round's rows train on all of it; saves two runs per chain and earlier round).
+    baselines: str = "every"
+    #: Also evaluate the rounds' policies on the held-out variants (the round table reads the practised tasks).
+    heldout: bool = True
 
     def __post_init__(self) -> None:
         if self.k < 0 or self.episodes < 1:
@@ -90,6 +97,12 @@ class RoundsSettings:
             )
         if self.corrector not in CORRECTORS:
             raise ValueError(f"rounds.corrector must be one of {list(CORRECTORS)}, got {self.corrector!r}")
+        if self.baselines not in BASELINES:
+            raise ValueError(f"rounds.baselines must be one of {list(BASELINES)}, got {self.baselines!r}")
+
+    def baselines_in(self, round_index: int) -> bool:
+        """Whether round ``round_index`` (1..k) retrains BC and the control."""
+        return self.baselines == "every" or round_index == self.k
 
 
 # --- the world and the correctors --------------------------------------------------------------------------------

@@ -1,5 +1,7 @@
 """The experiment's correction rounds: two rounds per seed chain (each proposed by the chain's last policy), the
-more-data control with as many transitions, retraining of IQL and BC, their evaluation and the round table."""
+more-data control with as many transitions, retraining of IQL (every round) and of BC and the control (the last
+round, ``baselines="last"``), their evaluation (the practised tasks alone, ``heldout=False``) and the round
+table."""
 
 from __future__ import annotations
 
@@ -17,7 +19,10 @@ from lerobot_dough.experiment import pipeline, round_stage
 from lerobot_dough.experiment.rounds import INTERVENTION, RoundsSettings
 
 SETTINGS = replace(
-    TINY, variants=("src",), planners=(), rounds=RoundsSettings(k=2, episodes=1, corrector="player")
+    TINY,
+    variants=("src",),
+    planners=(),
+    rounds=RoundsSettings(k=2, episodes=1, corrector="player", baselines="last", heldout=False),
 )
 
 
@@ -47,14 +52,15 @@ def test_each_chain_proposes_with_its_last_policy(experiment) -> None:
         assert got.startswith(f"{r}:{out}/train/{run}/checkpoints/") and got.endswith("/pretrained_model")
     stages = {p.stem for p in (out / "stages").glob("*.json")}
     for r in (1, 2):
-        assert {
-            f"round{r}_s0",
-            f"control{r}_s1",
-            f"features_r{r}",
-            f"iql_src_r{r}_s1",
-            f"bc_r{r}_s0",
-        } <= stages
-        assert {f"iql_src_ctrl{r}_s0", f"iql_src_ctrl{r}_s1"} <= stages
+        # every round gathers its data and retrains IQL
+        assert {f"round{r}_s0", f"control{r}_s1", f"features_r{r}", f"iql_src_r{r}_s1"} <= stages
+    # BC and the control: the last round only, on the data of both rounds
+    assert {"bc_r2_s0", "bc_r2_s1", "iql_src_ctrl2_s0", "iql_src_ctrl2_s1"} <= stages
+    assert not {"bc_r1_s0", "bc_r1_s1", "iql_src_ctrl1_s0", "iql_src_ctrl1_s1"} & stages
+    pretrained = out / "train" / "iql_src_ctrl2_s0" / "checkpoints" / "last" / "pretrained_model"
+    config = pretrained / "fast_train_config.json"
+    extra = {Path(d["root"]).name for d in json.loads(config.read_text())["extra_datasets"]}
+    assert extra == {"control1_s0", "control2_s0"}
 
 
 def test_round_and_control_data_match_and_carry_the_columns(experiment) -> None:
@@ -87,4 +93,11 @@ def test_report_has_the_round_table_and_rows_for_every_retrained_policy(experime
         assert row in table
     assert "±" in table.split("| 2 | iql_src_r2 |")[1].splitlines()[0]  # an interval over the two seeds
     attempts = (out / "evaluate" / "practised" / "attempts.csv").read_text()
-    assert "iql_src_r2_s1," in attempts and "iql_src_ctrl1_s0," in attempts
+    assert "iql_src_r2_s1," in attempts and "iql_src_ctrl2_s0," in attempts
+    assert "iql_src_ctrl1_s0," not in attempts and "| 1 | bc_r1 |" not in table
+    # heldout=False: the rounds' policies on the practised tasks alone, the main runs on both sets
+    heldout = (out / "evaluate" / "heldout" / "attempts.csv").read_text()
+    assert "iql_src_s0," in heldout and "bc_s1," in heldout
+    assert not any(
+        f"{run}," in heldout for run in ("iql_src_r1_s0", "iql_src_r2_s1", "bc_r2_s0", "iql_src_ctrl2_s1")
+    )

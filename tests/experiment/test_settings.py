@@ -153,9 +153,10 @@ def test_every_preset_value_reaches_its_stage(
     )
     runs = by_stage["train"]
     rounds = settings.rounds
-    # every variant, BC, and IQL and BC on the game sessions alone, per seed; per round and seed: IQL, BC
-    # and the control's IQL
-    assert len(runs) == (len(settings.variants) + 3 + 3 * rounds.k) * len(settings.seeds)
+    # every variant, BC, and IQL and BC on the game sessions alone, per seed; per round and seed: IQL, and BC
+    # and the control's IQL in the rounds that retrain the baselines
+    baseline_rounds = sum(rounds.baselines_in(r) for r in range(1, rounds.k + 1))
+    assert len(runs) == (len(settings.variants) + 3 + rounds.k + 2 * baseline_rounds) * len(settings.seeds)
     game_runs = {f"{kind}_game_s{k}" for kind in ("iql", "bc") for k in settings.seeds}
     assert game_runs <= {Path(r.output_dir).name for r in runs}
     assert (
@@ -263,3 +264,12 @@ def test_single_task_settings_are_checked() -> None:
         ExperimentSettings(variants=("src",), single_task_variants=("model1",))
     with pytest.raises(ValueError, match=r"single_task_tasks \['knead'\] are not among the tasks"):
         ExperimentSettings(single_task_variants=("src",), single_task_tasks=("knead",))
+
+
+def test_rounds_settings_are_checked() -> None:
+    from lerobot_dough.experiment.rounds import RoundsSettings
+
+    with pytest.raises(ValueError, match=r"rounds.baselines must be one of \['every', 'last'\], got 'first'"):
+        RoundsSettings(k=2, baselines="first")
+    assert [RoundsSettings(k=3).baselines_in(r) for r in (1, 2, 3)] == [True, True, True]
+    assert [RoundsSettings(k=3, baselines="last").baselines_in(r) for r in (1, 2, 3)] == [False, False, True]

@@ -72,3 +72,8 @@ settings:
   rounds:
     k: 3
     episodes: 24
+    # BC and the control retrained at round 3 only (on all three rounds' data): the round table's per-round
+    # rows are IQL's; saves 20 runs and their evaluation (about 20 min, estimated)
+    baselines: last
+    # the rounds' policies on the practised tasks only (the round table's), not on the held-out variants
+    heldout: false
