@@ -100,6 +100,29 @@ def read_attempts(path: Path) -> list[dict]:
     return rows
 
 
+def mean_over_variants(rows: Sequence[dict]) -> list[dict]:
+    """One row per (policy, task, attempt): the mean of the rows that share them (the held-out variants of a
+    task, read under the task's id, are attempts of the same number on other start states), so that a task's
+    paired difference is the mean over its variants, as its column in Tables 6.3 / 6.4."""
+    merged: dict[tuple[str, str, str], list[dict]] = {}
+    for row in rows:
+        merged.setdefault((row["policy"], row["task"], row["attempt"]), []).append(row)
+    numeric = ("iou_s0", "iou_last", *METRICS)
+    return [
+        group[0]
+        if len(group) == 1
+        else {
+            **group[0],
+            **{
+                c: f"{np.mean([float(r[c]) for r in group]):.6f}"
+                for c in numeric
+                if all(r.get(c) not in (None, "") for r in group)
+            },
+        }
+        for group in merged.values()
+    ]
+
+
 def _key(row: dict) -> Key:
     if row.get("attempt") in (None, ""):
         raise PairingError(f"an attempt of {row['policy']} on {row['task']} has no attempt number")

@@ -12,7 +12,7 @@ import math
 from collections import defaultdict
 from pathlib import Path
 
-from lerobot_dough.experiment.paired import paired_section
+from lerobot_dough.experiment.paired import mean_over_variants, paired_section
 from lerobot_dough.experiment.report import (
     REFERENCES,
     fmt_interval,
@@ -258,8 +258,10 @@ def write_report(
             "",
         ]
     for task_set, set_rows in by_set.items():
-        lines += paired_section(
-            set_rows, groups, heading=f"## Paired answers: {TASK_SET_NAMES[task_set]} ({split} split)"
+        lines += paired_section(  # a held-out task's variants: one mean per attempt, as in its column
+            mean_over_variants(set_rows),
+            groups,
+            heading=f"## Paired answers: {TASK_SET_NAMES[task_set]} ({split} split)",
         )
     critic_lines, curves = critic_summary(runs, groups)
     if curves:

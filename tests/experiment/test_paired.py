@@ -236,6 +236,38 @@ def test_the_report_has_the_paired_section(tmp_path: Path) -> None:
     assert paired_section([r for r in rows if r["policy"].startswith("bc")], groups) == []
 
 
+def test_held_out_variants_pair_as_the_mean_over_a_tasks_variants(tmp_path: Path) -> None:
+    # Each dent attempt on two held-out variants of dent (the same attempt number on two start states);
+    # iql_model1 gains 0.1 more on the second variant: its dent difference per seed is 0.05 above the practised one.
+    rows = _three_seeds()
+    held = []
+    for r in (r for r in rows if r["task"] == "dent"):
+        extra = 0.1 if r["policy"].startswith("iql") else 0.0
+        held.append({**r, "task": "dent@test_left"})
+        held.append(
+            {
+                **r,
+                "task": "dent@test_right",
+                "last_improvement": f"{float(r['last_improvement']) + extra:.6f}",
+                "best_improvement": f"{float(r['best_improvement']) + extra:.6f}",
+            }
+        )
+    held += [{**r, "task": "cut@test_left"} for r in rows if r["task"] == "cut"]
+    _write(tmp_path / "evaluate" / "practised", rows)
+    _write(tmp_path / "evaluate" / "heldout", held)
+    groups = {r["policy"]: r["policy"].rsplit("_s", 1)[0] for r in rows}
+    write_report(tmp_path, "t", sizes={}, runs={}, timings={}, notes=[], groups=groups)
+    report = (tmp_path / "report.md").read_text()
+    section = report.split("## Paired answers: held-out variants")[1].split("\n## ")[0]
+    lines = section.splitlines()
+    assert (
+        next(line for line in lines if line.startswith("| iql_model1 - bc |"))
+        == "| iql_model1 - bc | by seed (k = 0, 1, 2) | 3 | +0.300 ± 0.124 | above 0 | +0.500 ± 0.124 | above 0 |"
+    )
+    per_task = [line for line in lines if line.startswith("| iql_model1 - bc |")][1:]
+    assert per_task[0] == "| iql_model1 - bc | **+0.150 ± 0.000** | **+0.150 ± 0.124** | **+0.300 ± 0.124** |"
+
+
 def _env(cwd: Path) -> dict[str, str]:
     env = dict(os.environ)
     env.update(
