@@ -123,6 +123,14 @@ def mean_over_variants(rows: Sequence[dict]) -> list[dict]:
     ]
 
 
+def by_task(rows: Sequence[dict]) -> list[dict]:
+    """Rows of held-out variants (``dent@test_left``) under their task's id, averaged per attempt over the
+    task's variants (:func:`mean_over_variants`); rows of the practised tasks as they are."""
+    from lerobot_dough.envs.task_variants import base_task
+
+    return mean_over_variants([{**r, "task": base_task(r["task"])} for r in rows])
+
+
 def _key(row: dict) -> Key:
     if row.get("attempt") in (None, ""):
         raise PairingError(f"an attempt of {row['policy']} on {row['task']} has no attempt number")
@@ -471,6 +479,9 @@ def attempt_files(path: Path) -> dict[str, Path]:
 def _compare_set(rows_a: list[dict], rows_b: list[dict], cfg: CompareConfig, heading: str) -> list[str]:
     """The tables of one task set (``heading`` above them unless empty)."""
     n_starts = check_same_start_states(rows_a, rows_b, cfg.iou_tolerance)
+    # held-out variants under their task's id, one mean per attempt (the report's columns); after the start-state
+    # check, which compares every variant's own start
+    rows_a, rows_b = by_task(rows_a), by_task(rows_b)
     in_a = list(dict.fromkeys(group_of(r["policy"]) for r in rows_a))
     in_b = list(dict.fromkeys(group_of(r["policy"]) for r in rows_b))
     both = [g for g in in_a if g in in_b]

@@ -14,6 +14,8 @@ all seeds on one policy's states, so the interval over seeds would no longer cov
   ``rounds.baselines: last`` the BC and control runs are trained at the last round only (their data is
   gathered every round).
 
+Each round plays its chains side by side on the experiment's workers, then their controls (``Stages.run_parallel``).
+
 The runs train on D_src and the round datasets as parts of one training set (the fast trainer's
 ``extra_datasets``), which is the joined dataset ``lerobot-dough correct`` writes, without a copy of D_src per
 round and chain. Their policies join the evaluation as rows of their own; :func:`round_table` is the report's
@@ -154,15 +156,47 @@ def run_rounds(
     records: list[dict[str, Any]] = []
     for r in range(1, rs.k + 1):
         new: list[adapters.IQLRun] = []
+        rounds_dir = out / "data" / "rounds"
+        # The chains' plays do not depend on each other: on the workers side by side (then their controls,
+        # each as long as its round)
+        played = stages.run_parallel(
+            {
+                f"round{r}_s{k}": (
+                    simulated_round,
+                    (
+                        settings,
+                        proposer[k],
+                        rounds_dir / f"round{r}_s{k}",
+                        f"local/dough_round{r}_s{k}",
+                        base[f"iql_{variant}_s{k}"].seed,
+                        r,
+                    ),
+                )
+                for k in seeds
+            },
+            workers,
+        )
+        if rs.control:
+            gathered = stages.run_parallel(
+                {
+                    f"control{r}_s{k}": (
+                        control,
+                        (
+                            settings,
+                            played[f"round{r}_s{k}"]["transitions"],
+                            rounds_dir / f"control{r}_s{k}",
+                            f"local/dough_control{r}_s{k}",
+                            base[f"iql_{variant}_s{k}"].seed,
+                            r,
+                        ),
+                    )
+                    for k in seeds
+                },
+                workers,
+            )
         for k in seeds:
             iql = base[f"iql_{variant}_s{k}"]
-            name = f"round{r}_s{k}"
-            rec = stages.run(
-                name,
-                lambda r=r, iql=iql, name=name, ckpt=proposer[k]: simulated_round(
-                    settings, ckpt, out / "data" / "rounds" / name, f"local/dough_{name}", iql.seed, r
-                ),
-            )
+            rec = played[f"round{r}_s{k}"]
             added[k].append(Selection(Dataset(rec["repo_id"], rec["root"]), None))
             records.append(
                 {"chain": k, "round": r, **{x: rec[x] for x in ("proposals", "corrections", "share")}}
@@ -193,13 +227,7 @@ def run_rounds(
                     )
                 )
             if rs.control:
-                cname = f"control{r}_s{k}"
-                crec = stages.run(
-                    cname,
-                    lambda k=k, r=r, iql=iql, cname=cname, n=rec["transitions"]: control(
-                        settings, n, out / "data" / "rounds" / cname, f"local/dough_{cname}", iql.seed, r
-                    ),
-                )
+                crec = gathered[f"control{r}_s{k}"]
                 controls[k].append(Selection(Dataset(crec["repo_id"], crec["root"]), None))
             if rs.control and baselines:
                 new.append(

@@ -61,8 +61,6 @@ class Stages:
         write_json_atomic(path, settings, indent=1)
 
     def run(self, name: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
-        from lerobot_dough.utils.files import write_json_atomic
-
         record = self.dir / f"{name}.json"
         if record.is_file() and not self.force:
             data = self._read(record, name)
@@ -70,12 +68,40 @@ class Stages:
             log.info("stage %s: done earlier, skipped", name)
             return data
         log.info("stage %s: running", name)
-        start = time.perf_counter()
-        data = fn()
-        data["_seconds"] = time.perf_counter() - start
+        return self._write(name, _timed(fn))
+
+    def run_parallel(
+        self, jobs: dict[str, tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]], workers: int
+    ) -> dict[str, dict[str, Any]]:
+        """Stages that do not depend on each other (name -> (function, arguments)), the unfinished ones on up to
+        ``workers`` processes; each record is written as its stage finishes, so an interrupted call keeps what
+        finished. With one worker (or one stage to run) they run here, one after the other, as :meth:`run`;
+        otherwise ``function`` and its arguments must be picklable (a module-level function)."""
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from multiprocessing import get_context
+
+        todo = [n for n in jobs if self.force or not (self.dir / f"{n}.json").is_file()]
+        if workers <= 1 or len(todo) <= 1:
+            return {n: self.run(n, lambda fn=fn, args=args: fn(*args)) for n, (fn, args) in jobs.items()}
+        done = {n: self.run(n, lambda: {}) for n in jobs if n not in todo}  # the records of finished stages
+        with ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)), mp_context=get_context("spawn")
+        ) as pool:
+            for n in todo:
+                log.info("stage %s: running", n)
+            futures = {pool.submit(_timed, jobs[n][0], *jobs[n][1]): n for n in todo}
+            for future in as_completed(futures):
+                name = futures[future]
+                done[name] = self._write(name, future.result())
+        return {n: done[n] for n in jobs}
+
+    def _write(self, name: str, data: dict[str, Any]) -> dict[str, Any]:
+        """Writes a stage's record: through a temporary file and a rename, so that a kill while writing leaves
+        no half record behind."""
+        from lerobot_dough.utils.files import write_json_atomic
+
         self.timings[name] = data["_seconds"]
-        # Through a temporary file and a rename: a kill while writing leaves no half record behind.
-        write_json_atomic(record, data, indent=1, default=str)
+        write_json_atomic(self.dir / f"{name}.json", data, indent=1, default=str)
         log.info("stage %s: finished in %.0f s", name, data["_seconds"])
         return data
 
@@ -94,3 +120,11 @@ class Stages:
                 f"the record of stage {name!r}, {record}, holds no JSON object: delete it to run that stage again"
             )
         return data
+
+
+def _timed(fn: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
+    """``fn(*args)`` with its wall time as ``_seconds`` (module level: it runs in worker processes too)."""
+    start = time.perf_counter()
+    data = fn(*args)
+    data["_seconds"] = time.perf_counter() - start
+    return data

@@ -372,19 +372,39 @@ def test_compare_pairs_each_task_set_of_an_experiments_evaluate_folder(tmp_path:
     rows = _three_seeds()
     for side in ("a", "b"):
         _write(tmp_path / side / "practised", rows)
-        _write(tmp_path / side / "heldout", [r for r in rows if r["task"] == "dent"])
+        # two held-out variants of dent; on b, iql_model1 gains 0.2 more on the second one
+        held = [
+            {**r, "task": f"dent@test_{v}"} for r in rows if r["task"] == "dent" for v in ("left", "right")
+        ]
+        if side == "b":
+            held = [
+                {**r, "last_improvement": f"{float(r['last_improvement']) + 0.2:.6f}"}
+                if r["task"] == "dent@test_right" and r["policy"].startswith("iql")
+                else r
+                for r in held
+            ]
+        _write(tmp_path / side / "heldout", held)
     text = compare(CompareConfig(a=str(tmp_path / "a"), b=str(tmp_path / "b")))
     assert text.index("## Task set heldout") < text.index("## Task set practised")
-    assert "start states: the same 2 (task, attempt)s" in text.split("## Task set practised")[0]
+    heldout = text.split("## Task set practised")[0]
+    assert "start states: the same 4 (task, attempt)s" in heldout  # each variant's own starts
+    # the columns are the tasks, each the mean over its variants: +0.1 on dent for iql_model1, 0 for bc
+    assert "| iql_model1 | by seed (k = 0, 1, 2) | 3 | +0.100 ± 0.000 | above 0 |" in heldout
+    assert "| bc | by seed (k = 0, 1, 2) | 3 | +0.000 ± 0.000 | overlaps 0 |" in heldout
     assert "start states: the same 4 (task, attempt)s" in text.split("## Task set practised")[1]
     assert text in capsys.readouterr().out
     # A set that one side lacks, and a differing start state, named with the set.
     (tmp_path / "b" / "heldout" / "attempts.csv").unlink()
     with pytest.raises(PairingError, match=r"a has the task set\(s\) \['heldout'\] that b has not"):
         compare(CompareConfig(a=str(tmp_path / "a"), b=str(tmp_path / "b")))
-    moved = [{**r, "iou_s0": "0.9"} for r in rows if r["task"] == "dent"]
+    moved = [
+        {**r, "iou_s0": "0.9", "task": f"dent@test_{v}"}
+        for r in rows
+        if r["task"] == "dent"
+        for v in ("left", "right")
+    ]
     _write(tmp_path / "b" / "heldout", moved)
     with pytest.raises(
-        PairingError, match="task set heldout: the start states differ at task dent attempt 0"
+        PairingError, match="task set heldout: the start states differ at task dent@test_left attempt 0"
     ):
         compare(CompareConfig(a=str(tmp_path / "a"), b=str(tmp_path / "b")))

@@ -55,3 +55,35 @@ def test_a_record_cut_short_is_named_with_the_fix(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr and str(stages / "collect.json") in proc.stderr
+
+
+def _pid_stage(tag: str) -> dict:
+    """A stage run in a worker process (module level: the worker imports it by name)."""
+    return {"tag": tag, "pid": os.getpid()}
+
+
+def _must_not_run(tag: str) -> dict:
+    raise AssertionError(f"stage {tag} ran although its record exists")
+
+
+def test_parallel_stages_run_in_workers_write_their_records_and_resume(tmp_path: Path) -> None:
+    stages = Stages(tmp_path, force=False)
+    stages.run("round1_s2", lambda: {"tag": "earlier"})  # finished before: read back, not run again
+    jobs = {
+        "round1_s0": (_pid_stage, ("a",)),
+        "round1_s1": (_pid_stage, ("b",)),
+        "round1_s2": (_must_not_run, ("c",)),
+    }
+    done = stages.run_parallel(jobs, workers=2)
+    assert list(done) == list(jobs)  # in the order asked, whatever the order they finished in
+    assert [done[n]["tag"] for n in jobs] == ["a", "b", "earlier"]
+    assert os.getpid() not in {done["round1_s0"]["pid"], done["round1_s1"]["pid"]}
+    assert all(done[n]["_seconds"] >= 0 and n in stages.timings for n in jobs)
+    # every stage has its record now: a rerun runs none of them, one worker or two
+    again = {n: (_must_not_run, (n,)) for n in jobs}
+    for workers in (1, 2):
+        resumed = Stages(tmp_path, force=False).run_parallel(again, workers=workers)
+        assert {n: r["tag"] for n, r in resumed.items()} == {n: done[n]["tag"] for n in jobs}
+    # one worker: here, in this process
+    mine = Stages(tmp_path / "one", force=False).run_parallel({"x": (_pid_stage, ("x",))}, workers=1)
+    assert mine["x"]["pid"] == os.getpid()

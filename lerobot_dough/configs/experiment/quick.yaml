@@ -6,11 +6,9 @@
 # --settings.train.steps=500.
 preset: quick
 settings:
-  # 6 min 40 s measured before the game-only row; with it, 38 min 46 s on the 2 cores at a load average of about
-  # 13 (every stage 2-25x its usual time), of which the game row's stages took about 4 min (pretrain_game 24 s,
-  # iql_game and bc_game side by side about 3 min, their share of features and evaluate): about 1 min at the
-  # usual load (estimated from that ratio)
-  expected_time: "about 8 min on 2 CPU cores"
+  # measured: 8 min 19 s on the 2-core CPU, nothing else heavy running (docs/results/quick: the game-only row,
+  # the held-out variants and one correction round included)
+  expected_time: "about 8 min on 2 CPU cores (measured: 8 min 19 s)"
   # D_src, D_crop1, D_model1 and D_all (factor 1)
   variants: [src, crop1, model1, all]
   all_factor: 1
