@@ -8,11 +8,12 @@
 # --settings.train.steps=500.
 preset: study
 settings:
-  # 103 min measured before the game-only row; that row adds about 12 min (estimated: 10 runs of about 100 s on
-  # 2 workers, its pre-training, features and evaluation)
-  # Not measured with the held-out variants, the game-only row and the rounds: estimated from the committed
-  # study's stage times (103 min) plus the new runs and attempts, about 3 h on 2 CPU cores (docs/experiment.md)
-  expected_time: "about 3 h on 2 CPU cores (estimated)"
+  # 103 min measured before the game-only row, the held-out variants and the rounds; with them estimated, not
+  # measured, from that run's stage times (docs/experiment.md): data stages 2320 s, the game row's pre-training
+  # 60 s, 50 IQL / BC runs of about 100 s on 2 workers 2500 s, the rounds' plays and controls (2 side by side)
+  # 675 s and their 25 runs 1250 s, the practised evaluation 1690 s (of which the oracle 630 s, wm_mpc 370 s),
+  # the held-out one 1450 s (the oracle 835 s): about 2 h 45 min
+  expected_time: "about 2 h 45 min on 2 CPU cores (estimated)"
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
   seeds: [0, 1, 2, 3, 4]
