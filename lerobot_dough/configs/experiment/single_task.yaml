@@ -8,11 +8,10 @@
 # --settings.train.steps=500.
 preset: single_task
 settings:
-  # Estimated, not measured, from the study's stage times on the 2-core CPU (docs/results/study): collect 140 s,
-  # U_theta 780 s, f_model at factor 1 about 120 s (a third of the study's factor 3), pre-training 265 s,
-  # features about 70 s, 6 multi-task + 48 single-task runs of 4000 steps at about 45 s each on 2 workers
-  # (the study's 10000 steps take about 100 s) about 1200 s, the evaluations about 500 s.
-  expected_time: "about 50 min on 2 CPU cores (estimated from the study's stage times)"
+  # measured: 36 min 44 s on the 2-core CPU (docs/results/single_task): collect 158 s, U_theta 467 s, f_model
+  # 110 s, pre-training 133 s, features 38 s, 54 IQL runs of 26-77 s on 2 workers about 900 s, the evaluations
+  # 330 s
+  expected_time: "about 37 min on 2 CPU cores (measured: 36 min 44 s)"
   variants: [src, model1]
   all_factor: 1
   seeds: [0, 1, 2]
