@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 from lerobot_dough.teleoperators.dough_game.backend import SimCellBackend
@@ -78,6 +79,72 @@ def test_click_moves_the_gripper_and_next_records_the_episode(browser, served, p
     assert first["task"] == "block"
     assert first["action"].tolist() == pytest.approx([0.3, 0.55, 1.0, 0.8], abs=0.01)
     assert first["observation.state"].tolist() == pytest.approx(before, abs=0.01)
+
+
+class _FixedPolicy:
+    """The robot's policy of correction mode: proposes the same action in every state (a fake policy, so the
+    test reads exactly what was proposed; the real one is loaded by ``play --policy_path``)."""
+
+    name = "policy"
+    action = np.array([0.4, 0.62, 0.0, 0.3])
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: Any) -> np.ndarray:
+        return self.action.copy()
+
+    def close(self) -> None:
+        pass
+
+
+def test_correction_mode_accept_then_correct_records_both_as_a_player_did(browser, play_config) -> None:
+    from lerobot.datasets import LeRobotDataset
+    from playwright.sync_api import expect
+
+    from lerobot_dough.constants import ACTION, CORRECTION, SOURCE, SOURCE_CODES
+
+    game, recorder = build_game(play_config, backend=SimCellBackend(seed=0), proposer=_FixedPolicy())
+    server = GameServer(game, play_config).start()
+    try:
+        page = browser.new_page(viewport={"width": 1000, "height": 900})
+        page.goto(server.url)
+        expect(page.locator("#mode-correction")).to_be_visible()  # offered: the game has a policy
+        page.fill("#player-name", "Ann")
+        page.check("input[name=mode][value=correction]")
+        page.click("#start-button")
+        page.wait_for_function("Number(document.getElementById('view').dataset.frames) > 0")
+        accept = page.locator("#accept-button")
+        expect(accept).to_be_visible()
+        expect(accept).to_be_enabled(timeout=MOTION_TIMEOUT_MS)  # the policy's proposal is on the screen
+        before = _gripper(page)
+
+        accept.click()  # the player takes the robot's proposal
+        expect(page.locator("#turn")).to_have_text("1", timeout=MOTION_TIMEOUT_MS)
+        accepted = _gripper(page)
+        assert accepted != before
+        assert accepted[0] == pytest.approx(0.4, abs=0.03) and accepted[1] == pytest.approx(0.62, abs=0.03)
+
+        expect(accept).to_be_enabled(timeout=MOTION_TIMEOUT_MS)  # a new proposal for the new state
+        box = page.locator("#view").bounding_box()  # ... and corrects the next one with a click
+        page.mouse.click(box["x"] + 0.3 * box["width"], box["y"] + 0.55 * box["height"])
+        expect(page.locator("#turn")).to_have_text("2", timeout=MOTION_TIMEOUT_MS)
+        corrected = _gripper(page)
+        assert corrected[0] == pytest.approx(0.3, abs=0.03) and corrected[1] == pytest.approx(0.55, abs=0.03)
+
+        page.click("#next-button")
+        expect(page.locator("#turn")).to_have_text("0", timeout=MOTION_TIMEOUT_MS)
+        page.close()
+    finally:
+        server.stop()
+        recorder.close()
+
+    ds = LeRobotDataset(play_config.repo_id, root=play_config.root)
+    assert ds.num_episodes == 1 and ds.num_frames == 3  # accept, correct, the terminal frame
+    assert [bool(ds[i][CORRECTION].item()) for i in range(2)] == [False, True]
+    assert ds[0][ACTION].numpy() == pytest.approx(_FixedPolicy.action, abs=0.01)  # the proposal, executed
+    assert ds[1][ACTION].numpy()[:2] == pytest.approx([0.3, 0.55], abs=0.01)  # the player's click
+    assert int(ds[0][SOURCE].item()) == SOURCE_CODES["correction"]
 
 
 def test_survey_page_stores_the_answers(browser, served, play_config) -> None:
