@@ -79,6 +79,7 @@ def simulated_round(
             seed=seed,
             round_index=round_index,
             fidelity=_fidelity(settings),
+            rule=settings.rounds.acceptance,
         )
     with_intervention(f"{repo_id}_raw", raw, root)
     shutil.rmtree(raw)

@@ -89,6 +89,9 @@ class RoundsSettings:
     baselines: str = "every"
     #: Also evaluate the rounds' policies on the held-out variants (the round table reads the practised tasks).
     heldout: bool = True
+    #: When the corrector accepts a proposal (:class:`AcceptanceRule`; e.g. ``same_place_px``: a wider ring,
+    #: fewer corrections). Defined below, hence the factory.
+    acceptance: AcceptanceRule = field(default_factory=lambda: AcceptanceRule())
 
     def __post_init__(self) -> None:
         if self.k < 0 or self.episodes < 1:

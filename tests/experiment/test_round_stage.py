@@ -16,13 +16,20 @@ from test_pipeline import TINY
 
 from lerobot_dough.constants import SOURCE, SOURCE_CODES
 from lerobot_dough.experiment import pipeline, round_stage
-from lerobot_dough.experiment.rounds import INTERVENTION, RoundsSettings
+from lerobot_dough.experiment.rounds import INTERVENTION, AcceptanceRule, RoundsSettings
 
 SETTINGS = replace(
     TINY,
     variants=("src",),
     planners=(),
-    rounds=RoundsSettings(k=2, episodes=1, corrector="player", baselines="last", heldout=False),
+    rounds=RoundsSettings(
+        k=2,
+        episodes=1,
+        corrector="player",
+        baselines="last",
+        heldout=False,
+        acceptance=AcceptanceRule(same_place_px=20.0),
+    ),
 )
 
 
@@ -73,6 +80,10 @@ def test_round_and_control_data_match_and_carry_the_columns(experiment) -> None:
     )
     for r in rounds:
         name = f"round{r['round']}_s{r['chain']}"
+        # the preset's acceptance rule reached the corrector
+        assert (
+            json.loads((out / "stages" / f"{name}.json").read_text())["acceptance"]["same_place_px"] == 20.0
+        )
         ds = LeRobotDataset(f"local/dough_{name}", root=out / "data" / "rounds" / name)
         frames = ds.hf_dataset.with_format("numpy")
         assert INTERVENTION in ds.meta.features
