@@ -11,9 +11,10 @@ settings:
   # 103 min measured before the game-only row, the held-out variants and the rounds; with them estimated, not
   # measured, from that run's stage times (docs/experiment.md): data stages 2320 s, the game row's pre-training
   # 60 s, 50 IQL / BC runs of about 100 s on 2 workers 2500 s, the rounds' plays and controls (2 side by side)
-  # 675 s and their 25 runs 1250 s, the practised evaluation 1690 s (of which the oracle 630 s, wm_mpc 370 s),
-  # the held-out one 1450 s (the oracle 835 s): about 2 h 45 min
-  expected_time: "about 2 h 45 min on 2 CPU cores (estimated)"
+  # 675 s and their 25 runs 1250 s, the practised evaluation with the oracle 1320 s, the held-out one 615 s:
+  # about 2 h 25 min. The oracle on the held-out variants (about 14 min) and the world-model planner (about
+  # 6 min) are left to `lerobot-dough evaluate` (docs/planning.md): the held-out ceiling is the scripted reference.
+  expected_time: "about 2 h 25 min on 2 CPU cores (estimated)"
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
   seeds: [0, 1, 2, 3, 4]
@@ -22,12 +23,13 @@ settings:
   # the thesis's own data: IQL and BC on D_src's game sessions alone (iql_game, bc_game), their encoder
   # pre-trained on those episodes only
   game_only: true
-  # the simulator oracle (ceiling) and the world-model planner on this run's U_theta, at their default budgets
-  planners: [oracle, wm_mpc]
-  # the held-out variants: one attempt each (4 per task), the oracle as their ceiling (wm_mpc on the practised
-  # tasks only: its decisions cost seconds)
+  # the simulator oracle (ceiling) at its default budget, on the practised tasks
+  planners: [oracle]
+  # the held-out variants: one attempt each (4 per task); their ceiling is the scripted reference (the oracle's
+  # decisions cost seconds; `lerobot-dough evaluate --task_set=heldout --split=test --policies='[oracle=oracle]'`
+  # gives it)
   heldout_attempts: 1
-  heldout_planners: [oracle]
+  heldout_planners: []
   collect:
     preset: thesis
     num_episodes: 100
