@@ -15,7 +15,8 @@ interpolation), so a labelled frame shows what a policy in the cell sees.
 
 Goals (``--goal`` for all episodes, ``--episode_goals`` per episode, else each episode's own task string) are
 named as everywhere else: a goal shape (``block``, ``dent``, ``split``, ``smooth``, ``snail``, or ``goal_<name>``,
-centred), an evaluation task id (``place_r``, ``cut``, ...: that task's goal, offset included), ``free`` (no goal,
+centred), an evaluation task id (``place_r``, ``cut``, ...: that task's goal, offset included) or a held-out
+variant id (``place_r@test_goal``, ...: ``envs.task_variants``), ``free`` (no goal,
 reward 0), and any shape at an x offset as ``<shape>@<offset>`` (``block@0.2``: the goal's centre 0.2 image widths
 right of the middle, the offset the game and ``collect`` store as ``goal_x_offset``).
 """
@@ -48,6 +49,7 @@ from lerobot_dough.constants import (
 from lerobot_dough.dataset.integrity import check_dataset_folder
 from lerobot_dough.dataset.recorder import DoughRecorder
 from lerobot_dough.dataset.schema import DEFAULT_USE_VIDEOS
+from lerobot_dough.envs.task_variants import get_task, is_task_id
 from lerobot_dough.envs.tasks import EVAL_TASKS
 from lerobot_dough.reward import compute_reward, make_goal
 from lerobot_dough.utils.errors import DoughUserError
@@ -77,8 +79,9 @@ class LabelConfig:
     #: Folder of the new dough dataset; it must not exist yet (an existing dataset is never overwritten).
     new_root: str = ""
     #: The goal of every episode: a goal shape (block, dent, split, smooth, snail; goal_<shape> too), an
-    #: evaluation task id (place_r, place_l, dent, cut, smooth, push, merge, snail), free, or <shape>@<x offset>
-    #: (block@0.2); default: each episode's task string, when it names a goal.
+    #: evaluation task id (place_r, place_l, dent, cut, smooth, push, merge, snail) or a held-out variant id
+    #: (place_r@test_goal, ...), free, or <shape>@<x offset> (block@0.2); default: each episode's task string,
+    #: when it names a goal.
     goal: str = ""
     #: Per-episode goals, overriding --goal, as JSON: '{"0": "block", "1": "place_r"}'.
     episode_goals: dict[str, str] = field(default_factory=dict)
@@ -114,7 +117,8 @@ def goal_choices() -> str:
     """What a goal may be called, for error messages."""
     tasks = ", ".join(EVAL_TASKS)
     return (
-        f"a goal shape ({', '.join(GOAL_NAMES)}), an evaluation task id ({tasks}), {FREE_MODE_TASK}, "
+        f"a goal shape ({', '.join(GOAL_NAMES)}), an evaluation task id ({tasks}) or a held-out variant id "
+        f"(place_r{OFFSET_SEP}test_goal, ...: docs/tasks.md), {FREE_MODE_TASK}, "
         f"or <shape>{OFFSET_SEP}<x offset> (block{OFFSET_SEP}0.2)"
     )
 
@@ -123,7 +127,10 @@ def resolve_goal(spec: str, where: str = "goal") -> Goal:
     """The goal ``spec`` names (see the module docstring); a :class:`DoughUserError` naming ``where`` if none."""
     text = str(spec).strip()
     name, offset = text, 0.0
-    if OFFSET_SEP in text:
+    if is_task_id(text):  # an evaluation task or a held-out variant (place_r@test_goal): its goal and offset
+        task = get_task(text)
+        name, offset = task.goal_name, task.goal_offset
+    elif OFFSET_SEP in text:
         name, _, number = text.partition(OFFSET_SEP)
         try:
             offset = float(number)
@@ -133,9 +140,6 @@ def resolve_goal(spec: str, where: str = "goal") -> Goal:
             ) from None
         if not math.isfinite(offset):
             raise DoughUserError(f"{where}={spec!r}: the x offset must be finite")
-    elif name in EVAL_TASKS:
-        task = EVAL_TASKS[name]
-        name, offset = task.goal_name, task.goal_offset
     name = name.removeprefix(GOAL_TASK_PREFIX)
     if name not in (*GOAL_NAMES, FREE_MODE_TASK) or (name == FREE_MODE_TASK and offset):
         raise DoughUserError(f"{where}={spec!r} names no goal: use {goal_choices()}")

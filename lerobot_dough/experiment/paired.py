@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -356,14 +357,24 @@ def _both_metrics(
 
 def report_comparisons(rows: Sequence[dict], groups: dict[str, str] | None = None) -> list[tuple[str, str]]:
     """The report's (A, B) pairs: each variant against src (``iql_<v>`` - ``iql_src``), then each IQL row
-    against BC (``iql_<v>`` - ``bc``), and an IQL row against a BC row on its own data (``iql_game`` -
-    ``bc_game``); the rows the evaluation lacks are left out."""
+    against BC (``iql_<v>`` - ``bc``), an IQL row against a BC row on its own data (``iql_game`` -
+    ``bc_game``, a round's ``iql_<v>_r<r>`` - ``bc_r<r>``), and a round's policy against its more-data control
+    (``iql_<v>_r<r>`` - ``iql_<v>_ctrl<r>``: corrections or just more data); the rows the evaluation lacks are
+    left out."""
     present = list(dict.fromkeys(group_of(r["policy"], groups) for r in rows))
     iql = [g for g in present if g.startswith("iql_")]
     pairs = [(g, "iql_src") for g in iql if g != "iql_src"] if "iql_src" in present else []
     pairs += [(g, "bc") for g in iql] if "bc" in present else []
     pairs += [(g, f"bc_{g[4:]}") for g in iql if f"bc_{g[4:]}" in present]
+    for g in iql:
+        if match := _ROUND_GROUP.fullmatch(g):
+            variant, r = match.groups()
+            pairs += [(g, b) for b in (f"bc_r{r}", f"iql_{variant}_ctrl{r}") if b in present]
     return pairs
+
+
+#: A correction round's IQL row (experiment.round_stage): ``iql_<variant>_r<round>``.
+_ROUND_GROUP = re.compile(r"iql_(.+)_r(\d+)")
 
 
 def paired_section(
@@ -382,7 +393,8 @@ def paired_section(
     lines = [
         heading,
         "",
-        "Each variant against src and each IQL row against BC on the same training seeds and start states: per "
+        "Each variant against src, each IQL row against BC and each correction round against its more-data "
+        "control, on the same training seeds and start states: per "
         "seed index k, d_k = (the sum over tasks of A's per-task mean over attempts) - (the same for B); the "
         "mean of d_k (the difference of the two rows above) ± its paired 95 % t-interval over the n pairs. "
         "Verdict: above / below 0 where the interval excludes 0, else overlaps 0. Two rows whose own intervals "

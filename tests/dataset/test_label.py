@@ -445,3 +445,23 @@ def test_a_pretrained_encoder_of_another_width_names_it_and_the_flag(
     from lerobot_dough.policies.iql.encoder import size_mismatch
 
     assert size_mismatch(encoder, {k: torch.zeros_like(v) for k, v in encoder.state_dict().items()}) is None
+
+
+def test_goals_name_tasks_held_out_variants_and_offsets() -> None:
+    from lerobot_dough.dataset.labelling import resolve_goal
+    from lerobot_dough.envs.task_variants import get_task
+    from lerobot_dough.utils.errors import DoughUserError
+
+    variant = get_task("place_r@test_goal")
+    assert variant.goal_offset != get_task("place_r").goal_offset
+    for spec, (shape, offset) in {
+        "place_r@test_goal": (variant.goal_name, variant.goal_offset),
+        "place_r": (get_task("place_r").goal_name, get_task("place_r").goal_offset),
+        "block@0.2": ("block", 0.2),
+        "goal_snail": ("snail", 0.0),
+    }.items():
+        goal = resolve_goal(spec)
+        assert (goal.name, goal.x_offset) == (shape, pytest.approx(offset)), spec
+        np.testing.assert_allclose(goal.relief, make_goal(shape, GOAL_WIDTH, offset))
+    with pytest.raises(DoughUserError, match="place_r@test_nowhere"):
+        resolve_goal("place_r@test_nowhere")

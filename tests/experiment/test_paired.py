@@ -232,6 +232,19 @@ def test_the_report_has_the_paired_section(tmp_path: Path) -> None:
         {**r, "policy": r["policy"].replace("bc", "bc_game")} for r in rows if r["policy"].startswith("bc_")
     ]
     assert ("iql_game", "bc_game") in report_comparisons(rows + game)
+    # A correction round's policy against its round's BC and its more-data control (the same seeds).
+    rounds = [
+        {**r, "policy": r["policy"].replace("iql_src", name)}
+        for name in ("iql_src_r2", "iql_src_ctrl2")
+        for r in rows
+        if "iql_src" in r["policy"]
+    ]
+    rounds += [
+        {**r, "policy": r["policy"].replace("bc", "bc_r2")} for r in rows if r["policy"].startswith("bc_")
+    ]
+    found = report_comparisons(rows + rounds)
+    assert ("iql_src_r2", "bc_r2") in found and ("iql_src_r2", "iql_src_ctrl2") in found
+    assert ("iql_src_ctrl2", "bc_r2") not in found and ("iql_src_ctrl2", "iql_src_ctrl2") not in found
     # A task set without pairs gets no section.
     assert paired_section([r for r in rows if r["policy"].startswith("bc")], groups) == []
 

@@ -184,6 +184,24 @@ def test_player_round_records_executed_actions_with_their_outcomes(tmp_path: Pat
             assert np.allclose(actions[row], proposal, atol=1e-5) != bool(flags[row])
 
 
+def test_a_round_replays_identically_from_its_seed(tmp_path: Path) -> None:
+    """The same proposer, seed and round give the same frames (start states, executed actions, flags), so a
+    resumed or repeated experiment plays the same round; another round index draws other start states."""
+
+    def play(name: str, round_index: int) -> dict:
+        with DoughRecorder.create(f"local/{name}", tmp_path / name, use_videos=False) as rec:
+            play_round(
+                Offset(), "player", rec, episodes=2, seed=7, round_index=round_index, fidelity=FIDELITY
+            )
+        frames = _frames(tmp_path / name, f"local/{name}")
+        return {k: np.stack(frames[k]) for k in (OBS_STATE, ACTION, CORRECTION)}
+
+    first, again, other = play("a", 1), play("b", 1), play("c", 2)
+    for key in first:
+        np.testing.assert_array_equal(first[key], again[key])
+    assert not np.array_equal(first[OBS_STATE][0], other[OBS_STATE][0])
+
+
 def test_oracle_round_is_labelled_as_peeking(tmp_path: Path) -> None:
     with DoughRecorder.create("local/oround", tmp_path / "o", use_videos=False) as rec:
         stats = play_round(Offset(), "oracle", rec, episodes=1, seed=5, fidelity=FIDELITY)

@@ -275,3 +275,25 @@ def test_teleop_and_policy_sources_drive_the_same_loop(sim: DoughSim, tmp_path: 
     assert ds.num_episodes == 2
     last = ds[len(ds) - 1]
     assert last[SOURCE].item() == SOURCE_CODES["policy"] and last[DONE].item()
+
+
+@pytest.mark.parametrize("task", ["place_r", "place_r@test_left"])
+def test_robot_task_starts_the_cell_as_the_task_or_held_out_variant_starts(task: str, tmp_path: Path) -> None:
+    from lerobot_dough.envs.dough_env import task_goal
+    from lerobot_dough.envs.task_variants import get_task
+
+    robot = DoughSim(DoughSimConfig(fidelity="fast", seed=0, task=task, calibration_dir=tmp_path))
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        spec = get_task(task)
+        assert [obs[k] for k in robot.action_features] == pytest.approx(list(spec.gripper), abs=1e-5)
+        np.testing.assert_allclose(robot.goal, task_goal(task))
+        # the dough lies where the task's layout puts it (a variant's sideways shift included)
+        columns = (
+            np.flatnonzero(robot.cell.dough_mask_truth().any(axis=0)) / robot.cell.dough_mask_truth().shape[1]
+        )
+        (lo, _), (hi, _) = np.min(spec.layout.pieces[0].polygon, 0), np.max(spec.layout.pieces[0].polygon, 0)
+        assert lo - 0.03 < columns.min() and columns.max() < hi + 0.03
+    finally:
+        robot.disconnect()

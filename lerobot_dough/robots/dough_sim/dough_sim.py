@@ -9,7 +9,8 @@ it, with the display camera: the policy image is the resize of the display frame
 Actions only move the cell; it renders when an observation is asked for.
 
 ``--robot.task=<task>`` starts the cell as that task starts: an evaluation task id (``dent``, ``place_r``, ...;
-``lerobot_dough.envs.tasks``) puts its dough and gripper in place and sets its goal; a goal name (``block``,
+``lerobot_dough.envs.tasks``) or a held-out variant id (``dent@test_...``; ``lerobot_dough.envs.task_variants``)
+puts its dough and gripper in place and sets its goal; a goal name (``block``,
 ``goal_snail``, ...) sets that goal (at offset 0) on the default block. The policy gets its goal from
 LeRobot's ``--task`` (``lerobot-rollout``), not from the robot.
 
@@ -147,11 +148,11 @@ class DoughSim(Robot):
         """The start state of ``config.task`` (an evaluation task: its dough, gripper and goal; a goal name: the
         default block and that goal), or the default block without a goal."""
         from lerobot_dough.envs.dough_env import task_goal
-        from lerobot_dough.envs.tasks import EVAL_TASKS
+        from lerobot_dough.envs.task_variants import get_task, is_task_id
 
         sim, task = self._require(), self.config.task
-        if task in EVAL_TASKS:
-            spec = EVAL_TASKS[task]
+        if task is not None and is_task_id(task):  # a practised task or a held-out variant (place_r@test_...)
+            spec = get_task(task)
             sim.reset(
                 spec.layout, np.asarray(spec.gripper, dtype=np.float64), self.config.seed, observe=False
             )
