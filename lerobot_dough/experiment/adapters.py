@@ -308,8 +308,8 @@ def evaluate(
                 output_dir=out / "evaluate" / task_set,
                 workers=workers,
                 seed=start_seed(settings.evaluate) + seed,
-                # each IQL / BC checkpoint's card gets its evaluation table: the practised tasks' (thesis 6.3)
-                update_model_cards=task_set == "practised",
+                # each IQL / BC checkpoint's card gets a table per task set it was evaluated on (thesis 6.3/6.4)
+                update_model_cards=True,
                 gifs="first_seed",  # GIFs of one policy per report group (encoding one costs as much as the attempt)
             )
         )

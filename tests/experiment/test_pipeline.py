@@ -146,6 +146,14 @@ def test_every_stage_ran_and_the_report_holds_real_numbers(experiment: Path) -> 
         ious = next(r["ious"] for r in results if r["policy"] == name)
         row = f"| dent | 1 | {gains[name]:+.3f} | {max(ious) - ious[0]:+.3f} | {np.mean(pair):+.3f} |"
         assert row in card, card.split("## Evaluation")[1][:800]
+        # and its held-out table: the dent row is the mean over dent's variants
+        held: dict[str, list[float]] = {}
+        for r in heldout:
+            if r["policy"] == name:
+                held.setdefault(r["task"], []).append(r["ious"][-1] - r["ious"][0])
+        mean = np.mean([np.mean(v) for v in held.values()])
+        attempts = sum(len(v) for v in held.values())
+        assert held and f"| dent | {attempts} | {mean:+.3f} |" in card, card.split("## Evaluation")[1][:1600]
 
 
 def test_variants_are_prefixes_of_one_generated_dataset_per_method() -> None:

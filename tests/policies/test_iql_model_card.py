@@ -107,6 +107,60 @@ def test_an_evaluation_belongs_to_the_weights_it_measured(dough_like_root: Path,
     ).read_text()
 
 
+def test_the_card_shows_the_practised_and_the_held_out_table(dough_like_root: Path, tmp_path: Path) -> None:
+    """One table per split and task set: a held-out task's row is the mean over its variants; evaluating a
+    task set again replaces its table; an older single-table file still reads."""
+    model = tiny_checkpoint(dough_like_root, tmp_path / "run")
+    practised = [
+        AttemptResult("iql", "dent", 0, (0.2, 0.5, 0.4)),
+        AttemptResult("random_s0", "dent", 0, (0.2, 0.1)),
+    ]
+    heldout = [
+        AttemptResult("iql", "dent@test_left", 0, (0.2, 0.4)),  # last +0.2
+        AttemptResult("iql", "dent@test_right", 0, (0.2, 0.2)),  # last +0.0
+        AttemptResult("random_s0", "dent@test_left", 0, (0.2, 0.0)),
+        AttemptResult("random_s0", "dent@test_right", 0, (0.2, 0.0)),
+    ]
+    base = {
+        "n_attempts": 1,
+        "fidelity": "fast",
+        "seed": 5000000,
+        "split": "test",
+        "where": "the simulated cell",
+    }
+    record_evaluation(
+        model, evaluation_record(practised, "iql", ["random_s0"], {**base, "task_set": "practised"})
+    )
+    # an older file: the practised table alone, at the file's top level
+    old = json.loads((model / EVALUATION_FILE).read_text())
+    (model / EVALUATION_FILE).write_text(
+        json.dumps({**old["evaluations"][0], "weights_sha256": old["weights_sha256"]})
+    )
+    record_evaluation(
+        model, evaluation_record(heldout, "iql", ["random_s0"], {**base, "task_set": "heldout"})
+    )
+    text = (model / CARD_FILE).read_text()
+    assert "on the 8 tasks at their start states, test split (1 attempt(s) per task," in text
+    flat = " ".join(text.split())
+    assert (
+        "on the held-out task variants (a task's row: the mean over its variants), test split (1 attempt(s) per variant,"
+        in flat
+    )
+    rows = [line for line in text.splitlines() if line.startswith("| dent |")]
+    assert rows == ["| dent | 1 | +0.200 | +0.300 | -0.100 |", "| dent | 2 | +0.100 | +0.100 | -0.200 |"]
+    # the practised task set again, with other numbers: its table is replaced, the held-out one kept
+    again = [AttemptResult("iql", "dent", 0, (0.2, 0.2)), AttemptResult("random_s0", "dent", 0, (0.2, 0.1))]
+    record_evaluation(
+        model, evaluation_record(again, "iql", ["random_s0"], {**base, "task_set": "practised"})
+    )
+    rows = [line for line in (model / CARD_FILE).read_text().splitlines() if line.startswith("| dent |")]
+    assert rows == ["| dent | 1 | +0.000 | +0.000 | -0.100 |", "| dent | 2 | +0.100 | +0.100 | -0.200 |"]
+    assert [e["task_set"] for e in json.loads((model / EVALUATION_FILE).read_text())["evaluations"]] == [
+        "practised",
+        "heldout",
+    ]
+
+
 @pytest.mark.parametrize("output_to", ["relative", "absolute"])
 def test_no_checkpoint_needs_an_env_action_mode(output_to: str) -> None:
     """Checkpoints of the older format said ``output_to``; every post-processor now hands out absolute actions,

@@ -11,8 +11,10 @@ push) and ``_save_pretrained`` (every checkpoint either trainer writes) build th
 - the dataset(s) it was trained on: from the dataset metadata LeRobot's ``make_policy`` hands the policy, or
   from the training config saved beside it (``train_config.json`` of ``lerobot-train``,
   ``fast_train_config.json`` of ``lerobot-dough train``);
-- its evaluation table, when ``lerobot-dough evaluate --update_model_cards=true`` (the experiment does) stored
-  one for these very weights (``dough_evaluation.json``, keyed by the weights' SHA-256), else "none yet";
+- its evaluation tables, when ``lerobot-dough evaluate --update_model_cards=true`` (the experiment does) stored
+  them for these very weights (``dough_evaluation.json``, keyed by the weights' SHA-256; one table per split and
+  task set: the practised tasks, the held-out variants with a task's row the mean over its variants), else
+  "none yet";
 - how to run it: ``lerobot-eval`` on the ``dough`` env, ``lerobot-dough evaluate`` and plain Python, with this
   checkpoint's path (or its Hub repo id on a push).
 """
@@ -86,11 +88,14 @@ def _collected_fidelity(root: Path) -> str | None:
         return None
 
 
-def card_fidelity(datasets: Sequence[dict[str, Any]], evaluation: dict[str, Any] | None) -> str | None:
-    """The simulator fidelity the card's commands run at: its evaluation table's, else the training data's
-    (when all of it was collected at one), else None (the env's default)."""
-    if evaluation and evaluation.get("tasks") and evaluation.get("fidelity"):
-        return str(evaluation["fidelity"])
+def card_fidelity(
+    datasets: Sequence[dict[str, Any]], evaluations: Sequence[dict[str, Any]] = ()
+) -> str | None:
+    """The simulator fidelity the card's commands run at: its (first) evaluation table's, else the training
+    data's (when all of it was collected at one), else None (the env's default)."""
+    for evaluation in evaluations:
+        if evaluation.get("tasks") and evaluation.get("fidelity"):
+            return str(evaluation["fidelity"])
     found = {d.get("fidelity") for d in datasets}
     return str(found.pop()) if len(found) == 1 and None not in found else None
 
@@ -225,6 +230,7 @@ def evaluation_record(
 ) -> dict[str, Any]:
     """What the card shows of an evaluation: per task the attempts and the mean last/best improvements of
     ``policy`` (and pi_random's last-state mean, from ``random_policies``). ``results``: ``AttemptResult``s."""
+    from lerobot_dough.envs.task_variants import is_variant_id
     from lerobot_dough.reward.metrics import mean_table
 
     last, best = mean_table(results, "last"), mean_table(results, "best")
@@ -238,7 +244,41 @@ def evaluation_record(
             "best": best[policy][task],
             "random_last": sum(random) / len(random) if random else None,
         }
+    if any(is_variant_id(task) for task in tasks):
+        tasks = _per_base_task(tasks)
     return {"policy": policy, **settings, "tasks": tasks}
+
+
+def _per_base_task(variants: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Held-out variants' rows as one row per task: attempts summed, each mean the mean over its variants
+    (as the experiment's report's held-out columns)."""
+    from lerobot_dough.envs.task_variants import base_task
+
+    grouped: dict[str, list[dict[str, Any]]] = {}
+    for task, row in variants.items():
+        grouped.setdefault(base_task(task), []).append(row)
+
+    def mean(rows: list[dict[str, Any]], key: str) -> float | None:
+        values = [r[key] for r in rows if r.get(key) is not None]
+        return sum(values) / len(values) if len(values) == len(rows) else None
+
+    return {
+        task: {
+            "attempts": sum(r["attempts"] for r in rows),
+            "variants": len(rows),
+            "last": mean(rows, "last"),
+            "best": mean(rows, "best"),
+            "random_last": mean(rows, "random_last"),
+        }
+        for task, rows in grouped.items()
+    }
+
+
+#: How the card names an evaluation's task set.
+_TASK_SET_WORDS: dict[str, str] = {
+    "practised": "the 8 tasks at their start states",
+    "heldout": "the held-out task variants (a task's row: the mean over its variants)",
+}
 
 
 def _evaluation_context(evaluation: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -277,24 +317,36 @@ def _evaluation_context(evaluation: dict[str, Any] | None) -> dict[str, Any] | N
         "fidelity": evaluation.get("fidelity"),
         "seed": evaluation.get("seed"),
         "where": evaluation.get("where", "the simulated cell"),
+        "what": _TASK_SET_WORDS.get(
+            str(evaluation.get("task_set", "practised")), str(evaluation.get("task_set"))
+        ),
+        "split": evaluation.get("split"),
+        "per": "variant" if evaluation.get("task_set") == "heldout" else "task",
         "has_random": has_random,
         "rows": rows,
     }
 
 
-def stored_evaluation(directory: Path) -> dict[str, Any] | None:
-    """The evaluation stored for the weights now in ``directory`` (None if none, or for other weights)."""
+def stored_evaluations(directory: Path) -> list[dict[str, Any]]:
+    """The evaluations stored for the weights now in ``directory``, one per split and task set (none if none,
+    or if they were written for other weights)."""
     path = Path(directory) / EVALUATION_FILE
     if not path.is_file():
-        return None
+        return []
     try:
-        evaluation = json.loads(path.read_text())
+        stored = json.loads(path.read_text())
     except ValueError:
         logger.warning("model card: %s is damaged; shown as no evaluation", path)
-        return None
-    if evaluation.get("weights_sha256") != weights_digest(directory):
-        return None  # written for weights saved here before
-    return evaluation
+        return []
+    if stored.get("weights_sha256") != weights_digest(directory):
+        return []  # written for weights saved here before
+    # an older file holds one evaluation at its top level
+    return list(stored["evaluations"]) if "evaluations" in stored else [stored]
+
+
+def _table_of(evaluation: dict[str, Any]) -> tuple[Any, str]:
+    """Which table an evaluation is: its split and task set (an older record: the practised tasks)."""
+    return evaluation.get("split"), str(evaluation.get("task_set", "practised"))
 
 
 # --- the card ---------------------------------------------------------------------------------------------------
@@ -303,7 +355,7 @@ def build_model_card(
     policy_path: str,
     datasets: Sequence[dict[str, Any]] = (),
     train: dict[str, Any] | None = None,
-    evaluation: dict[str, Any] | None = None,
+    evaluations: Sequence[dict[str, Any]] = (),
     license: str | None = None,
     tags: Sequence[str] | None = None,
 ) -> ModelCard:
@@ -336,9 +388,9 @@ def build_model_card(
         datasets=list(datasets),
         settings=_settings(config, train),
         lerobot_version=lerobot_version,
-        evaluation=_evaluation_context(evaluation),
+        evaluations=[c for c in map(_evaluation_context, evaluations) if c is not None],
         eval_tasks=list(EVAL_TASKS),
-        **run_commands(config, policy_path, card_fidelity(datasets, evaluation)),
+        **run_commands(config, policy_path, card_fidelity(datasets, evaluations)),
     )
     return card  # not ``card.validate()``: that asks the Hub (the push does it)
 
@@ -365,7 +417,7 @@ def write_model_card(
         policy_path=str(directory),
         datasets=datasets or (),
         train=train,
-        evaluation=stored_evaluation(directory),
+        evaluations=stored_evaluations(directory),
     )
     path = directory / CARD_FILE
     write_text_atomic(path, str(card))
@@ -375,7 +427,12 @@ def write_model_card(
 def record_evaluation(directory: str | Path, evaluation: dict[str, Any]) -> Path | None:
     """Store ``evaluation`` (from :func:`evaluation_record`) for the weights in ``directory``; rewrite the card."""
     directory = Path(directory)
+    kept = [e for e in stored_evaluations(directory) if _table_of(e) != _table_of(evaluation)]
+    order = {"practised": 0, "heldout": 1}
+    evaluations = sorted([*kept, evaluation], key=lambda e: order.get(_table_of(e)[1], 2))
     write_json_atomic(
-        directory / EVALUATION_FILE, {**evaluation, "weights_sha256": weights_digest(directory)}, indent=1
+        directory / EVALUATION_FILE,
+        {"weights_sha256": weights_digest(directory), "evaluations": evaluations},
+        indent=1,
     )
     return write_model_card(directory)
