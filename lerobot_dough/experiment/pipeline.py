@@ -60,7 +60,7 @@ log = logging.getLogger(__name__)
 class ExperimentConfig:
     #: Experiment preset: quick | single_task | study | thesis (quick: every stage at demo size, minutes on a
     #: CPU; single_task: the single-task policies of thesis 8.1, about 50 min on 2 cores, estimated; study: the
-    #: CPU study, 103 min on 2 cores before the held-out variants and rounds, about 2 h 25 min with them, estimated;
+    #: CPU study with the held-out variants and three correction rounds, 1 h 56 min measured on 2 cores;
     #: thesis: the thesis's sizes, for a GPU); its settings are read from configs/experiment/<preset>.yaml.
     #: With --config_path, only the name the records and the report give.
     preset: str = "quick"

@@ -8,13 +8,11 @@
 # --settings.train.steps=500.
 preset: study
 settings:
-  # 103 min measured before the game-only row, the held-out variants and the rounds; with them estimated, not
-  # measured, from that run's stage times (docs/experiment.md): data stages 2320 s, the game row's pre-training
-  # 60 s, 50 IQL / BC runs of about 100 s on 2 workers 2500 s, the rounds' plays and controls (2 side by side)
-  # 675 s and their 25 runs 1250 s, the practised evaluation with the oracle 1320 s, the held-out one 615 s:
-  # about 2 h 25 min. The oracle on the held-out variants (about 14 min) and the world-model planner (about
-  # 6 min) are left to `lerobot-dough evaluate` (docs/planning.md): the held-out ceiling is the scripted reference.
-  expected_time: "about 2 h 25 min on 2 CPU cores (estimated)"
+  # 1 h 56 min measured at 6717924 (docs/results/study): data stages 2160 s, 50 IQL / BC runs of 61-101 s on 2
+  # workers 33 min, three rounds (plays, controls, 25 runs) 27 min, the evaluation of both task sets 1162 s. The
+  # oracle on the held-out variants (about 14 min) and the world-model planner (about 6 min) are left to
+  # `lerobot-dough evaluate` (docs/planning.md): the held-out ceiling is the scripted reference.
+  expected_time: "about 2 h on 2 CPU cores (measured: 1 h 56 min 21 s)"
   variants: [src, crop1, crop3, crop9, model1, model3, all]
   all_factor: 3
   seeds: [0, 1, 2, 3, 4]
