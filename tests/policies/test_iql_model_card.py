@@ -239,3 +239,13 @@ def test_the_cards_commands_run_as_documented(dough_like_root: Path, tmp_path: P
         [sys.executable, "-c", python + "\nprint(type(policy).__name__, len(preprocessor.steps))"], tmp_path
     )
     assert proc.stdout.split()[-2] == "IQLPolicy" and int(proc.stdout.split()[-1]) > 0
+
+
+def test_loading_a_checkpoint_prints_nothing(
+    dough_like_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """LeRobot prints a line at every local load; an evaluation loads each checkpoint once per worker."""
+    model = tiny_checkpoint(dough_like_root, tmp_path / "run")
+    capsys.readouterr()
+    policy = IQLPolicy.from_pretrained(model)
+    assert capsys.readouterr().out == "" and isinstance(policy, IQLPolicy)

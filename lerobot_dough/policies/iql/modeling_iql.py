@@ -24,9 +24,12 @@ critics towards the online ones; see ``IQLConfig`` for the one update-rate conve
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import io
 import logging
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +52,8 @@ N_GAMMA_CLASSES = len(GAMMA_VALUES)
 #: ``training/features.py``): when a batch carries it, the networks use it instead of running their image
 #: encoder.
 IMAGE_FEATURES = "observation.image_features"
+#: What ``PreTrainedPolicy.from_pretrained`` prints at every load from a local folder.
+_LOCAL_LOAD_LINE = "Loading weights from local directory"
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -268,7 +273,15 @@ class IQLPolicy(PreTrainedPolicy):
         if config is None:
             config = IQLConfig.from_pretrained(pretrained_name_or_path, **kwargs)
         encoder_path, config.pretrained_encoder_path = config.pretrained_encoder_path, None
-        policy = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        # LeRobot prints "Loading weights from local directory" (print, not logging) at every local load: one
+        # line per checkpoint and evaluation worker, hundreds in a study. That line is dropped, anything else
+        # printed is passed on.
+        with contextlib.redirect_stdout(io.StringIO()) as printed:
+            policy = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        kept = [
+            line for line in printed.getvalue().splitlines(keepends=True) if line.strip() != _LOCAL_LOAD_LINE
+        ]
+        sys.stdout.write("".join(kept))
         policy.config.pretrained_encoder_path = encoder_path
         if encoder_path and config.freeze_encoder:
             policy.freeze_image_encoders()
