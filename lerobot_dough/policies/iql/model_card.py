@@ -284,6 +284,7 @@ _TASK_SET_WORDS: dict[str, str] = {
 def _evaluation_context(evaluation: dict[str, Any] | None) -> dict[str, Any] | None:
     if not evaluation or not evaluation.get("tasks"):
         return None
+    task_set = _table_of(evaluation)[1]
     tasks = evaluation["tasks"]
     has_random = any(t.get("random_last") is not None for t in tasks.values())
 
@@ -317,11 +318,9 @@ def _evaluation_context(evaluation: dict[str, Any] | None) -> dict[str, Any] | N
         "fidelity": evaluation.get("fidelity"),
         "seed": evaluation.get("seed"),
         "where": evaluation.get("where", "the simulated cell"),
-        "what": _TASK_SET_WORDS.get(
-            str(evaluation.get("task_set", "practised")), str(evaluation.get("task_set"))
-        ),
+        "what": _TASK_SET_WORDS.get(task_set, task_set),
         "split": evaluation.get("split"),
-        "per": "variant" if evaluation.get("task_set") == "heldout" else "task",
+        "per": "variant" if task_set == "heldout" else "task",
         "has_random": has_random,
         "rows": rows,
     }
